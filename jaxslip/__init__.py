@@ -16,7 +16,9 @@ from . import (
     slip,
     solvers,
     tir,
+    tirfit,
     traction,
+    tuning,
 )
 from ._precision import float64_mode
 from ._registry import Registry, UnknownNameError
@@ -37,6 +39,7 @@ from .references import REFERENCES, AbstractReference, Circle, FigureEight, Spli
 from .simulation import Solution, SolverConfig, simulate, simulate_batch, solver_names, stack_models
 from .slip import lateral_slip, longitudinal_slip, wheel_slip
 from .sweeps import Grid, MemberList, SweepResult, sweep
+from .tirfit import TirFitResult, fit_tir
 from .traction import (
     TRACTION_CURVES,
     AbstractTractionCurve,
@@ -47,6 +50,7 @@ from .traction import (
     PiecewiseLinear,
     SmoothPiecewiseLinear,
 )
+from .tuning import TrackingLoss, TuneResult, tune_gains
 
 __version__ = "0.1.0"
 
@@ -59,6 +63,13 @@ __all__ = [
     "identify",
     "fitting",
     "tir",
+    "tirfit",
+    "fit_tir",
+    "TirFitResult",
+    "tuning",
+    "tune_gains",
+    "TuneResult",
+    "TrackingLoss",
     "CONTROLLERS",
     "REFERENCES",
     "AbstractController",

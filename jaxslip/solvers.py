@@ -194,6 +194,10 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     def _stages(self, terms, t0, t1, y0, args):
         gamma, a, C, c, d, m = self.tableau()[:6]
         h = t1 - t0
+        # Under vmap, members that have finished keep being stepped (and masked) with
+        # t1 == t0; dividing by that h would put inf/NaN into their (discarded) stages,
+        # and the NaN would leak into reverse-mode gradients through the mask (0 * NaN).
+        h_div = jnp.where(h == 0, jnp.ones_like(h), h)
         s = len(c)
 
         def f(t, y):
@@ -202,7 +206,7 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
         f0, ft = jax.jvp(lambda t: f(t, y0), (t0,), (jnp.ones_like(t0),))
         J = jax.jacfwd(lambda y: f(t0, y))(y0)
         n = y0.shape[0]
-        W = jnp.eye(n, dtype=y0.dtype) / (h * gamma) - J
+        W = jnp.eye(n, dtype=y0.dtype) / (h_div * gamma) - J
         lu = jsl.lu_factor(W)
         if self.linear_solver == "inverse":
             # One LU and one multi-right-hand-side solve per step, then a matrix-vector
@@ -224,7 +228,7 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             else:
                 u = y0 + sum(a[i, j] * ks[j] for j in range(i) if a[i, j] != 0.0)
                 fi = f(t0 + c[i] * h, u)
-            rhs = fi + sum((C[i, j] / h) * ks[j] for j in range(i) if C[i, j] != 0.0)
+            rhs = fi + sum((C[i, j] / h_div) * ks[j] for j in range(i) if C[i, j] != 0.0)
             if d[i] != 0.0:
                 rhs = rhs + (d[i] * h) * ft
             ks.append(solve(rhs))

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import csv
 import dataclasses
 import functools
 import inspect
@@ -56,7 +55,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 
 import jaxslip
 
-from .errors import ConfigError, Loc, Problem
+from .errors import ConfigError, Loc, Problem, UsageError
 
 if TYPE_CHECKING:
     from .experiments.base import Experiment
@@ -548,64 +547,19 @@ def read_csv_columns(
 ) -> tuple[list[float], list[float]]:
     """Read two numeric columns of a CSV file with a header row.
 
-    Blank lines and lines starting with ``#`` are skipped. Raises ``ValueError`` with the
-    file, line, data row and column of the first problem: a missing column, a value that
-    is not a finite number, a time that does not increase strictly, or fewer than 2 rows.
-    The error's ``key`` attribute names the config key at fault (``file``,
-    ``time_column`` or ``value_column``).
+    Blank lines and lines starting with ``#`` are skipped. Raises ``ValueError`` (a
+    :class:`~jaxslip.cli.data.DataFileError`) with the file, line, data row and column of
+    the first problem: a missing column, a value that is not a finite number, a time that
+    does not increase strictly, or fewer than 2 rows. The error's ``key`` attribute names
+    the config key at fault (``file``, ``time_column`` or ``value_column``).
     """
+    from .data import read_table  # data.py builds on this module's field types
 
-    def error(message: str, key: str = "file") -> ValueError:
-        e = ValueError(message)
-        e.key = key  # type: ignore[attr-defined]
-        return e
-
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise error(f"file not found: {path}") from None
-    except OSError as e:
-        raise error(f"cannot read {path}: {e.strerror or e}") from None
-    except UnicodeDecodeError:
-        raise error(f"{path} is not UTF-8 text") from None
-    rows = [
-        (i, row)
-        for i, row in enumerate(csv.reader(text.splitlines()), 1)
-        if row and any(c.strip() for c in row) and not row[0].lstrip().startswith("#")
-    ]
-    if not rows:
-        raise error(f"{path} is empty (expected a header row naming the columns)")
-    (_, header), data = rows[0], rows[1:]
-    header = [h.strip() for h in header]
-    columns = {}
-    for key, col in (("time_column", time_column), ("value_column", value_column)):
-        if col not in header:
-            raise error(f"{path}: no column {col!r}; columns are: {', '.join(header)}", key)
-        columns[key] = header.index(col)
-    times: list[float] = []
-    values: list[float] = []
-    for row_no, (line, row) in enumerate(data, 1):
-        parsed = {}
-        for key, col in (("time_column", time_column), ("value_column", value_column)):
-            where = f"{path}:{line} (data row {row_no}), column {col!r}"
-            j = columns[key]
-            cell = row[j].strip() if j < len(row) else ""
-            try:
-                x = float(cell)
-            except ValueError:
-                raise error(f"{where}: not a number: {cell!r}") from None
-            if not math.isfinite(x):
-                raise error(f"{where}: must be finite, got {cell}")
-            parsed[key] = x
-        t = parsed["time_column"]
-        if times and not t > times[-1]:
-            where = f"{path}:{line} (data row {row_no}), column {time_column!r}"
-            raise error(f"{where}: times must increase strictly, got {t:g} after {times[-1]:g}")
-        times.append(t)
-        values.append(parsed["value_column"])
-    if len(times) < 2:
-        raise error(f"{path}: needs at least 2 data rows, got {len(times)}")
-    return times, values
+    keys = {value_column: "value_column", time_column: "time_column"}
+    table = read_table(
+        path, [time_column, value_column], time_column=time_column, min_rows=2, keys=keys
+    )
+    return table[time_column].tolist(), table[value_column].tolist()
 
 
 class SampledSpec(ModuleSpec):
@@ -1130,6 +1084,15 @@ def _member_problems(
     return out
 
 
+def _reads_data(root: type[BaseModel]) -> bool:
+    """Whether a kind's config has a ``data:`` section that ``--data`` can replace."""
+    from .data import DataFile
+
+    field = root.model_fields.get("data")
+    ann = field.annotation if field is not None else None
+    return isinstance(ann, type) and issubclass(ann, DataFile)
+
+
 def validate_config(
     raw: Any,
     *,
@@ -1137,6 +1100,7 @@ def validate_config(
     lines: Mapping[tuple, int] | None = None,
     base_dir: Path | str | None = None,
     progress: Callable[[Sequence[Any]], Any] | None = None,
+    data_override: Path | str | None = None,
 ) -> Plan:
     """Validate a config (as read from YAML), expand its sweep and validate every member.
 
@@ -1146,12 +1110,16 @@ def validate_config(
         lines: key path -> line, from :func:`jaxslip.cli.yaml_loader.load_yaml`.
         base_dir: folder for relative file names (default: the source's folder).
         progress: wraps the loop over sweep members (e.g. a tqdm bar).
+        data_override: a data file replacing the config's ``data.file`` (``jaxslip run
+            --data``), resolved against the current folder; only for kinds whose ``data``
+            section is a :class:`~jaxslip.cli.data.DataFile`.
 
     Returns:
         A :class:`Plan`.
 
     Raises:
         ConfigError: listing every problem found, each with its dotted path.
+        UsageError: ``data_override`` for a kind that reads no data file.
     """
     from .experiments import EXPERIMENTS
 
@@ -1178,7 +1146,20 @@ def validate_config(
         )
     experiment = EXPERIMENTS[kind]()
     root = experiment.Config
-    context = {"base_dir": base}
+    context: dict[str, Any] = {"base_dir": base}
+    if data_override is not None:
+        from .data import DATA_OVERRIDE
+
+        if not _reads_data(root):
+            readers = ", ".join(n for n, e in EXPERIMENTS.items() if _reads_data(e.Config))
+            raise UsageError(
+                f"--data {data_override}: experiment kind {kind!r} reads no data file "
+                f"(kinds with a `data:` section: {readers or 'none'})"
+            )
+        context[DATA_OVERRIDE] = Path(data_override).resolve()
+        if not isinstance(raw.get("data"), Mapping):
+            # The file comes from the command line; the section's other keys keep defaults.
+            raw = {**raw, "data": {}}
 
     # The sweep section on its own first: its paths and values shape everything else.
     problems: list[Problem] = []

@@ -108,7 +108,12 @@ def build_parser() -> argparse.ArgumentParser:
             "  summary.json          status, per-member status and key figures, versions,\n"
             "                        wall times (written atomically)\n"
             "  NAME.png              the plots of output.plots (drawn after the data is\n"
-            "                        written; a failing plot is reported, nothing is lost)"
+            "                        written; a failing plot is reported, nothing is lost)\n"
+            "  fit_tir.md, .csv      (fit_tir) the table of fit errors and fitted peaks\n\n"
+            "Kinds that read data (fit_curve, fit_dynamics) name a CSV file in data.file,\n"
+            "relative to the config; --data PATH (relative to the current folder) replaces\n"
+            "it, and config.resolved.yaml records the file read (absolute path, sha256). A\n"
+            "bad data file is an error naming the file, line, data row and column."
         ),
         epilog=_EXIT_STATUS,
         formatter_class=fmt,
@@ -116,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("config", metavar="CONFIG.yaml", help="the experiment config")
     run.add_argument(
         "--out", "-o", required=True, metavar="DIR", help="output directory (created if missing)"
+    )
+    run.add_argument(
+        "--data",
+        metavar="PATH",
+        help="data file replacing the config's data.file (relative to the current folder; "
+        "the config's own data.file is relative to the config's folder)",
     )
     run.add_argument(
         "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
@@ -139,6 +150,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="print the resolved config (every default filled in) to stdout",
     )
+    validate.add_argument(
+        "--data", metavar="PATH", help="data file replacing the config's data.file (as for run)"
+    )
     validate.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     validate.set_defaults(handler=_validate)
     return parser
@@ -147,14 +161,14 @@ def build_parser() -> argparse.ArgumentParser:
 def _run(args: argparse.Namespace) -> int:
     from .runner import Reporter, run_config
 
-    return run_config(args.config, args.out, Reporter(quiet=args.quiet))
+    return run_config(args.config, args.out, Reporter(quiet=args.quiet), data=args.data)
 
 
 def _validate(args: argparse.Namespace) -> int:
     from .output import dump_yaml
     from .runner import Reporter, load_plan
 
-    plan, _ = load_plan(args.config, Reporter(quiet=True))
+    plan, _ = load_plan(args.config, Reporter(quiet=True), data=args.data)
     if args.print_resolved:
         sys.stdout.write(dump_yaml(plan.resolved()))
     elif not args.quiet:

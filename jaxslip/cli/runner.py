@@ -95,8 +95,16 @@ class Reporter:
         return tqdm(items, desc=f"jaxslip: {desc}", file=self.stream or sys.stderr, leave=False)
 
 
-def load_plan(path: str | Path, reporter: Reporter | None = None) -> tuple[Plan, Any]:
+def load_plan(
+    path: str | Path, reporter: Reporter | None = None, data: str | Path | None = None
+) -> tuple[Plan, Any]:
     """Read and validate a config file and prepare its run (nothing is solved).
+
+    Arguments:
+        path: the config file.
+        reporter: progress messages (default: quiet).
+        data: a data file replacing the config's ``data.file`` (``--data``; relative to the
+            current folder).
 
     Returns:
         ``(plan, prepared)``: the validated :class:`~jaxslip.cli.config.Plan` and what the
@@ -108,6 +116,9 @@ def load_plan(path: str | Path, reporter: Reporter | None = None) -> tuple[Plan,
     """
     reporter = reporter or Reporter(quiet=True)
     path = Path(path)
+    if data is not None and not Path(data).is_file():
+        why = "is not a file" if Path(data).exists() else "file not found"
+        raise UsageError(f"--data {data}: {why}")
     with reporter.stage("validate", f"validating {path}"):
         raw, lines = load_yaml(path)
         plan = validate_config(
@@ -115,6 +126,7 @@ def load_plan(path: str | Path, reporter: Reporter | None = None) -> tuple[Plan,
             source=path,
             lines=lines,
             progress=lambda items: reporter.progress(items, "validating members"),
+            data_override=data,
         )
         prepared = plan.experiment.prepare(plan)
     n = len(plan.members)
@@ -157,9 +169,15 @@ def _backend() -> dict[str, Any]:
 
 
 def run_config(
-    config_path: str | Path, out_dir: str | Path, reporter: Reporter | None = None
+    config_path: str | Path,
+    out_dir: str | Path,
+    reporter: Reporter | None = None,
+    data: str | Path | None = None,
 ) -> int:
     """Run a config file and write its outputs into ``out_dir``.
+
+    ``data`` (``--data``) replaces the config's data file; the resolved config records the
+    file actually read (absolute path and sha256).
 
     Returns:
         The exit status: 0 when every member solved and every plot was drawn, 1 when some
@@ -172,7 +190,7 @@ def run_config(
     reporter = reporter or Reporter()
     started = _now()
     t_start = time.perf_counter()
-    plan, prepared = load_plan(config_path, reporter)
+    plan, prepared = load_plan(config_path, reporter, data)
     out = prepare_out_dir(out_dir)
     # A kind may look at the folder before anything is written there (e.g. to resume a
     # sweep store, or to refuse one that a different config made): `open_out_dir`.
@@ -190,6 +208,8 @@ def run_config(
             f"Resolved config written by jaxslip from {Path(config_path).resolve()} on {started}.\n"
             "Every default is filled in; `jaxslip run` accepts this file as it is."
         )
+        if data is not None:
+            header += f"\nThe data file was given on the command line: --data {data}."
         atomic_write_text(out / RESOLVED, dump_yaml(plan.resolved(), header))
 
     result = plan.experiment.run(plan, prepared, reporter)

@@ -9,14 +9,20 @@ and import its module here.
 """
 
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from .fitting import FitCurveExperiment, FitDynamicsExperiment, FitTirExperiment
 from .robot import RobotExperiment
 from .single_wheel import SingleWheelExperiment
+from .tuning import TuneGainsExperiment
 
 __all__ = [
     "EXPERIMENTS",
     "Experiment",
+    "FitCurveExperiment",
+    "FitDynamicsExperiment",
+    "FitTirExperiment",
     "MemberStatus",
     "RobotExperiment",
     "RunResult",
     "SingleWheelExperiment",
+    "TuneGainsExperiment",
 ]

@@ -1,0 +1,404 @@
+"""Data files of the command-line layer: CSV tables of named numeric columns.
+
+A data file is a CSV table with a header row naming its columns; blank lines and lines
+whose first cell starts with ``#`` (comments) are skipped anywhere, also before the
+header. Every problem is reported as a :class:`DataFileError` that names the file and,
+where it applies, the line, the data row (1-based, counting only data rows) and the
+column: a missing or unreadable file, a missing column (with the columns there are), a
+cell that is not a number, a NaN or infinite value, a time column that does not increase
+strictly, too few data rows.
+
+Two layers:
+
+* :func:`load_csv` reads the text into a :class:`CsvText` (header, rows with their line
+  numbers, the file's sha256); :meth:`CsvText.numeric` turns the columns a caller needs into
+  a :class:`Table` of float64 arrays, checking each cell. Columns that are not asked for are
+  never parsed, so a table may carry text columns beside the numbers.
+* :class:`DataFile`, the base of an experiment kind's ``data:`` section: it resolves
+  ``file`` relative to the config's folder (or takes ``jaxslip run --data PATH``), checks an
+  optional recorded ``sha256``, reads the table during validation (so ``jaxslip validate``
+  catches a bad file) and writes the absolute path and sha256 of the file actually read
+  into the resolved config.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import hashlib
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import PrivateAttr, ValidationInfo, model_serializer, model_validator
+
+from .config import StrictModel, Text, _fail_at
+
+__all__ = [
+    "CsvText",
+    "DATA_OVERRIDE",
+    "DataFile",
+    "DataFileError",
+    "Table",
+    "load_csv",
+    "read_table",
+    "sha256_of",
+]
+
+DATA_OVERRIDE = "data_override"
+"""Key of the validation context holding the ``--data`` path (absolute), if given."""
+
+
+class DataFileError(ValueError):
+    """A problem with a data file; the message names the file, line, data row and column.
+
+    Attributes:
+        path: the file.
+        line: 1-based line in the file, where the problem is in one line.
+        row: 1-based data row (header and comment lines not counted), where it applies.
+        column: the column at fault, where one is.
+        key: the config key at fault (``"file"``, or the key that names ``column``).
+    """
+
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: Path,
+        line: int | None = None,
+        row: int | None = None,
+        column: str | None = None,
+        key: str = "file",
+    ):
+        super().__init__(message)
+        self.path, self.line, self.row, self.column, self.key = path, line, row, column, key
+
+
+def sha256_of(data: bytes) -> str:
+    """Hex sha256 digest of a file's bytes."""
+    return hashlib.sha256(data).hexdigest()
+
+
+@dataclasses.dataclass(frozen=True)
+class Table:
+    """Numeric columns of a data file.
+
+    Attributes:
+        path: the file read.
+        sha256: hex digest of its bytes.
+        header: every column name of the file, in order.
+        columns: the columns asked for, name -> float64 array of shape ``(n_rows,)``.
+        lines: 1-based file line of each data row, shape ``(n_rows,)``.
+    """
+
+    path: Path
+    sha256: str
+    header: tuple[str, ...]
+    columns: dict[str, np.ndarray]
+    lines: np.ndarray
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.lines.shape[0])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+
+@dataclasses.dataclass(frozen=True)
+class CsvText:
+    """A CSV file split into its header and data rows (nothing parsed as numbers yet).
+
+    Attributes:
+        path: the file.
+        sha256: hex digest of its bytes.
+        header: column names (stripped), from the first row that is not a comment.
+        header_line: its 1-based line.
+        rows: ``(line, cells)`` of every data row, in file order.
+    """
+
+    path: Path
+    sha256: str
+    header: tuple[str, ...]
+    header_line: int
+    rows: tuple[tuple[int, tuple[str, ...]], ...]
+
+    def error(self, message: str, **where: Any) -> DataFileError:
+        return DataFileError(message, path=self.path, **where)
+
+    def index_of(self, column: str, key: str = "file") -> int:
+        """Position of ``column`` in the header; a located error if absent or repeated."""
+        hits = [j for j, h in enumerate(self.header) if h == column]
+        if not hits:
+            raise self.error(
+                f"{self.path}: no column {column!r}; columns are: {', '.join(self.header)}",
+                line=self.header_line,
+                column=column,
+                key=key,
+            )
+        if len(hits) > 1:
+            cells = ", ".join(str(j + 1) for j in hits)
+            raise self.error(
+                f"{self.path}:{self.header_line}: column {column!r} appears {len(hits)} times "
+                f"in the header (cells {cells}); name each column once",
+                line=self.header_line,
+                column=column,
+                key=key,
+            )
+        return hits[0]
+
+    def numeric(
+        self,
+        columns: Sequence[str] | None = None,
+        *,
+        time_column: str | None = None,
+        min_rows: int = 2,
+        keys: Mapping[str, str] | None = None,
+    ) -> Table:
+        """The ``columns`` (default: all) as float64 arrays, every cell checked.
+
+        Arguments:
+            columns: column names to read, in the order problems are looked for.
+            time_column: a column (read too) whose values must increase strictly.
+            min_rows: the fewest data rows accepted.
+            keys: column name -> config key that names it (for :attr:`DataFileError.key`).
+
+        Raises:
+            DataFileError: at the first problem, row by row, in the order of ``columns``.
+        """
+        keys = dict(keys or {})
+        names = list(self.header if columns is None else columns)
+        if time_column is not None and time_column not in names:
+            names.insert(0, time_column)
+        names = list(dict.fromkeys(names))  # once each, first mention first
+        index = {c: self.index_of(c, keys.get(c, "file")) for c in names}
+        width = len(self.header)
+        values = np.empty((len(self.rows), len(names)))
+        prev_t: float | None = None
+        for row_no, (line, cells) in enumerate(self.rows, 1):
+            extra = [c for c in cells[width:] if c.strip()]
+            if extra:
+                raise self.error(
+                    f"{self.path}:{line} (data row {row_no}): {len(cells)} cells, but the "
+                    f"header names {width} columns",
+                    line=line,
+                    row=row_no,
+                )
+            for k, col in enumerate(names):
+                where = f"{self.path}:{line} (data row {row_no}), column {col!r}"
+                loc = {"line": line, "row": row_no, "column": col}
+                j = index[col]
+                if j >= len(cells):
+                    raise self.error(
+                        f"{where}: not a number: '' (the row has {len(cells)} cells; the "
+                        f"column is cell {j + 1})",
+                        **loc,
+                    )
+                cell = cells[j].strip()
+                try:
+                    x = float(cell)
+                except ValueError:
+                    raise self.error(f"{where}: not a number: {cell!r}", **loc) from None
+                if not math.isfinite(x):
+                    raise self.error(f"{where}: must be finite, got {cell}", **loc)
+                if col == time_column:
+                    if prev_t is not None and not x > prev_t:
+                        raise self.error(
+                            f"{where}: times must increase strictly, got {x:g} after {prev_t:g}",
+                            **loc,
+                        )
+                    prev_t = x
+                values[row_no - 1, k] = x
+        if len(self.rows) < min_rows:
+            raise self.error(
+                f"{self.path}: needs at least {min_rows} data rows, got {len(self.rows)}"
+            )
+        return Table(
+            path=self.path,
+            sha256=self.sha256,
+            header=self.header,
+            columns={c: values[:, k].copy() for k, c in enumerate(names)},
+            lines=np.asarray([line for line, _ in self.rows], dtype=np.int64),
+        )
+
+
+def _is_skipped(cells: list[str]) -> bool:
+    return not cells or not any(c.strip() for c in cells) or cells[0].lstrip().startswith("#")
+
+
+@functools.lru_cache(maxsize=32)
+def _load_cached(path: Path, mtime_ns: int, size: int) -> CsvText:
+    # Keyed on the file's modification time and size: a sweep validates the data section
+    # once per member, and this reads the file once.
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise DataFileError(f"file not found: {path}", path=path) from None
+    except OSError as e:
+        raise DataFileError(f"cannot read {path}: {e.strerror or e}", path=path) from None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise DataFileError(f"{path}:{line}: not UTF-8 text", path=path, line=line) from None
+    rows = [
+        (i, tuple(cells))
+        for i, cells in enumerate(csv.reader(text.splitlines()), 1)
+        if not _is_skipped(cells)
+    ]
+    if not rows:
+        raise DataFileError(
+            f"{path} is empty (expected a header row naming the columns)", path=path
+        )
+    (header_line, header), data_rows = rows[0], rows[1:]
+    names = tuple(h.strip() for h in header)
+    empty = [j + 1 for j, h in enumerate(names) if not h]
+    if empty:
+        raise DataFileError(
+            f"{path}:{header_line}: the header row has an empty column name (cell "
+            f"{empty[0]}); name every column",
+            path=path,
+            line=header_line,
+        )
+    return CsvText(path, sha256_of(data), names, header_line, tuple(data_rows))
+
+
+def load_csv(path: str | Path) -> CsvText:
+    """Read a CSV file's header and data rows (see the module docstring).
+
+    Raises:
+        DataFileError: missing or unreadable file, not UTF-8, no header row, an empty
+            column name.
+    """
+    path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise DataFileError(f"file not found: {path}", path=path) from None
+    except OSError as e:
+        raise DataFileError(f"cannot read {path}: {e.strerror or e}", path=path) from None
+    if path.is_dir():
+        raise DataFileError(f"cannot read {path}: it is a directory", path=path)
+    return _load_cached(path, st.st_mtime_ns, st.st_size)
+
+
+def read_table(
+    path: str | Path,
+    columns: Sequence[str] | None = None,
+    *,
+    time_column: str | None = None,
+    min_rows: int = 2,
+    keys: Mapping[str, str] | None = None,
+) -> Table:
+    """Read numeric columns of a CSV file: :func:`load_csv` then :meth:`CsvText.numeric`."""
+    return load_csv(path).numeric(columns, time_column=time_column, min_rows=min_rows, keys=keys)
+
+
+# --------------------------------------------------------------------------------------
+# The data section of a config
+
+
+class DataFile(StrictModel):
+    """Base of an experiment kind's ``data:`` section: a CSV data file and its columns.
+
+    Subclasses add the keys naming their columns and implement :meth:`read`. The table is
+    read during validation, so ``jaxslip validate`` reports a bad file, each problem at the
+    config key at fault (``data.file``, or the key naming a missing column).
+
+    Attributes:
+        file: the CSV file, relative to the config's folder (or absolute); replaced by
+            ``jaxslip run --data PATH`` (relative to the current folder). The resolved
+            config records the absolute path of the file read.
+        sha256: hex sha256 of the file; if given, the file must match it (the resolved
+            config records it, so re-running that config checks that the data are the
+            same). Not checked against a ``--data`` file.
+    """
+
+    min_rows: ClassVar[int] = 2
+
+    file: Text(optional=True) = None
+    sha256: Text(optional=True) = None
+    _table: Table | None = PrivateAttr(None)
+    _from_override: bool = PrivateAttr(False)
+
+    def read(self, text: CsvText) -> Table:
+        """The table this section needs from the file's text (subclasses override)."""
+        return text.numeric(min_rows=self.min_rows)
+
+    @property
+    def table(self) -> Table:
+        """The numeric table read from the file."""
+        assert self._table is not None, "the data section was not validated"
+        return self._table
+
+    @property
+    def path(self) -> Path:
+        """Absolute path of the file read."""
+        return self.table.path
+
+    @model_validator(mode="after")
+    def _read_file(self, info: ValidationInfo) -> DataFile:
+        context = info.context or {}
+        override = context.get(DATA_OVERRIDE)
+        if override is not None:
+            path = Path(override)
+        elif self.file is None:
+            raise _fail_at(
+                "data",
+                [
+                    (
+                        ("file",),
+                        "missing: name the data file (relative to the config's folder), "
+                        "or give `--data PATH`",
+                        None,
+                    )
+                ],
+            )
+        else:
+            base = Path(context.get("base_dir", "."))
+            path = Path(self.file)
+            path = (path if path.is_absolute() else base / path).resolve()
+        suffix = " (the file given by --data)" if override is not None else ""
+        try:
+            text = load_csv(path)
+            if self.sha256 is not None and override is None and text.sha256 != self.sha256:
+                raise _fail_at(
+                    "data",
+                    [
+                        (
+                            ("sha256",),
+                            f"{path} has sha256 {text.sha256}, not the {self.sha256} this "
+                            "config records: the file changed since (remove sha256 to "
+                            "accept it)",
+                            self.sha256,
+                        )
+                    ],
+                )
+            table = self.read(text)
+        except DataFileError as e:
+            raise _fail_at("data", [((e.key,), f"{e}{suffix}", None)]) from None
+        self._table = table
+        self._from_override = override is not None
+        return self
+
+    @model_serializer(mode="wrap")
+    def _record_file(self, handler: Any) -> dict[str, Any]:
+        out = handler(self)
+        if self._table is not None:  # the file actually read, so the run can be traced
+            out["file"] = str(self._table.path)
+            out["sha256"] = self._table.sha256
+        return out
+
+    def describe(self) -> dict[str, Any]:
+        """For ``summary.json``: the file read, its sha256, rows and columns."""
+        t = self.table
+        return {
+            "file": str(t.path),
+            "sha256": t.sha256,
+            "from_command_line": self._from_override,
+            "n_rows": t.n_rows,
+            "columns": list(t.columns),
+        }

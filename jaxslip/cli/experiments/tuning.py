@@ -1,0 +1,825 @@
+"""Experiment kind ``tune_gains``: controller gains of the robot tuned by gradient.
+
+The ``model``, ``controller``, ``reference`` and ``initial_state`` sections are those of the
+``robot`` kind (the controller's gains are the start); ``tune`` says what to tune and how
+(:func:`jaxslip.tune_gains`), and the optional ``grid`` section runs a grid search over the
+same gains with the same loss (:func:`jaxslip.tuning.grid_losses`) for comparison::
+
+    tune:
+      gains: [kp, kv]            # controller gains tuned (kp, kv; ki for pid)
+      per_axis: false            # true, or a list of gains: separate x, y, psi values
+      optimizer: adam            # any optax optimiser taking learning_rate
+      learning_rate: 0.1         # on log gains
+      schedule: constant         # constant | cosine | exponential
+      steps: 40                  # gradient evaluations (each solves every scenario)
+      loss: {mse_weight: 1.0, max_weight: 1.0, effort_weight: 1.0e-3, power: 8}
+      scenarios:                 # members solved at every evaluation
+        mu_peak: [0.15, 0.2, 0.3]          # or {distribution: uniform, low: .., high: .., n: ..}
+      risk: mean                 # mean | cvar | max over the scenarios
+    grid:                        # optional comparison
+      kp: {low: 0.1, high: 30, n: 32}      # log-spaced
+      kv: {low: 0.2, high: 30, n: 32}
+
+Outputs (besides ``summary.json``, ``config.resolved.yaml``): ``history.csv``, one line per
+evaluation, appended and flushed as tuning goes (an interrupted run keeps it); the
+before/after runs of every scenario in ``trajectories.zarr``; plots ``loss``, ``gains``,
+``paths`` and ``grid``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import os
+import time
+from pathlib import Path
+from typing import Annotated, Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field, PlainValidator, model_validator
+
+import jaxslip
+from jaxslip import tuning
+
+from ..config import (
+    Allowed,
+    ExperimentConfig,
+    Finite,
+    Integer,
+    Plan,
+    SolverSection,
+    StrictModel,
+    Text,
+    _fail,
+    _fail_at,
+    _finite_number,
+    _got,
+    registry_field,
+)
+from ..errors import Problem
+from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from .robot import ControllerConfig, InitialStateConfig, RobotBuilder, RobotModelConfig
+
+__all__ = ["TuneGainsConfig", "TuneGainsExperiment", "HISTORY_CSV"]
+
+HISTORY_CSV = "history.csv"
+_GAINS = ("kp", "kv", "ki")
+_SCENARIO_ALIASES = {"mu_peak": "plant.curve.mu_peak", "lambda_peak": "plant.curve.lambda_peak"}
+
+METRIC_DEFINITIONS = {
+    "loss": "the run's tracking loss (tune.loss): w_mse mse + w_max smooth_max + w_effort effort",
+    "mse_m2": "mean over the save grid of the squared tracking error, m^2",
+    "smooth_max_radial_error_m": "power mean (p = tune.loss.power) of the radial error (circle) "
+    "or tracking error, m: a smooth surrogate of its maximum",
+    "max_radial_error_m": "maximum over the save grid of the radial error (circle) or tracking "
+    "error, m",
+    "effort_N2m2": "mean over the save grid of tau1^2 + tau2^2 + tau3^2, (N m)^2",
+}
+
+
+# --------------------------------------------------------------------------------------
+# Config
+
+
+_DIST_KEYS = {
+    "uniform": ("low", "high"),
+    "normal": ("mean", "std"),
+    "lognormal": ("median", "sigma"),
+}
+
+
+def _scenario_values(v: Any) -> list[float] | dict[str, Any]:
+    desc = (
+        "a list of finite numbers, or {distribution: uniform|normal|lognormal, n: N, ...} "
+        "(uniform: low, high; normal: mean, std, optional low/high; lognormal: median, sigma)"
+    )
+    if isinstance(v, list):
+        if not v:
+            raise _fail(f"must be {desc}, got an empty list")
+        bad = [
+            ((i,), f"must be a finite number, got {_got(x)}", x)
+            for i, x in enumerate(v)
+            if _finite_number(x) is None
+        ]
+        if bad:
+            raise _fail_at("scenario", bad)
+        return [float(x) for x in v]
+    if not isinstance(v, dict) or "distribution" not in v:
+        raise _fail(f"must be {desc}, got {_got(v)}")
+    dist = v["distribution"]
+    if dist not in _DIST_KEYS:
+        raise _fail_at(
+            "scenario",
+            [
+                (
+                    ("distribution",),
+                    f"must be one of {', '.join(_DIST_KEYS)}, got {_got(dist)}",
+                    dist,
+                )
+            ],
+        )
+    allowed = {"distribution", "n", *_DIST_KEYS[dist], "low", "high"}
+    bad = [
+        ((k,), f"unknown key; allowed: {', '.join(sorted(allowed))}", k)
+        for k in v
+        if k not in allowed
+    ]
+    n = v.get("n")
+    if not (isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096):
+        bad.append((("n",), f"must be an integer in [1, 4096], got {_got(n)}", n))
+    for k in (*_DIST_KEYS[dist], "low", "high"):
+        if k in v and _finite_number(v[k]) is None:
+            bad.append(((k,), f"must be a finite number, got {_got(v[k])}", v[k]))
+        elif k in _DIST_KEYS[dist] and k not in v:
+            bad.append(((k,), f"missing: the {dist} distribution needs it", None))
+    if bad:
+        raise _fail_at("scenario", bad)
+    out = {"distribution": dist, "n": n}
+    out.update({k: float(x) for k, x in v.items() if k not in ("distribution", "n")})
+    try:
+        _distribution_points(out)
+    except ValueError as e:
+        raise _fail(str(e)) from None
+    return out
+
+
+def _distribution_points(spec: dict[str, Any]) -> list[float]:
+    kw = {k: x for k, x in spec.items() if k not in ("distribution", "n")}
+    return [float(x) for x in tuning.scenario_points(spec["distribution"], spec["n"], **kw)]
+
+
+ScenarioValues = Annotated[
+    list[float] | dict[str, Any],
+    PlainValidator(_scenario_values),
+    Allowed("a list of numbers or a distribution mapping"),
+]
+
+
+class TuneLossConfig(StrictModel):
+    """The per-run loss (:class:`jaxslip.TrackingLoss`).
+
+    Attributes:
+        mse_weight: weight of the mean squared tracking error, 1/m^2.
+        max_weight: weight of the smooth maximum of the radial error, 1/m.
+        effort_weight: weight of the mean squared wheel torque, 1/(N m)^2.
+        power: exponent of the power mean standing in for the maximum (> 1).
+    """
+
+    mse_weight: Finite(ge=0, unit="1/m^2") = 1.0
+    max_weight: Finite(ge=0, unit="1/m") = 1.0
+    effort_weight: Finite(ge=0, unit="1/(N m)^2") = 0.0
+    power: Finite(gt=1) = 8.0
+
+    def module(self) -> tuning.TrackingLoss:
+        return tuning.TrackingLoss(**self.model_dump())
+
+
+def _gain_list(v: Any) -> list[str]:
+    desc = f"a non-empty list of distinct gains from {', '.join(_GAINS)}"
+    if not isinstance(v, list) or not v:
+        raise _fail(f"must be {desc}, got {_got(v)}")
+    bad = [
+        ((i,), f"unknown gain {_got(g)}; allowed: {', '.join(_GAINS)}", g)
+        for i, g in enumerate(v)
+        if g not in _GAINS
+    ]
+    bad += [((i,), f"{g!r} is listed twice", g) for i, g in enumerate(v) if g in v[:i]]
+    if bad:
+        raise _fail_at("gains", bad)
+    return list(v)
+
+
+def _per_axis(v: Any) -> bool | list[str]:
+    if isinstance(v, bool):
+        return v
+    try:
+        return _gain_list(v)
+    except Exception:  # noqa: BLE001 - re-raised with this field's wording
+        raise _fail(f"must be true, false or a list of gains ({', '.join(_GAINS)})") from None
+
+
+class TuneSection(StrictModel):
+    """What is tuned and how (:func:`jaxslip.tune_gains`).
+
+    Attributes:
+        gains: the controller gains tuned (``kp``, ``kv``; ``ki`` for ``pid``).
+        per_axis: ``true`` or a list of gains: tune ``x``, ``y``, ``psi`` separately.
+        optimizer: an optax optimiser by name (``adam``, ``adamw``, ``sgd``, ...).
+        learning_rate: on the log of the gains (0.1: about 10% per step).
+        schedule: ``constant``, ``cosine`` or ``exponential`` (to ``final_fraction``).
+        final_fraction: last learning rate / first, for a decaying schedule.
+        steps: gradient evaluations (each solves every scenario member).
+        patience, ftol: stop when the best loss has not improved by a relative ``ftol``
+            in ``patience`` evaluations (null: never).
+        gtol: stop when the gradient norm (w.r.t. log gains) falls below it.
+        loss: :class:`TuneLossConfig`.
+        scenarios: ``{path: values}``: ``mu_peak`` / ``lambda_peak`` (of the plant's
+            traction curve) or a dotted path into the closed loop (``plant.mass``); values
+            a list or a distribution (stratified points). All of equal length.
+        risk: ``mean``, ``cvar`` or ``max`` of the loss over the scenarios.
+        cvar_alpha: the worst fraction averaged by ``cvar``.
+    """
+
+    gains: Annotated[list[str], PlainValidator(_gain_list), Allowed("a list of kp, kv, ki")] = (
+        Field(default_factory=lambda: ["kp", "kv"])
+    )
+    per_axis: Annotated[
+        bool | list[str], PlainValidator(_per_axis), Allowed("true, false or a list of gains")
+    ] = False
+    optimizer: Text() = "adam"
+    learning_rate: Finite(gt=0) = 0.1
+    schedule: Text(choices=tuning.SCHEDULES) = "constant"
+    final_fraction: Finite(gt=0, le=1) = 0.1
+    steps: Integer(ge=1, le=100_000) = 40
+    patience: Integer(ge=1, le=100_000) | None = None
+    ftol: Finite(ge=0) = 1e-3
+    gtol: Finite(gt=0) = 1e-6
+    loss: TuneLossConfig = Field(default_factory=TuneLossConfig)
+    scenarios: dict[str, ScenarioValues] = Field(default_factory=dict)
+    risk: Text(choices=tuning.RISKS) = "mean"
+    cvar_alpha: Finite(gt=0, le=1) = 0.25
+
+    @model_validator(mode="after")
+    def _check(self) -> TuneSection:
+        problems = []
+        if isinstance(self.per_axis, list):
+            for i, g in enumerate(self.per_axis):
+                if g not in self.gains:
+                    problems.append(
+                        (("per_axis", i), f"{g!r} is not tuned (tune.gains: {self.gains})", g)
+                    )
+        lengths = {k: len(self.points(k)) for k in self.scenarios}
+        if len(set(lengths.values())) > 1:
+            first = next(iter(lengths))
+            for k, n in lengths.items():
+                if n != lengths[first]:
+                    problems.append(
+                        (
+                            ("scenarios", k),
+                            f"has {n} members but {first} has {lengths[first]}; "
+                            "all scenario lists must have equal lengths",
+                            None,
+                        )
+                    )
+        if problems:
+            raise _fail_at("tune", problems)
+        return self
+
+    def points(self, key: str) -> list[float]:
+        v = self.scenarios[key]
+        return _distribution_points(v) if isinstance(v, dict) else v
+
+
+class GridAxis(StrictModel):
+    """One gain's axis of the comparison grid (log-spaced unless ``spacing: linear``)."""
+
+    low: Finite(gt=0)
+    high: Finite(gt=0)
+    n: Integer(ge=2, le=10_000)
+    spacing: Text(choices=("log", "linear")) = "log"
+
+    @model_validator(mode="after")
+    def _ordered(self) -> GridAxis:
+        if not self.high > self.low:
+            raise _fail_at("axis", [(("high",), f"must be > low = {self.low:g}", self.high)])
+        return self
+
+    def values(self) -> np.ndarray:
+        if self.spacing == "log":
+            return np.geomspace(self.low, self.high, self.n)
+        return np.linspace(self.low, self.high, self.n)
+
+
+class GridSection(StrictModel):
+    """Grid search over the tuned gains with the same loss (forward solves only).
+
+    Attributes:
+        axes: ``{gain: {low, high, n, spacing}}``, one per tuned gain (scalar gains only).
+        chunk_size: gain points per compiled, vmapped batch.
+    """
+
+    axes: dict[str, GridAxis]
+    chunk_size: Integer(ge=1, le=100_000) = 64
+
+
+class _TuneSolverSection(SolverSection):
+    """The solver, defaulting for this kind to Rodas5 at rtol 1e-8, atol 1e-10 with the
+    reverse-mode ``recursive_checkpoint`` adjoint: gradients within 1% of the true ones."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _tune_defaults(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            defaults = {"name": "Rodas5", "rtol": 1e-8, "atol": 1e-10}
+            return {**defaults, **data}
+        return data
+
+
+class TuneGainsConfig(ExperimentConfig):
+    """Config of the ``tune_gains`` experiment kind."""
+
+    plot_names: ClassVar[tuple[str, ...]] = ("loss", "gains", "paths", "grid")
+    default_plots: ClassVar[tuple[str, ...]] = ("loss", "gains", "paths", "grid")
+
+    experiment: Literal["tune_gains"]
+    model: RobotModelConfig
+    controller: ControllerConfig
+    reference: registry_field(jaxslip.REFERENCES, "path") = Field(
+        description="reference trajectory: {path: NAME, PARAM: VALUE, ...}"
+    )
+    initial_state: InitialStateConfig = Field(default_factory=InitialStateConfig)
+    tune: TuneSection = Field(default_factory=TuneSection)
+    grid: GridSection | None = None
+    solver: _TuneSolverSection = Field(
+        default_factory=lambda: _TuneSolverSection.model_validate({})
+    )
+
+    @model_validator(mode="after")
+    def _check(self) -> TuneGainsConfig:
+        problems = []
+        if self.sweep is not None:
+            problems.append(
+                (("sweep",), "not used by tune_gains: give the members as tune.scenarios", None)
+            )
+        if "ki" in self.tune.gains and self.controller.law != "pid":
+            problems.append(
+                (("tune", "gains"), "ki is only a gain of controller law pid", self.tune.gains)
+            )
+        if self.grid is not None:
+            axes = self.grid.axes
+            for g in self.tune.gains:
+                if g not in axes:
+                    problems.append((("grid", "axes"), f"needs an axis for tuned gain {g!r}", None))
+            for g in axes:
+                if g not in self.tune.gains:
+                    problems.append((("grid", "axes", g), f"{g!r} is not tuned (tune.gains)", None))
+            if self.tune.per_axis:
+                problems.append((("grid",), "a grid needs scalar gains (tune.per_axis)", None))
+        if problems:
+            raise _fail_at("config", problems)
+        return self
+
+
+# --------------------------------------------------------------------------------------
+# The kind
+
+
+@dataclasses.dataclass
+class _Prepared:
+    model: jaxslip.ClosedLoop
+    problem: tuning.TuningProblem
+    params: list[str]
+    scenarios: dict[str, np.ndarray]
+    y0: Any
+    out: Path | None = None
+
+
+def _history_row(k: int, rec: dict[str, Any], names: list[str]) -> dict[str, Any]:
+    row: dict[str, Any] = {"evaluation": k + 1, "loss": rec["loss"], "grad_norm": rec["grad_norm"]}
+    for n in names:
+        v = np.atleast_1d(np.asarray(rec["gains"][n]))
+        if v.size == 1:
+            row[n] = float(v[0])
+        else:
+            row.update({f"{n}[{a}]": float(x) for a, x in zip(("x", "y", "psi"), v, strict=True)})
+    row.update(num_failed=rec["num_failed"], skipped=int(rec["skipped"]))
+    return row
+
+
+@EXPERIMENTS.register("tune_gains")
+class TuneGainsExperiment(Experiment):
+    """Gradient tuning of the robot's controller gains (optax through diffrax solves)."""
+
+    name: ClassVar[str] = "tune_gains"
+    Config: ClassVar = TuneGainsConfig
+    sweepable: ClassVar[tuple[str, ...]] = ()
+    plots: ClassVar[dict[str, str]] = {
+        "loss": "robust loss per evaluation (the grid search's best as a line, if run)",
+        "gains": "each tuned gain per evaluation",
+        "paths": "paths of every scenario with the start gains and the tuned gains",
+        "grid": "the grid search's loss over two gains with the optimiser's path (needs grid)",
+    }
+
+    def reserved_names(self, config: ExperimentConfig) -> set[str]:
+        return {
+            *super().reserved_names(config),
+            "x",
+            "y",
+            "psi",
+            "x_ref",
+            "y_ref",
+            "tracking_error",
+            "radial_error",
+            "gains",
+            "scenario",
+            *METRIC_DEFINITIONS,
+        }
+
+    def prepare(self, plan: Plan) -> _Prepared:
+        cfg: TuneGainsConfig = plan.config  # type: ignore[assignment]
+        model, _ = RobotBuilder.from_config(cfg, {})({})
+        params = [f"controller.{g}" for g in cfg.tune.gains]
+        per_axis = cfg.tune.per_axis
+        if isinstance(per_axis, list):
+            per_axis = [f"controller.{g}" for g in per_axis]
+        scen = {
+            _SCENARIO_ALIASES.get(k, k): np.asarray(cfg.tune.points(k)) for k in cfg.tune.scenarios
+        }
+        init = cfg.initial_state
+
+        def y0(m):
+            kw = {} if init.speed_fraction is None else {"speed_fraction": init.speed_fraction}
+            return m.initial_state(init.start, offset=init.offset, t0=cfg.time.t0, **kw)
+
+        try:
+            problem = tuning.make_problem(
+                model,
+                params=params,
+                per_axis=per_axis,
+                scenarios=scen,
+                risk=cfg.tune.risk,
+                cvar_alpha=cfg.tune.cvar_alpha,
+                loss=cfg.tune.loss.module(),
+                t0=cfg.time.t0,
+                t1=cfg.time.t1,
+                n_save=cfg.time.n_save,
+                y0=y0,
+                config=cfg.solver.config,
+            )
+        except ValueError as e:
+            msg = str(e)
+            if "scenario" in msg:
+                loc: tuple = ("tune", "scenarios")
+            elif "adjoint" in msg:
+                loc = ("solver", "adjoint")
+            elif "unknown parameter path" in msg:
+                loc = ("tune", "gains")
+            else:
+                loc = ("tune",)
+            raise plan.error([Problem(loc, msg)]) from None
+        return _Prepared(model, problem, params, scen, y0)
+
+    def open_out_dir(self, plan: Plan, prepared: _Prepared, out: Path) -> None:
+        prepared.out = out
+
+    def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
+        import xarray as xr
+
+        cfg: TuneGainsConfig = plan.config  # type: ignore[assignment]
+        t = cfg.tune
+        prob = prepared.problem
+        M = prob.num_members
+        hist_path = None if prepared.out is None else prepared.out / HISTORY_CSV
+        writer_state: dict[str, Any] = {}
+
+        def callback(k: int, rec: dict[str, Any]) -> None:
+            row = _history_row(k, rec, prepared.params)
+            if hist_path is not None:
+                # Appended and flushed per evaluation: an interrupted run keeps its history.
+                if "file" not in writer_state:
+                    f = open(hist_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+                    writer_state["file"] = f
+                    writer_state["w"] = csv.DictWriter(f, fieldnames=list(row))
+                    writer_state["w"].writeheader()
+                writer_state["w"].writerow(row)
+                writer_state["file"].flush()
+                os.fsync(writer_state["file"].fileno())
+            if k == 0 or (k + 1) % max(1, t.steps // 10) == 0:
+                gains = ", ".join(f"{n}={v}" for n, v in row.items() if n.startswith("controller"))
+                reporter.info(f"  evaluation {k + 1}: loss {rec['loss']:.6g}; {gains}")
+
+        t_tune = time.perf_counter()
+        msg = (
+            f"tuning {', '.join(prepared.params)} over {M} scenario member{'s' * (M != 1)} "
+            f"({t.optimizer}, learning rate {t.learning_rate:g}, up to {t.steps} evaluations; "
+            "the first compiles)"
+        )
+        try:
+            with reporter.stage("tune", msg):
+                res = tuning.tune_gains(
+                    prepared.model,
+                    params=prepared.params,
+                    per_axis=[n for n in prob.names if prob.shapes[prob.names.index(n)] == (3,)],
+                    scenarios=prepared.scenarios,
+                    risk=t.risk,
+                    cvar_alpha=t.cvar_alpha,
+                    loss=t.loss.module(),
+                    optimizer=t.optimizer,
+                    learning_rate=t.learning_rate,
+                    schedule=t.schedule,
+                    final_fraction=t.final_fraction,
+                    steps=t.steps,
+                    gtol=t.gtol,
+                    patience=t.patience,
+                    ftol=t.ftol,
+                    t0=cfg.time.t0,
+                    t1=cfg.time.t1,
+                    n_save=cfg.time.n_save,
+                    y0=prepared.y0,
+                    config=cfg.solver.config,
+                    callback=callback,
+                )
+        finally:
+            if "file" in writer_state:
+                writer_state["file"].close()
+        tune_s = time.perf_counter() - t_tune
+        reporter.info(res.summary())
+
+        grid_info = None
+        if cfg.grid is not None:
+            grid_info = self._grid(cfg, prepared, res, reporter)
+
+        # Before / after runs of every scenario member.
+        with reporter.stage("simulate", f"solving {2 * M} before/after runs"):
+            models, y0s = [], []
+            for label, mdl in (("initial", prob.model), ("tuned", res.model)):
+                for i in range(M):
+                    m = mdl
+                    if prob.scenario_paths:
+                        m = tuning._identify._place(
+                            m, prob.scenario_paths, [v[i] for v in prob.scenario_values]
+                        )
+                    models.append(m)
+                    y0s.append(np.asarray(prob.y0s[i]))
+                del label
+            fwd = dataclasses.replace(cfg.solver.config, adjoint="forward")
+            sol = jaxslip.simulate_batch(
+                jaxslip.stack_models(models),
+                np.stack(y0s),
+                t0=cfg.time.t0,
+                t1=cfg.time.t1,
+                n_save=cfg.time.n_save,
+                config=fwd,
+            )
+        ts = np.asarray(sol.ts)[0]  # shared save grid
+        totals, lparts, outs = tuning.evaluate_runs(
+            jaxslip.stack_models(models), ts, sol.ys, t.loss.module()
+        )
+        parts = (totals, lparts)
+        ok = np.asarray(sol.ok)
+        circle = isinstance(prob.model.reference, jaxslip.Circle)
+        r = np.asarray(outs["radial_error"] if circle else outs["tracking_error"])
+        runs = []
+        for k in range(2 * M):
+            run = {
+                "run": k,
+                "gains": "initial" if k < M else "tuned",
+                "scenario": k % M,
+                **{
+                    p.split(".")[-1]: float(v[k % M])
+                    for p, v in zip(prob.scenario_paths, prob.scenario_values, strict=True)
+                },
+                "status": "successful" if ok[k] else str(sol.status_names()[k]),
+            }
+            if ok[k]:
+                run.update(
+                    {
+                        "loss": float(parts[0][k]),
+                        "mse_m2": float(parts[1]["mse"][k]),
+                        "smooth_max_radial_error_m": float(parts[1]["max"][k]),
+                        "max_radial_error_m": float(np.max(r[k])),
+                        "effort_N2m2": float(parts[1]["effort"][k]),
+                    }
+                )
+            else:
+                run.update(dict.fromkeys(METRIC_DEFINITIONS))
+            runs.append(run)
+        failed_runs = [u for u in runs if u["status"] != "successful"]
+        ok_all = res.success and not failed_runs
+        why = [] if res.success else [f"tuning {res.status}: {res.message}"]
+        why += [
+            f"{u['gains']} run of scenario {u['scenario']} failed: {u['status']}"
+            for u in failed_runs
+        ]
+        status = MemberStatus(
+            ok=ok_all,
+            result="successful"
+            if ok_all
+            else (f"tuning_{res.status}" if not res.success else "run_failed"),
+            message="; ".join(why),
+        )
+        tuned_runs = [u for u in runs if u["gains"] == "tuned" and u["loss"] is not None]
+        metrics = {
+            "loss": res.loss,
+            "initial_loss": res.initial_loss,
+            **{
+                k: float(np.mean([u[k] for u in tuned_runs])) if tuned_runs else None
+                for k in METRIC_DEFINITIONS
+                if k != "loss"
+            },
+        }
+
+        coords: dict[str, Any] = {
+            "run": np.arange(2 * M),
+            "time": ts,
+            "gains": ("run", np.repeat(["initial", "tuned"], M)),
+            "scenario": ("run", np.tile(np.arange(M), 2)),
+        }
+        for p, v in zip(prob.scenario_paths, prob.scenario_values, strict=True):
+            coords[p.split(".")[-1]] = ("run", np.tile(np.asarray(v), 2))
+        ys = np.asarray(sol.ys)
+        names = list(prob.model.state_names)
+        data = {
+            "x": (("run", "time"), ys[..., names.index("X")], {"units": "m"}),
+            "y": (("run", "time"), ys[..., names.index("Y")], {"units": "m"}),
+            "psi": (("run", "time"), ys[..., names.index("psi")], {"units": "rad"}),
+            "x_ref": (("run", "time"), np.asarray(outs["x_ref"]), {"units": "m"}),
+            "y_ref": (("run", "time"), np.asarray(outs["y_ref"]), {"units": "m"}),
+            "tracking_error": (
+                ("run", "time"),
+                np.asarray(outs["tracking_error"]),
+                {"units": "m"},
+            ),
+        }
+        if circle:
+            data["radial_error"] = (("run", "time"), r, {"units": "m"})
+        ds = xr.Dataset(data, coords=coords)
+        ds.attrs.update(name=cfg.name, experiment=self.name)
+
+        def plain(d):
+            return {n: np.asarray(v).tolist() for n, v in d.items()}
+
+        extra = {
+            "tuning": {
+                "status": res.status,
+                "message": res.message,
+                "tuned_gains": plain(res.gains),
+                "initial_gains": plain(res.initial_gains),
+                "loss": res.loss,
+                "initial_loss": res.initial_loss,
+                "loss_reduction": 1 - res.loss / res.initial_loss,
+                "best_evaluation": res.best_iteration + 1,
+                "evaluations": len(res.history["loss"]),
+                "num_simulations": res.num_simulations,
+                "scenario_members": M,
+                "scenarios": {
+                    p: np.asarray(v).tolist()
+                    for p, v in zip(prob.scenario_paths, prob.scenario_values, strict=True)
+                },
+                "risk": t.risk,
+                "wall_time_s": tune_s,
+                "history": {
+                    "loss": res.history["loss"].tolist(),
+                    "grad_norm": res.history["grad_norm"].tolist(),
+                    "gains": plain(res.history["gains"]),
+                    "num_failed": res.history["num_failed"].tolist(),
+                },
+                "history_file": HISTORY_CSV if hist_path is not None else None,
+                "runs": runs,
+            },
+        }
+        if grid_info is not None:
+            extra["grid"] = {k: v for k, v in grid_info.items() if k not in ("losses",)}
+        return RunResult(
+            dataset=ds,
+            members=[status],
+            metrics=[metrics],
+            metric_definitions={
+                "initial_loss": "the robust loss (tune.risk over the scenarios) at the start gains",
+                **{
+                    k: (
+                        "the robust loss at the tuned gains"
+                        if k == "loss"
+                        else f"mean over the scenarios, tuned gains: {v}"
+                    )
+                    for k, v in METRIC_DEFINITIONS.items()
+                },
+            },
+            extra=extra,
+            context={"result": res, "grid": grid_info, "M": M},
+        )
+
+    def _grid(self, cfg, prepared, res, reporter) -> dict[str, Any]:
+        prob = prepared.problem
+        axes = [cfg.grid.axes[g].values() for g in cfg.tune.gains]
+        mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
+        M = prob.num_members
+        n_sims = mesh.shape[0] * M
+        t0 = time.perf_counter()
+        with reporter.stage(
+            "grid", f"grid search: {mesh.shape[0]} gain points x {M} members = {n_sims} solves"
+        ):
+            losses, failed = tuning.grid_losses(prob, mesh, chunk_size=cfg.grid.chunk_size)
+        wall = time.perf_counter() - t0
+        finite = np.isfinite(losses)
+        best = int(np.argmin(np.where(finite, losses, np.inf))) if finite.any() else None
+        best_loss = float(losses[best]) if best is not None else None
+        info = {
+            "gains": list(prepared.params),
+            "axes": {g: cfg.grid.axes[g].values().tolist() for g in cfg.tune.gains},
+            "num_points": int(mesh.shape[0]),
+            "num_simulations": int(n_sims),
+            "num_failed_solves": int(failed.sum()),
+            "best_loss": best_loss,
+            "best_gains": None
+            if best is None
+            else dict(zip(prepared.params, mesh[best].tolist(), strict=True)),
+            "wall_time_s": wall,
+            "tuned_loss": res.loss,
+            "tuned_over_grid_best": None if best_loss is None else res.loss / best_loss,
+            "within_5_percent": None if best_loss is None else bool(res.loss <= 1.05 * best_loss),
+            "simulation_ratio": res.num_simulations / n_sims,
+            "losses": losses.reshape([len(a) for a in axes]),
+        }
+        reporter.info(
+            f"grid best loss {best_loss:.6g} with {n_sims} solves; gradient tuning "
+            f"{res.loss:.6g} with {res.num_simulations} solves "
+            f"(loss ratio {info['tuned_over_grid_best']:.4f}, "
+            f"simulation ratio {info['simulation_ratio']:.3f})"
+        )
+        return info
+
+    # ---------------------------------------------------------------- plots
+
+    def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        res: tuning.TuneResult = result.context["result"]
+        grid = result.context["grid"]
+        h = res.history
+        k = np.arange(1, len(h["loss"]) + 1)
+        if name == "loss":
+            fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
+            ax.plot(k, h["loss"], "o-", ms=3, label="gradient tuning")
+            ax.plot(res.best_iteration + 1, res.loss, "r*", ms=12, label="best")
+            if grid is not None and grid["best_loss"] is not None:
+                ax.axhline(
+                    grid["best_loss"],
+                    color="k",
+                    ls="--",
+                    label=f"grid best ({grid['num_simulations']} solves)",
+                )
+                ax.axhline(1.05 * grid["best_loss"], color="0.5", ls=":", label="grid best + 5%")
+            ax.set_yscale("log")
+            ax.set_xlabel("evaluation (each solves every scenario member)")
+            ax.set_ylabel(f"loss ({plan.config.tune.risk} over the scenarios)")
+            ax.legend()
+        elif name == "gains":
+            fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
+            for n, v in h["gains"].items():
+                v = np.asarray(v)
+                if v.ndim == 1:
+                    ax.plot(k, v, "o-", ms=3, label=n.split(".")[-1])
+                else:
+                    for a, lab in enumerate(("x", "y", "psi")):
+                        ax.plot(k, v[:, a], "o-", ms=3, label=f"{n.split('.')[-1]}[{lab}]")
+            ax.set_yscale("log")
+            ax.set_xlabel("evaluation")
+            ax.set_ylabel("gain")
+            ax.legend()
+        elif name == "paths":
+            ds = result.dataset
+            M = result.context["M"]
+            fig, axs = plt.subplots(
+                1, M, figsize=(4.2 * M, 4.2), layout="constrained", squeeze=False
+            )
+            for i in range(M):
+                ax = axs[0, i]
+                ax.plot(ds["x_ref"][i], ds["y_ref"][i], "k--", lw=1, label="reference")
+                ax.plot(ds["x"][i], ds["y"][i], color="C3", label="start gains")
+                ax.plot(ds["x"][M + i], ds["y"][M + i], color="C0", label="tuned gains")
+                title = ", ".join(
+                    f"{c} {float(ds[c][i]):.3g}"
+                    for c in ds.coords
+                    if c not in ("run", "time", "gains", "scenario")
+                )
+                ax.set_title(title or f"scenario {i}")
+                ax.set_aspect("equal", adjustable="datalim")
+                ax.set_xlabel("x, m")
+                ax.set_ylabel("y, m")
+            axs[0, 0].legend()
+        elif name == "grid":
+            fig, ax = plt.subplots(figsize=(6.0, 5.0), layout="constrained")
+            if grid is None or len(grid["gains"]) != 2:
+                ax.text(
+                    0.5,
+                    0.5,
+                    "no two-gain grid search in this run (grid section)",
+                    ha="center",
+                    va="center",
+                )
+                ax.set_axis_off()
+            else:
+                ga, gb = grid["gains"]
+                A, B = (np.asarray(grid["axes"][g.split(".")[-1]]) for g in (ga, gb))
+                L = np.asarray(grid["losses"], dtype=float)
+                pc = ax.pcolormesh(A, B, np.log10(L.T), shading="nearest", cmap="viridis")
+                fig.colorbar(pc, ax=ax, label="log10 loss")
+                ax.plot(h["gains"][ga], h["gains"][gb], "w.-", ms=4, label="gradient tuning")
+                ax.plot(res.gains[ga], res.gains[gb], "r*", ms=14, label="tuned")
+                bg = grid["best_gains"]
+                if bg is not None:
+                    ax.plot(bg[ga], bg[gb], "kx", ms=10, mew=2, label="grid best")
+                ax.set_xscale("log")
+                ax.set_yscale("log")
+                ax.set_xlabel(ga.split(".")[-1])
+                ax.set_ylabel(gb.split(".")[-1])
+                ax.legend(loc="upper right")
+        else:  # pragma: no cover - names are validated in the config
+            raise ValueError(f"unknown plot {name!r}")
+        fig.suptitle(f"{plan.config.name}: {name}")
+        fig.savefig(path, format="png", dpi=dpi)
+        plt.close(fig)

@@ -35,12 +35,20 @@ Methods:
   The segments are solved in one vmapped solve.
 
 Solver: parameter gradients are only as accurate as the solve, so the default is
-``SolverConfig(solver="Rodas4", rtol=1e-8, atol=1e-10)`` (jaxslip's L-stable Rosenbrock
-solver, no Newton iterations). optimistix's Levenberg-Marquardt is used with
-``options={"jac": "bwd"}``: diffrax's default ``RecursiveCheckpointAdjoint`` is a
-``custom_vjp`` without forward mode. With ``adjoint="forward"`` in the config the
-Jacobian is instead built in forward mode (``"jac": "fwd"``; one tangent per unknown),
-which is much cheaper when there are few unknowns and many residuals.
+``SolverConfig(solver="Rodas4", rtol=1e-8, atol=1e-10, adjoint="forward")`` (jaxslip's
+L-stable Rosenbrock solver, no Newton iterations). The config's adjoint picks how
+optimistix's Levenberg-Marquardt builds the Jacobian:
+
+* ``adjoint="forward"`` (default): forward mode (``options={"jac": "fwd"}``), one tangent
+  per unknown, carried through the solve together with the states. Identification has few
+  unknowns and many residuals, so this is the cheap mode. The residual function carries a
+  dense JVP rule (the Jacobian is built once per step and the linearisation is a matrix
+  product; see :func:`_dense_jvp`).
+* any other adjoint (diffrax's ``RecursiveCheckpointAdjoint``, ``"recursive_checkpoint"``,
+  is a ``custom_vjp`` without forward mode): reverse mode (``"jac": "bwd"``), one backward
+  pass per *residual* per step, so it costs of order ``n_residuals / n_unknowns`` times
+  more (the tests measure it on a 21-sample run; use it only when there are more unknowns
+  than residuals).
 
 Uncertainty: Gauss-Newton covariance ``sigma2 (J^T J)^-1`` of the normalised residuals,
 with respect to the physical parameters (and, for multiple shooting, the segment states,
@@ -69,8 +77,11 @@ from .simulation import SolverConfig, _solve_one
 
 __all__ = ["fit_dynamics", "DynamicsFit", "DEFAULT_CONFIG"]
 
-DEFAULT_CONFIG = SolverConfig(solver="Rodas4", rtol=1e-8, atol=1e-10, max_steps=16384)
-"""Default solve of :func:`fit_dynamics`: tight enough for accurate parameter gradients."""
+DEFAULT_CONFIG = SolverConfig(
+    solver="Rodas4", rtol=1e-8, atol=1e-10, max_steps=16384, adjoint="forward"
+)
+"""Default solve of :func:`fit_dynamics`: tight enough for accurate parameter gradients, with
+the forward-mode adjoint (few unknowns, many residuals: see the module docstring)."""
 
 _RESULT_NAMES = {int(item._value): name for name, item in optx.RESULTS._name_to_item.items()}
 _LOG, _FREE, _LOWER, _UPPER, _BOTH = (
@@ -467,7 +478,12 @@ class _Problem(eqx.Module):
         r = (pred - d) / self.sigma[self.gidx]
         return jnp.where(self.mask[..., None], r, 0.0)
 
-    def residuals(self, z, args=None):
+    def forward_jac(self) -> bool:
+        """Whether the Jacobian is built in forward mode (``adjoint="forward"``)."""
+        return self.config.adjoint == "forward"
+
+    def raw_residuals(self, z):
+        """All residuals (data, then continuity) at the unconstrained variables ``z``."""
         theta = self.theta(z)
         s0 = self.seg_states(z)
         model, ys = self.simulate(theta, s0)
@@ -477,9 +493,61 @@ class _Problem(eqx.Module):
             r = jnp.concatenate([r, cont.reshape(-1)])
         return jnp.where(jnp.isfinite(r), r, _FAILED_RESIDUAL)
 
+    def residuals(self, z, args=None):
+        """The residual function handed to Levenberg-Marquardt.
+
+        In forward mode it carries a dense JVP rule (see :func:`_dense_jvp`); in reverse
+        mode optimistix builds the Jacobian with ``jax.jacrev`` itself, which already
+        materialises it once per step."""
+        if self.forward_jac():
+            return _dense_jvp(self.raw_residuals)(z)
+        return self.raw_residuals(z)
+
+
+def _value_and_jac(f, x, forward: bool):
+    """``(f(x), df/dx)`` from one differentiated solve (the value rides along as aux)."""
+    both = lambda x: (lambda r: (r, r))(f(x))  # noqa: E731
+    jac, value = (jax.jacfwd if forward else jax.jacrev)(both, has_aux=True)(x)
+    return value, jac
+
+
+def _dense_jvp(f):
+    """``f`` with a JVP rule ``J t`` where ``J = jacfwd(f)`` is built once.
+
+    ``optx.least_squares(..., options={"jac": "fwd"})`` calls ``jax.linearize``. Through a
+    diffrax ``ForwardMode`` solve (a ``lax.while_loop``) JAX cannot split the known primal
+    from the linear tangent part, so the linearised function re-runs the *whole* solve at
+    every application: once per Jacobian column when the QR step materialises it, and again
+    for the trust region's predicted reduction: each step compiles the solve three times
+    and runs it about ``p + 2`` times. With this rule the linear part is a matrix product,
+    so each step compiles and runs one solve with ``p`` tangents (measured on the robot
+    with two parameters: compile 29 s -> 18 s, 0.28 s -> 0.13 s per step).
+    """
+
+    @jax.custom_jvp
+    def g(x):
+        return f(x)
+
+    @g.defjvp
+    def g_jvp(primals, tangents):
+        (x,), (t,) = primals, tangents
+        value, jac = _value_and_jac(f, x, forward=True)
+        return value, jac @ t
+
+    return g
+
 
 @eqx.filter_jit
 def _lm_solve(problem, z0, solver, max_steps, jac_mode):
+    """Levenberg-Marquardt from ``z0``; returns the optimum, the optimistix result and step
+    count, and, at the optimum, all residuals and their Jacobian w.r.t. ``z``, and the
+    residuals at the start.
+
+    The residuals and Jacobian at the optimum are the ones the last accepted step computed
+    (optimistix keeps them in its state), so no further differentiated solve is compiled:
+    compiling one costs as much as the whole Levenberg-Marquardt program (10-20 s for the
+    robot). Only if the solver's state does not carry them (another optimistix version)
+    are they recomputed."""
     sol = optx.least_squares(
         problem.residuals,
         solver,
@@ -488,36 +556,13 @@ def _lm_solve(problem, z0, solver, max_steps, jac_mode):
         max_steps=max_steps,
         throw=False,
     )
-    return sol.value, sol.result, sol.stats["num_steps"]
-
-
-@eqx.filter_jit
-def _evaluate(problem, z):
-    """All residuals, predictions, and the Jacobian of all residuals w.r.t. the physical
-    parameters and (scaled) segment-state unknowns."""
-    p = len(problem.kinds)
-
-    def res_phys(theta, zs):
-        zz = jnp.concatenate([jnp.zeros(p), zs])
-        s0 = problem.seg_states(zz)
-        model, ys = problem.simulate(theta, s0)
-        r = problem.data_residuals(problem.predictions(model, ys)).reshape(-1)
-        if problem.n_free_seg:
-            cont = problem.cont_w * (ys[:-1, -1, :] - s0[1:]) / problem.s_scale
-            r = jnp.concatenate([r, cont.reshape(-1)])
-        return r
-
-    theta = problem.theta(z)
-    zs = z[p:]
-    f = lambda x: res_phys(x[:p], x[p:])  # noqa: E731
-    x = jnp.concatenate([theta, zs])
-    if problem.config.adjoint == "forward":
-        jac = jax.jacfwd(f)(x)
-    else:
-        jac = jax.jacrev(f)(x)
-    model, ys = problem.simulate(theta, problem.seg_states(z))
-    pred = problem.predictions(model, ys)
-    return f(x), jac, pred, ys
+    f_info = getattr(sol.state, "f_info", None)
+    if isinstance(f_info, optx.FunctionInfo.ResidualJac):
+        r, jac = f_info.residual, f_info.jac.as_matrix()
+    else:  # pragma: no cover - optimistix versions without the state field
+        r, jac = _value_and_jac(problem.raw_residuals, sol.value, problem.forward_jac())
+    r0 = problem.raw_residuals(z0)
+    return sol.value, sol.result, sol.stats["num_steps"], r, jac, r0
 
 
 # --------------------------------------------------------------------------------------
@@ -563,7 +608,8 @@ def fit_dynamics(
         method: ``"single"`` or ``"multiple"`` shooting (see the module docstring).
         n_segments: number of multiple-shooting segments (at most ``n - 1``).
         continuity_weight: weight of the scaled continuity residuals (multiple shooting).
-        config: the solve (default :data:`DEFAULT_CONFIG`: Rodas4, rtol 1e-8, atol 1e-10).
+        config: the solve (default :data:`DEFAULT_CONFIG`: Rodas4, rtol 1e-8, atol 1e-10,
+            forward-mode adjoint); its ``adjoint`` picks forward- or reverse-mode Jacobians.
         max_steps, rtol, atol: Levenberg-Marquardt step budget and tolerances (on the
             unconstrained variables, of order one, and on the cost).
 
@@ -655,15 +701,27 @@ def fit_dynamics(
         cont_w=jnp.asarray(float(continuity_weight)),
     )
     z0 = jnp.asarray(np.concatenate([z0_theta, np.zeros((S - 1) * ns)]))
-    r0 = np.asarray(eqx.filter_jit(problem.residuals)(z0))
-    cost0 = float(0.5 * np.sum(r0**2))
 
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
-    jac_mode = "fwd" if config.adjoint == "forward" else "bwd"
-    z, result, steps = _lm_solve(problem, z0, solver, max_steps, jac_mode)
+    jac_mode = "fwd" if problem.forward_jac() else "bwd"
+    z, result, steps, r_all, jac_z, r0 = _lm_solve(problem, z0, solver, max_steps, jac_mode)
 
-    r_all, jac_all, pred, ys = (np.asarray(x) for x in _evaluate(problem, z))
+    r0, r_all, jac_z = (np.asarray(x) for x in (r0, r_all, jac_z))
+    if S == 1 and np.any(r0 == _FAILED_RESIDUAL):
+        # A failed start gives constant residuals with a zero Jacobian: Levenberg-Marquardt
+        # cannot move and would report success at the start. (Multiple shooting checks its
+        # reference simulation above; a failing segment there can still recover.)
+        raise ValueError(
+            "the start model's simulation failed (non-finite states, or the solve's "
+            "max_steps ran out); start closer or change the solve (config)"
+        )
+    cost0 = float(0.5 * np.sum(r0**2))
     theta = np.asarray(problem.theta(z))
+    # Jacobian w.r.t. the physical parameters: the transforms act element by element, so
+    # d r / d theta = (d r / d z) / (d theta / d z) column by column (one JVP, no solve).
+    dtheta_dz = np.asarray(jax.jvp(problem.theta, (z[:p],), (jnp.ones(p),))[1])
+    with np.errstate(divide="ignore", invalid="ignore"):  # a sigmoid saturated at a bound
+        jac_all = np.concatenate([jac_z[:, :p] / dtheta_dz, jac_z[:, p:]], axis=1)
     n_data = int(mask.sum()) * len(chans)
     n_res_data = gidx.size * len(chans)
     dof = n_data - p
@@ -687,10 +745,12 @@ def fit_dynamics(
     ses = [np.asarray(v) for v in _unflatten(names, shape_of, jnp.asarray(se))]
     fitted = _place(model, names, [np.asarray(v, np.float64) for v in vals])
 
-    raw = (pred - d[gidx]) * mask[..., None]
+    # model - data and the continuity defects, from the residuals' definitions.
+    raw = r_all[:n_res_data].reshape(gidx.shape + (len(chans),)) * sig[gidx] * mask[..., None]
     rmse = {c: float(np.sqrt(np.sum(raw[..., j] ** 2) / mask.sum())) for j, c in enumerate(chans)}
     s0 = np.asarray(problem.seg_states(z))
-    defect = float(np.max(np.abs(ys[:-1, -1, :] - s0[1:]) / s_scale)) if S > 1 else 0.0
+    cont = r_all[n_res_data:] / float(continuity_weight)
+    defect = float(np.max(np.abs(cont))) if S > 1 else 0.0
 
     def scalar_or_array(a):
         return float(a) if a.ndim == 0 else a

@@ -45,3 +45,32 @@ def test_gradient_matches_tight_central_difference(curve_cls, solver):
     fd = (_loss(mu + h, curve_cls, 1e-11) - _loss(mu - h, curve_cls, 1e-11)) / (2 * h)
     g = jax.grad(_loss)(mu, curve_cls, RTOL_GRAD, solver)
     assert abs(g - fd) <= 0.01 * abs(fd), (float(g), float(fd))
+
+
+# --------------------------------------------------------------------------------------
+# The solve fit_dynamics differentiates (jaxslip.identify.DEFAULT_CONFIG)
+
+
+def _wheel_loss(theta, curve_cls, config):
+    from jaxslip.models import SingleWheel
+
+    torque = js.Trapezoid(peak=9.0, t_start=0.1, t_rise=1.0, t_hold=0.2, t_fall=0.5)
+    model = SingleWheel(curve=curve_cls(mu_peak=theta[0], lambda_peak=theta[1]), torque=torque)
+    sol = js.simulate(model, ts=jnp.linspace(0.0, 2.5, 101), t1=2.5, config=config)
+    v, w = sol.ys[:, 1], sol.ys[:, 3]
+    # A least-squares misfit against fixed "data" (a run at other parameter values).
+    return jnp.sum((v - 0.9 * v[-1]) ** 2) + jnp.sum((0.3 * w - 1.0) ** 2) * 1e-2
+
+
+@pytest.mark.parametrize("curve_cls", [js.PiecewiseLinear, js.SmoothPiecewiseLinear])
+def test_fit_dynamics_solve_gives_gradients_within_one_percent(curve_cls):
+    from jaxslip.identify import DEFAULT_CONFIG
+
+    theta = jnp.array([0.8, 0.15])  # the wheel's slip passes the peak in this run
+    tight = js.SolverConfig("Rodas4", rtol=1e-12, atol=1e-14, max_steps=200_000)
+    h = 1e-6
+    loss = lambda th: _wheel_loss(th, curve_cls, tight)  # noqa: E731
+    fd = jnp.array([(loss(theta + h * e) - loss(theta - h * e)) / (2 * h) for e in jnp.eye(2)])
+    # fit_dynamics differentiates its default solve in forward mode (adjoint "forward").
+    g = jax.jacfwd(_wheel_loss)(theta, curve_cls, DEFAULT_CONFIG)
+    assert jnp.all(jnp.abs(g - fd) <= 0.01 * jnp.abs(fd)), (g, fd)

@@ -1,11 +1,14 @@
 """fit_dynamics: parameter recovery through the ODE (single and multiple shooting)."""
 
+import dataclasses
+import functools
+
 import numpy as np
 import pytest
 
 import jaxslip as js
 from jaxslip.identify import fit_dynamics
-from jaxslip.models import SingleWheel
+from jaxslip.models import OmniRobot, SingleWheel
 
 # Forward-mode adjoint: two parameters and many residuals, so the Jacobian is cheapest
 # column by column (jac="fwd"); Rodas4 at rtol 1e-8 for accurate sensitivities.
@@ -13,6 +16,7 @@ CFG = js.SolverConfig(solver="Rodas4", rtol=1e-8, atol=1e-10, adjoint="forward")
 TORQUE = js.Trapezoid(peak=9.0, t_start=0.1, t_rise=1.0, t_hold=0.2, t_fall=0.5)
 TRUE = {"mu_peak": 0.8, "lambda_peak": 0.15}
 PARAMS = ["curve.mu_peak", "curve.lambda_peak"]
+SLOW = pytest.mark.slow
 
 
 def wheel(mu_peak, lambda_peak):
@@ -21,31 +25,42 @@ def wheel(mu_peak, lambda_peak):
     )
 
 
-@pytest.fixture(scope="module")
-def wheel_data():
-    """A run whose slip passes the peak (to ~0.4), 1% Gaussian noise on v and thetadot
-    (per sample, 1% of the value, floored at 1% of the channel's maximum)."""
-    ts = np.linspace(0.0, 2.5, 401)
-    sol = js.simulate(wheel(**TRUE), ts=ts, t1=2.5, config=CFG)
-    assert sol.failures() == []
-    slip = np.asarray(wheel(**TRUE).evaluate_outputs(sol.ts, sol.ys)["slip"])
-    assert slip.max() > 2 * TRUE["lambda_peak"]
-    rng = np.random.default_rng(0)
+def _measure(sol, channels, rng):
+    """The channels of a run with 1% Gaussian noise: per sample 1% of the value, floored at
+    1% of the channel's maximum (so that samples near zero are not measured exactly).
+    Returns ``(data, sigma)``."""
     data, sigma = {}, {}
-    for c in ("v", "thetadot"):
+    for c in channels:
         y = np.asarray(sol.state(c))
         s = 0.01 * np.maximum(np.abs(y), 0.01 * np.abs(y).max())
         data[c] = y + s * rng.standard_normal(y.shape)
         sigma[c] = s
-    return ts, data, sigma
+    return data, sigma
 
 
-def _check(fit):
+def _wheel_run(ts, seed=0):
+    sol = js.simulate(wheel(**TRUE), ts=ts, t1=ts[-1], config=CFG)
+    assert sol.failures() == []
+    slip = np.asarray(wheel(**TRUE).evaluate_outputs(sol.ts, sol.ys)["slip"])
+    assert slip.max() > 2 * TRUE["lambda_peak"]
+    return _measure(sol, ("v", "thetadot"), np.random.default_rng(seed))
+
+
+@pytest.fixture(scope="module")
+def wheel_data():
+    """A run whose slip passes the peak (to ~0.4), 1% Gaussian noise on v and thetadot."""
+    ts = np.linspace(0.0, 2.5, 401)
+    return (ts, *_wheel_run(ts))
+
+
+def _check(fit, true, prefix="curve."):
+    """Success, every parameter in ``true`` within 2% with a finite standard error, and the
+    cost lowered from the start."""
     assert fit.success, fit.status
-    for name, true in TRUE.items():
-        got = fit.values[f"curve.{name}"]
-        assert abs(got / true - 1) < 0.02, (name, got, fit.summary())
-        assert np.isfinite(fit.standard_errors[f"curve.{name}"])
+    for name, value in true.items():
+        got = fit.values[prefix + name]
+        assert np.all(np.abs(got / value - 1) < 0.02), (name, got, fit.summary())
+        assert np.all(np.isfinite(fit.standard_errors[prefix + name])), fit.summary()
     assert fit.cost < fit.initial_cost
 
 
@@ -57,9 +72,243 @@ def test_single_wheel_recovers_traction(wheel_data, method):
         start, ts, data, params=PARAMS, sigma=sigma, method=method, n_segments=8, config=CFG
     )
     print(fit.summary())
-    _check(fit)
+    _check(fit, TRUE)
     if method == "multiple":
         assert fit.n_segments == 8 and fit.continuity_defect < 1e-2
+
+
+def test_reverse_mode_matches_forward_mode():
+    """The reverse-mode path: ``adjoint="recursive_checkpoint"`` (diffrax's checkpointed
+    adjoint, a ``custom_vjp``), so Levenberg-Marquardt runs with ``jac="bwd"`` and
+    ``jax.jacrev`` through the solve. It gives the forward-mode fit (values, standard
+    errors, Jacobian) to 1e-6 relative, and the reported Jacobian matches central
+    differences of simulated runs.
+
+    Reverse mode costs one backward pass per residual per step, so the run has only 21
+    samples; with so few, ``lambda_peak`` is known to a few percent only (its standard
+    error is ~3%), so recovery is checked against the standard errors, not against 2%."""
+    ts = np.linspace(0.0, 2.5, 21)
+    data, sigma = _wheel_run(ts)
+    start = wheel(1.5 * TRUE["mu_peak"], 1.5 * TRUE["lambda_peak"])
+    fits = {
+        adjoint: fit_dynamics(
+            start,
+            ts,
+            data,
+            params=PARAMS,
+            sigma=sigma,
+            config=dataclasses.replace(CFG, adjoint=adjoint),
+        )
+        for adjoint in ("recursive_checkpoint", "forward")
+    }
+    bwd, fwd = fits["recursive_checkpoint"], fits["forward"]
+    print(bwd.summary())
+    for fit in (bwd, fwd):
+        assert fit.success, fit.status
+        assert fit.cost < fit.initial_cost
+    for p in PARAMS:
+        np.testing.assert_allclose(bwd.values[p], fwd.values[p], rtol=1e-6)
+        np.testing.assert_allclose(bwd.standard_errors[p], fwd.standard_errors[p], rtol=1e-6)
+        name = p.split(".")[-1]
+        assert abs(bwd.values[p] - TRUE[name]) < 4 * bwd.standard_errors[p], bwd.summary()
+    scale = np.abs(fwd.jacobian).max()
+    assert np.abs(bwd.jacobian - fwd.jacobian).max() < 1e-6 * scale
+
+    # d(normalised residual)/d(parameter) by central differences of the fitted model: rows
+    # are (sample, channel) in the order of `data`.
+    theta = np.array([bwd.values[p] for p in PARAMS])
+    fd = np.empty_like(bwd.jacobian)
+    for k in range(len(PARAMS)):
+        h = 1e-4 * theta[k]
+        runs = []
+        for sign in (1.0, -1.0):
+            t = theta.copy()
+            t[k] += sign * h
+            sol = js.simulate(wheel(*t), ts=ts, t1=ts[-1], config=CFG)
+            runs.append(np.stack([np.asarray(sol.state(c)) / sigma[c] for c in data], axis=1))
+        fd[:, k] = ((runs[0] - runs[1]) / (2 * h)).reshape(-1)
+    assert np.abs(bwd.jacobian - fd).max() < 1e-4 * scale
+
+
+# --------------------------------------------------------------------------------------
+# The three-wheel robot
+# --------------------------------------------------------------------------------------
+
+ROBOT_TRUE = {"mu_peak": 0.5, "lambda_peak": 0.15}
+ROBOT_TS = np.linspace(0.0, 2.5, 101)
+# Open loop: staggered torque pulses (N m) on the three wheels. The paper's wheels are
+# heavy (2 kg m^2 at r = 0.1 m, an equivalent 200 kg each against the 50 kg body), so a
+# wheel only spins up past the peak when its torque is well above r mu_peak N ~ 8 N m.
+ROBOT_TORQUES = (
+    js.Trapezoid(peak=100.0, t_start=0.1, t_rise=0.4, t_hold=0.3, t_fall=0.3),
+    js.Trapezoid(peak=-80.0, t_start=0.2, t_rise=0.4, t_hold=0.3, t_fall=0.3),
+    js.Trapezoid(peak=60.0, t_start=0.3, t_rise=0.4, t_hold=0.3, t_fall=0.3),
+)
+ROBOT_CHANNELS = ("V1", "V2", "psidot", "thetadot1", "thetadot2", "thetadot3")
+ROBOT_PARAMS = ["curve.mu_peak", "curve.lambda_peak"]
+CURVES = {"smooth": js.SmoothPiecewiseLinear, "piecewise": js.PiecewiseLinear}
+
+
+def robot(mu_peak, lambda_peak, curve="smooth", **fields):
+    """The paper's robot without the wheel angles (they feed back into nothing)."""
+    return OmniRobot(
+        curve=CURVES[curve](mu_peak=mu_peak, lambda_peak=lambda_peak),
+        torques=ROBOT_TORQUES,
+        wheel_angles=False,
+        **fields,
+    )
+
+
+@functools.cache
+def robot_run(curve="smooth", loads=None):
+    """The true robot's run with 1% noise on the body velocity and the wheel rates (what
+    an IMU / odometry and the wheel encoders give), ``(data, sigma)``. ``loads``: a tuple of
+    wheel loads (N) for the truth, default the equal split."""
+    true = robot(**ROBOT_TRUE, curve=curve, wheel_loads=None if loads is None else np.array(loads))
+    sol = js.simulate(true, ts=ROBOT_TS, t1=ROBOT_TS[-1], config=CFG)
+    assert sol.failures() == []
+    out = true.evaluate_outputs(sol.ts, sol.ys)
+    slips = np.abs(np.stack([np.asarray(out[f"slip{i}"]) for i in (1, 2, 3)], axis=1))
+    # The design: wheels 1 and 2 spin well past the peak (to ~0.6 and ~0.45, for ~80% and
+    # ~30% of the samples), wheel 3 stays on the rising branch.
+    lp = ROBOT_TRUE["lambda_peak"]
+    assert slips[:, 0].max() > 3 * lp and slips[:, 1].max() > 2.5 * lp
+    assert (slips[:, :2] > 2 * lp).mean(axis=0).min() > 0.15
+    return _measure(sol, ROBOT_CHANNELS, np.random.default_rng(1))
+
+
+def _check_noise_floor(fit):
+    """At the global minimum the normalised residuals are the unit noise: the cost is
+    ~dof/2 (chi-squared; 0.6 dof is ~3 standard deviations above)."""
+    assert fit.cost < 0.6 * fit.dof, fit.summary()
+
+
+@pytest.mark.parametrize(
+    "curve, start, method",
+    [
+        pytest.param("smooth", (1.5, 1.5), "single", id="smooth-plus50"),
+        pytest.param("smooth", (0.5, 0.5), "single", id="smooth-minus50", marks=SLOW),
+        pytest.param("smooth", (1.5, 0.5), "single", id="smooth-mixed1", marks=SLOW),
+        pytest.param("smooth", (0.5, 1.5), "single", id="smooth-mixed2", marks=SLOW),
+        pytest.param("piecewise", (1.5, 1.5), "single", id="kinked-plus50", marks=SLOW),
+        pytest.param("piecewise", (0.5, 0.5), "single", id="kinked-minus50", marks=SLOW),
+        pytest.param("smooth", (1.5, 1.5), "multiple", id="smooth-multiple", marks=SLOW),
+    ],
+)
+def test_robot_recovers_traction(curve, start, method):
+    """mu_peak and lambda_peak of the open-loop robot from a start 50% off.
+
+    Why open loop, and why these torques. An earlier attempt fitted the closed loop on a
+    circle run with wheel spin from +50% and stopped at a wrong minimum (mu_peak 0.31 for
+    0.2). Reproduced with model-based control on Table I's 2 m circle from rest (mu_peak 0.2,
+    Kp 1, Kv 2, 5 s, the same channels and noise), single shooting stops at mu_peak 0.61,
+    lambda_peak 0.11 with a cost of 4.3e5 (the noise floor is ~300) and infinite standard
+    errors. That run passes the peak only in the start transient (one wheel, 6 of 101
+    samples). Its cost over (mu_peak, lambda_peak) is a plateau (~4.3e5) for every model
+    whose wheels do not saturate (mu_peak above ~0.25): the controller compensates, the
+    slips stay on the rising branch, and the run depends only on the rising slope
+    ``mu_peak / lambda_peak`` (hence the rank-1 Jacobian and the infinite standard errors).
+    Below the true mu_peak the model saturates and spins out (costs 1e7-1e10). The true
+    minimum is a narrow valley between the plateau and that cliff, and from +50%
+    Levenberg-Marquardt goes down onto the plateau. Multiple shooting (4 segments) does not
+    rescue it either (it ends at mu_peak 0.87, lambda_peak 0.03 after 100 steps): the data
+    hold too little of the falling branch, a flaw of the experiment, not of the method.
+
+    Here the torques are given, so nothing compensates a wrong traction curve, and they are
+    large enough that two wheels spin well past the peak for a good part of the run, while
+    wheel 3 and the starts of the pulses sample the rising branch: the falling branch
+    fixes mu_peak and the rising slope then fixes lambda_peak. Single shooting then converges
+    from +-50% in both parameters and from the mixed starts, to the noise floor, with the
+    C1 curve and with the kinked eq. (23) (its kink at the peak makes the cost only C0 in
+    lambda_peak, which Levenberg-Marquardt tolerates here). Multiple shooting converges too;
+    its standard errors are ~3x wider because the soft continuity (weight 100 on states
+    scaled by their RMS, i.e. ~1% of the state) is of the order of the noise, so the segment
+    states absorb part of the information.
+    """
+    ts = ROBOT_TS
+    data, sigma = robot_run(curve)
+    mu0, lp0 = (f * v for f, v in zip(start, ROBOT_TRUE.values(), strict=True))
+    fit = fit_dynamics(
+        robot(mu0, lp0, curve),
+        ts,
+        data,
+        params=ROBOT_PARAMS,
+        sigma=sigma,
+        method=method,
+        n_segments=4,
+        config=CFG,
+    )
+    print(fit.summary())
+    _check(fit, ROBOT_TRUE)
+    _check_noise_floor(fit)
+    if method == "multiple":
+        assert fit.n_segments == 4 and fit.continuity_defect < 1e-2
+
+
+@pytest.mark.slow
+def test_robot_recovers_inertias():
+    """Traction and the body and wheel inertias (kg m^2) together, all four 50% off: the
+    wheel equation ``I_i thetaddot = tau - r F`` with known torques fixes the forces'
+    scale, the body equation then ``I_p`` (the run turns the body at up to ~1.4 rad/s)."""
+    data, sigma = robot_run()
+    true = {"inertia": 5.0, "wheel_inertia": 2.0}
+    start = robot(*(1.5 * v for v in ROBOT_TRUE.values()), inertia=7.5, wheel_inertia=3.0)
+    params = [*ROBOT_PARAMS, "inertia", "wheel_inertia"]
+    fit = fit_dynamics(start, ROBOT_TS, data, params=params, sigma=sigma, config=CFG)
+    print(fit.summary())
+    _check(fit, ROBOT_TRUE)
+    _check(fit, true, prefix="")
+    _check_noise_floor(fit)
+
+
+@pytest.mark.slow
+def test_robot_recovers_wheel_loads():
+    """Unequal wheel loads (N, e.g. an offset centre of mass) with lambda_peak 50% off,
+    from the equal split. mu_peak is known here: the traction force is
+    ``mu_peak * g(lambda; lambda_peak) * N_i``, so only the products ``mu_peak N_i`` are
+    identifiable, and fitting mu_peak too leaves an exact null direction (scale mu_peak by
+    k and the loads by 1/k): the Fisher information is singular and the standard errors
+    are infinite, which the second fit shows."""
+    loads = (190.0, 160.0, 140.33)
+    data, sigma = robot_run(loads=loads)
+    start = robot(ROBOT_TRUE["mu_peak"], 1.5 * ROBOT_TRUE["lambda_peak"])  # equal loads
+    fit = fit_dynamics(
+        start,
+        ROBOT_TS,
+        data,
+        params=["curve.lambda_peak", "wheel_loads"],
+        sigma=sigma,
+        config=CFG,
+    )
+    print(fit.summary())
+    _check(fit, {"lambda_peak": ROBOT_TRUE["lambda_peak"]})
+    _check(fit, {"wheel_loads": np.array(loads)}, prefix="")
+    _check_noise_floor(fit)
+
+    both = fit_dynamics(
+        start,
+        ROBOT_TS,
+        data,
+        params=[*ROBOT_PARAMS, "wheel_loads"],
+        sigma=sigma,
+        config=CFG,
+    )
+    print(both.summary())
+    assert both.condition_number > 1e12
+    assert not np.isfinite(both.standard_errors["curve.mu_peak"])
+    products = both.values["curve.mu_peak"] * both.values["wheel_loads"]
+    np.testing.assert_allclose(products, ROBOT_TRUE["mu_peak"] * np.array(loads), rtol=0.02)
+
+
+def test_failed_start_raises():
+    """A start whose solve fails (here: the step budget runs out) has constant residuals and
+    a zero Jacobian, so Levenberg-Marquardt cannot move; it must not come back as a
+    successful fit at the start."""
+    ts = np.linspace(0.0, 2.5, 11)
+    data = {"v": np.linspace(0.0, 1.0, 11)}
+    cfg = dataclasses.replace(CFG, max_steps=10)
+    with pytest.raises(ValueError, match="start model's simulation failed"):
+        fit_dynamics(wheel(0.8, 0.15), ts, data, params=["curve.mu_peak"], config=cfg, max_steps=2)
 
 
 def test_errors(wheel_data):

@@ -7,6 +7,7 @@ default (see :mod:`jaxslip._precision`).
 from . import (
     analysis,
     control,
+    effects,
     fitting,
     identify,
     inputs,
@@ -23,12 +24,14 @@ from . import (
 from ._precision import float64_mode
 from ._registry import Registry, UnknownNameError
 from .control import CONTROLLERS, AbstractController, CartesianPID, ModelBased
+from .effects import EFFECTS, AbstractEffect
 from .fitting import CurveFit, IdentifiabilityWarning, fit_curve
 from .identify import DynamicsFit, fit_dynamics
 from .inputs import SIGNALS, AbstractSignal, Constant, Sampled, Step, Trapezoid
 from .models import (
     VEHICLE_MODELS,
     AbstractVehicleModel,
+    AugmentedWheel,
     ClosedLoop,
     IdealOmniRobot,
     IdealRollingWheel,
@@ -71,6 +74,10 @@ __all__ = [
     "TuneResult",
     "TrackingLoss",
     "CONTROLLERS",
+    "EFFECTS",
+    "AbstractEffect",
+    "AugmentedWheel",
+    "effects",
     "REFERENCES",
     "AbstractController",
     "AbstractReference",

@@ -710,6 +710,20 @@ def _solver_section() -> type[_SolverBase]:
 SolverSection = _solver_section()
 
 
+class KindSolverSection(SolverSection):
+    """Base of an experiment kind's ``solver`` section with the kind's own defaults
+    (``defaults``, e.g. ``{"name": "Rodas5", "rtol": 1e-8}``); any key may be overridden."""
+
+    defaults: ClassVar[dict[str, Any]] = {}
+
+    @model_validator(mode="before")
+    @classmethod
+    def _kind_defaults(cls, data: Any) -> Any:
+        if isinstance(data, Mapping):
+            return {**cls.defaults, **data}
+        return data
+
+
 def _sweep_axes(v: Any) -> dict[str, list[Any]]:
     if not isinstance(v, Mapping):
         raise _fail(f"must be a mapping from dotted config paths to lists of values, got {_got(v)}")

@@ -84,13 +84,14 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Run and check jaxslip experiments described in YAML configs.\n\n"
             "  jaxslip validate CONFIG.yaml        check a config (nothing is solved)\n"
-            "  jaxslip run CONFIG.yaml --out DIR   run it and write its outputs into DIR"
+            "  jaxslip run CONFIG.yaml --out DIR   run it and write its outputs into DIR\n"
+            "  jaxslip effects                     list the library of physical effects"
         ),
         epilog=_CONFIG_SHAPE + "\n" + _EXIT_STATUS,
         formatter_class=fmt,
     )
     parser.add_argument("--version", action="version", version=f"jaxslip {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="{run,validate}")
+    sub = parser.add_subparsers(dest="command", metavar="{run,validate,effects}")
 
     run = sub.add_parser(
         "run",
@@ -155,7 +156,37 @@ def build_parser() -> argparse.ArgumentParser:
     )
     validate.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     validate.set_defaults(handler=_validate)
+
+    effects = sub.add_parser(
+        "effects",
+        help="list the physical effects that can augment a model",
+        description=(
+            "List jaxslip's library of named, parameterised physical effects\n"
+            "(jaxslip.effects): id, one-line physics, parameters with units."
+        ),
+        formatter_class=fmt,
+    )
+    effects.add_argument("--json", action="store_true", help="print them as JSON")
+    effects.set_defaults(handler=_effects)
     return parser
+
+
+def _effects(args: argparse.Namespace) -> int:
+    from jaxslip.effects import list_effects
+
+    infos = list_effects()
+    if args.json:
+        import json
+
+        print(json.dumps(infos, indent=2))
+        return 0
+    for info in infos:
+        print(f"{info['id']}  ({info['kind']})\n    {info['description']}")
+        for name, what in info["parameters"].items():
+            print(f"    {name}: {what}")
+        if info["states"]:
+            print(f"    adds states: {', '.join(info['states'])}")
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -195,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USAGE)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("jaxslip: error: a command is required: run or validate", file=sys.stderr)
+        print("jaxslip: error: a command is required: run, validate or effects", file=sys.stderr)
         return EXIT_USAGE
     try:
         return args.handler(args)

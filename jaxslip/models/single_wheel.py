@@ -112,6 +112,45 @@ class SingleWheel(AbstractVehicleModel):
             ]
         )
 
+    def augmented_terms(self, t, y, effects):
+        """Eq. (2)-(4) with the hooks of ``effects`` (:mod:`jaxslip.effects`) applied.
+
+        ``y`` is the wheel's state followed by the effects' own states (in the order of
+        ``effects``). Returns ``(dy/dt, signals)`` with the applied torque, the normal load,
+        the slip, ``mu``, the traction force and the resistive force on the body.
+
+        The normal load with load transfer is ``N = N0 + c a`` with the body's acceleration
+        ``a = (mu N - F0 - F1 N) / M`` (``F0 + F1 N`` the resistances); both are linear in
+        ``N``, so ``N = (N0 - c F0 / M) / (1 - c (mu - F1) / M)`` in closed form.
+        """
+        yw, z = y[:4], y[4:]
+        v, w = yw[1], yw[3]
+        r, curve = self.radius, self.curve
+        for e in effects:
+            r, curve = e.radius(r), e.curve(curve)
+        lam = wheel_slip(v / r, w, self.slip_eps)  # eq. (1)
+        mu = curve(lam)
+        F0 = sum(e.resistance(v, self.normal_load)[0] for e in effects) + 0.0
+        F1 = sum(e.resistance(v, self.normal_load)[1] for e in effects) + 0.0
+        c = sum(e.load_transfer() for e in effects) + 0.0
+        M = self.mass
+        N = (self.normal_load - c * F0 / M) / (1.0 - c * (mu - F1) / M)
+        F = mu * N  # eq. (4)
+        resist = F0 + F1 * N
+        tau = self.torque(t)
+        rates, i = [], 0
+        for e in effects:
+            ze = z[i : i + e.num_states]
+            rates.append(e.drive_rate(tau, ze))
+            tau = e.drive(tau, w, ze)  # in the order listed: command -> ... -> wheel
+            i += e.num_states
+        dy = jnp.concatenate(
+            [jnp.stack([v, (F - resist) / M, w, (tau - F * r) / self.inertia]), *rates]
+        )  # eq. (2)-(3) plus resistances
+        signals = {"torque": tau, "normal_load": N, "slip": lam, "mu": mu,
+                   "traction_force": F, "resistance": resist, "radius": r}  # fmt: skip
+        return dy, signals
+
     def default_initial_state(self):
         return jnp.zeros(4)
 

@@ -70,7 +70,7 @@ from typing import Annotated, Any, ClassVar, Literal
 
 import equinox as eqx
 import numpy as np
-from pydantic import Field, PlainValidator, field_validator, model_validator
+from pydantic import Field, PlainValidator, field_validator
 
 import jaxslip
 
@@ -81,10 +81,10 @@ from ..config import (
     Finite,
     Flag,
     Integer,
+    KindSolverSection,
     ModuleSpec,
     OutputConfig,
     Plan,
-    SolverSection,
     StrictModel,
     SweepConfig,
     Text,
@@ -101,6 +101,7 @@ from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 __all__ = [
     "METRIC_DEFINITIONS",
     "ERROR_DYNAMICS_DEFINITIONS",
+    "ClosedLoopConfig",
     "RobotBuilder",
     "RobotConfig",
     "RobotExperiment",
@@ -412,16 +413,11 @@ class InitialStateConfig(StrictModel):
 _SOLVER_DEFAULTS = {"name": "Rodas5", "linear_solver": "inverse", "rtol": 1e-6, "atol": 1e-8}
 
 
-class RobotSolverSection(SolverSection):
+class RobotSolverSection(KindSolverSection):
     """The solver, defaulting for this kind to jaxslip's Rodas5 (Rosenbrock) with
     ``linear_solver: inverse``, ``rtol 1e-6``, ``atol 1e-8``; any key may be overridden."""
 
-    @model_validator(mode="before")
-    @classmethod
-    def _robot_defaults(cls, data: Any) -> Any:
-        if isinstance(data, Mapping):
-            return {**_SOLVER_DEFAULTS, **data}
-        return data
+    defaults: ClassVar[dict[str, Any]] = _SOLVER_DEFAULTS
 
 
 class RobotSweepConfig(SweepConfig):
@@ -495,19 +491,25 @@ class CompareConfig(StrictModel):
         return v
 
 
-class RobotConfig(ExperimentConfig):
-    """Config of the ``robot`` experiment kind."""
+class ClosedLoopConfig(ExperimentConfig):
+    """The sections that build a :class:`jaxslip.ClosedLoop` and its start state (shared by
+    the kinds that run the robot in closed loop: ``robot``, ``tune_gains``)."""
 
-    plot_names: ClassVar[tuple[str, ...]] = ("xy_time", "paths", "error_dynamics", "heatmap")
-    default_plots: ClassVar[tuple[str, ...]] = ("xy_time", "paths", "error_dynamics", "heatmap")
-
-    experiment: Literal["robot"]
     model: RobotModelConfig
     controller: ControllerConfig
     reference: registry_field(jaxslip.REFERENCES, "path") = Field(
         description="reference trajectory: {path: NAME, PARAM: VALUE, ...}"
     )
     initial_state: InitialStateConfig = Field(default_factory=InitialStateConfig)
+
+
+class RobotConfig(ClosedLoopConfig):
+    """Config of the ``robot`` experiment kind."""
+
+    plot_names: ClassVar[tuple[str, ...]] = ("xy_time", "paths", "error_dynamics", "heatmap")
+    default_plots: ClassVar[tuple[str, ...]] = ("xy_time", "paths", "error_dynamics", "heatmap")
+
+    experiment: Literal["robot"]
     compare: CompareConfig | None = None
     solver: RobotSolverSection = Field(
         default_factory=lambda: RobotSolverSection.model_validate({})
@@ -587,7 +589,7 @@ class RobotBuilder(eqx.Module):
     t0: np.ndarray
 
     @classmethod
-    def from_config(cls, config: RobotConfig, params: Mapping[str, str]) -> RobotBuilder:
+    def from_config(cls, config: ClosedLoopConfig, params: Mapping[str, str]) -> RobotBuilder:
         """From a validated config; ``params`` maps parameter names to dotted config paths."""
         return cls(
             sections={

@@ -46,19 +46,18 @@ from ..config import (
     ExperimentConfig,
     Finite,
     Integer,
+    KindSolverSection,
     Plan,
-    SolverSection,
     StrictModel,
     Text,
     _fail,
     _fail_at,
     _finite_number,
     _got,
-    registry_field,
 )
 from ..errors import Problem
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from .robot import ControllerConfig, InitialStateConfig, RobotBuilder, RobotModelConfig
+from .robot import ClosedLoopConfig, RobotBuilder
 
 __all__ = ["TuneGainsConfig", "TuneGainsExperiment", "HISTORY_CSV"]
 
@@ -302,32 +301,20 @@ class GridSection(StrictModel):
     chunk_size: Integer(ge=1, le=100_000) = 64
 
 
-class _TuneSolverSection(SolverSection):
+class _TuneSolverSection(KindSolverSection):
     """The solver, defaulting for this kind to Rodas5 at rtol 1e-8, atol 1e-10 with the
     reverse-mode ``recursive_checkpoint`` adjoint: gradients within 1% of the true ones."""
 
-    @model_validator(mode="before")
-    @classmethod
-    def _tune_defaults(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            defaults = {"name": "Rodas5", "rtol": 1e-8, "atol": 1e-10}
-            return {**defaults, **data}
-        return data
+    defaults: ClassVar[dict[str, Any]] = {"name": "Rodas5", "rtol": 1e-8, "atol": 1e-10}
 
 
-class TuneGainsConfig(ExperimentConfig):
+class TuneGainsConfig(ClosedLoopConfig):
     """Config of the ``tune_gains`` experiment kind."""
 
     plot_names: ClassVar[tuple[str, ...]] = ("loss", "gains", "paths", "grid")
     default_plots: ClassVar[tuple[str, ...]] = ("loss", "gains", "paths", "grid")
 
     experiment: Literal["tune_gains"]
-    model: RobotModelConfig
-    controller: ControllerConfig
-    reference: registry_field(jaxslip.REFERENCES, "path") = Field(
-        description="reference trajectory: {path: NAME, PARAM: VALUE, ...}"
-    )
-    initial_state: InitialStateConfig = Field(default_factory=InitialStateConfig)
     tune: TuneSection = Field(default_factory=TuneSection)
     grid: GridSection | None = None
     solver: _TuneSolverSection = Field(

@@ -1,0 +1,405 @@
+"""A library of named, parameterised physical effects that augment a vehicle model.
+
+A model that misses a physical effect disagrees with measurement in a structured way; the
+discrepancy workflow tests candidate effects from this library by adding them to the model
+and refitting. Each effect is an :class:`AbstractEffect` with a registry ``id``, a one-line
+physical ``description`` and array-leaf parameters (so a fit or a sweep over them never
+recompiles), and acts through one or more *hooks* that the augmented models call:
+
+======================  ==============================================================
+hook                    meaning (identity by default)
+======================  ==============================================================
+``drive(tau, w, z)``    axle torque actually applied, from the commanded ``tau`` (N m),
+                        the wheel rate ``w`` (rad/s) and the effect's own states ``z``
+``drive_rate(tau, z)``  ``dz/dt`` of the effect's own states (e.g. motor lag)
+``radius(r)``           the effective rolling radius, m
+``curve(curve)``        the traction curve actually acting on the ground
+``resistance(v, N)``    ``(F0, F1)``: a force opposing the motion ``F0 + F1 N`` (N, with
+                        ``N`` the normal load) on the body, from its speed ``v`` (m/s)
+``load_transfer()``     ``c`` (kg): the normal load grows by ``c a`` with the body's
+                        acceleration ``a`` (m/s^2)
+``measure(name, x)``    what a sensor reports for channel ``name`` of true value ``x``
+======================  ==============================================================
+
+Sign conventions: forward is +x; every resistance opposes the motion through a smooth
+``tanh(v / v_smooth)`` (``v_smooth = 0.01 m/s``), so that values and gradients stay finite at
+standstill (the same reason the slip is regularised). Saturation is smooth too
+(``tau_max tanh(tau / tau_max)``).
+
+:func:`list_effects` describes them all (``jaxslip effects`` prints it).
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._fields import ScalarLike, concrete_value, param
+from ._registry import Registry
+from .traction import AbstractTractionCurve
+
+__all__ = [
+    "EFFECTS",
+    "AbstractEffect",
+    "RollingResistance",
+    "ViscousBearingFriction",
+    "CoulombDrivetrainFriction",
+    "TorqueSaturation",
+    "ActuatorLag",
+    "RadiusError",
+    "LoadTransfer",
+    "PeakSlipShift",
+    "QuadraticDrag",
+    "GroundSlope",
+    "SensorBias",
+    "SensorScale",
+    "SlipScaledCurve",
+    "effect_id",
+    "list_effects",
+]
+
+EFFECTS: Registry[type[AbstractEffect]] = Registry("effect")
+"""Effects by id (``jaxslip effects`` lists them)."""
+
+V_SMOOTH = 0.01
+"""Speed scale of the smooth sign ``tanh(v / V_SMOOTH)`` of resistive forces, m/s."""
+
+W_SMOOTH = 0.01
+"""Rate scale of the smooth sign of Coulomb friction, rad/s."""
+
+STANDARD_GRAVITY = 9.80665
+
+
+def _smooth_sign(x, scale):
+    return jnp.tanh(x / scale)
+
+
+class AbstractEffect(eqx.Module):
+    """A physical effect that augments a model (see the module docstring for the hooks).
+
+    Class attributes (the registry name is its id, see :func:`effect_id`):
+        description: one line of physics.
+        parameters: parameter name -> ``"unit: meaning"``.
+        num_states: states the effect adds to the model (appended after the model's).
+        state_names_: names of those states.
+        kind: ``"dynamics"`` (changes the motion) or ``"sensor"`` (changes only what is
+            measured).
+    """
+
+    description: ClassVar[str]
+    parameters: ClassVar[dict[str, str]]
+    num_states: ClassVar[int] = 0
+    state_names_: ClassVar[tuple[str, ...]] = ()
+    kind: ClassVar[str] = "dynamics"
+
+    def drive(self, tau, w, z):
+        """Applied axle torque(s), N m (same shape as ``tau``)."""
+        return tau
+
+    def drive_rate(self, tau, z):
+        """Time derivative of the effect's own states (flat, like :meth:`initial_states`)."""
+        return jnp.zeros((0,))
+
+    def initial_states(self, tau0) -> Float[Array, " k"]:
+        """The effect's states at the start, given the commanded torque ``tau0``."""
+        return jnp.zeros((0,))
+
+    def radius(self, r):
+        return r
+
+    def curve(self, curve: AbstractTractionCurve) -> AbstractTractionCurve:
+        return curve
+
+    def resistance(self, v, N) -> tuple[Any, Any]:
+        return 0.0, 0.0
+
+    def load_transfer(self):
+        return 0.0
+
+    def measure(self, name: str, x):
+        return x
+
+    @classmethod
+    def info(cls) -> dict[str, Any]:
+        """``{id, description, kind, parameters}`` of this effect."""
+        return {
+            "id": effect_id(cls),
+            "description": cls.description,
+            "kind": cls.kind,
+            "parameters": dict(cls.parameters),
+            "states": list(cls.state_names_),
+        }
+
+
+def _check(owner, nonneg=(), positive=(), **values):
+    for name, v in values.items():
+        a = concrete_value(v)
+        if a is None or a.dtype == object:
+            continue
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{owner}.{name} must be finite, got {a.tolist()}")
+        if name in positive and not np.all(a > 0):
+            raise ValueError(f"{owner}.{name} must be > 0, got {a.tolist()}")
+        if name in nonneg and not np.all(a >= 0):
+            raise ValueError(f"{owner}.{name} must be >= 0, got {a.tolist()}")
+
+
+@EFFECTS.register("rolling_resistance")
+class RollingResistance(AbstractEffect):
+    """Rolling resistance ``F = c_rr N sign(v)`` opposing the motion."""
+
+    c_rr: ScalarLike = param(0.02)
+
+    description: ClassVar[str] = "rolling resistance: a force c_rr * N opposing the motion"
+    parameters: ClassVar[dict[str, str]] = {"c_rr": "1: resistance per unit normal load"}
+
+    def __check_init__(self):
+        _check("RollingResistance", nonneg=("c_rr",), c_rr=self.c_rr)
+
+    def resistance(self, v, N):
+        return 0.0, self.c_rr * _smooth_sign(v, V_SMOOTH)
+
+
+@EFFECTS.register("viscous_bearing_friction")
+class ViscousBearingFriction(AbstractEffect):
+    """Viscous friction in the wheel bearing: a torque ``-b w`` on the wheel."""
+
+    b: ScalarLike = param(0.01)
+
+    description: ClassVar[str] = "viscous bearing friction: a torque -b * wheel rate"
+    parameters: ClassVar[dict[str, str]] = {"b": "N m s/rad: viscous coefficient"}
+
+    def __check_init__(self):
+        _check("ViscousBearingFriction", nonneg=("b",), b=self.b)
+
+    def drive(self, tau, w, z):
+        return tau - self.b * w
+
+
+@EFFECTS.register("coulomb_drivetrain_friction")
+class CoulombDrivetrainFriction(AbstractEffect):
+    """Dry (Coulomb) friction in the drivetrain: a torque ``-T_c sign(w)``."""
+
+    T_c: ScalarLike = param(0.1)
+
+    description: ClassVar[str] = "Coulomb drivetrain friction: a torque -T_c * sign(wheel rate)"
+    parameters: ClassVar[dict[str, str]] = {"T_c": "N m: friction torque"}
+
+    def __check_init__(self):
+        _check("CoulombDrivetrainFriction", nonneg=("T_c",), T_c=self.T_c)
+
+    def drive(self, tau, w, z):
+        return tau - self.T_c * _smooth_sign(w, W_SMOOTH)
+
+
+@EFFECTS.register("torque_saturation")
+class TorqueSaturation(AbstractEffect):
+    """The actuator cannot exceed ``tau_max``: ``tau_max tanh(tau / tau_max)`` (smooth)."""
+
+    tau_max: ScalarLike = param(1.0)
+
+    description: ClassVar[str] = "actuator torque saturation at +-tau_max (smooth tanh)"
+    parameters: ClassVar[dict[str, str]] = {"tau_max": "N m: saturation torque"}
+
+    def __check_init__(self):
+        _check("TorqueSaturation", positive=("tau_max",), tau_max=self.tau_max)
+
+    def drive(self, tau, w, z):
+        return self.tau_max * jnp.tanh(tau / self.tau_max)
+
+
+@EFFECTS.register("actuator_lag")
+class ActuatorLag(AbstractEffect):
+    """First-order motor dynamics: the applied torque follows the command with time
+    constant ``T``, ``dtau_m/dt = (tau - tau_m) / T``. Adds the state ``tau_m``."""
+
+    T: ScalarLike = param(0.05)
+
+    description: ClassVar[str] = "actuator lag: applied torque follows the command, time constant T"
+    parameters: ClassVar[dict[str, str]] = {"T": "s: motor time constant"}
+    num_states: ClassVar[int] = 1
+    state_names_: ClassVar[tuple[str, ...]] = ("tau_m",)
+
+    def __check_init__(self):
+        _check("ActuatorLag", positive=("T",), T=self.T)
+
+    def drive(self, tau, w, z):
+        return z.reshape(jnp.shape(tau))
+
+    def drive_rate(self, tau, z):
+        return ((tau - z.reshape(jnp.shape(tau))) / self.T).reshape(-1)
+
+    def initial_states(self, tau0):
+        return jnp.asarray(tau0).reshape(-1)
+
+
+@EFFECTS.register("radius_error")
+class RadiusError(AbstractEffect):
+    """The effective rolling radius differs from the nominal: ``r (1 + delta)``."""
+
+    delta: ScalarLike = param(0.02)
+
+    description: ClassVar[str] = "effective wheel-radius error: rolling radius r * (1 + delta)"
+    parameters: ClassVar[dict[str, str]] = {"delta": "1: relative radius error"}
+
+    def __check_init__(self):
+        d = concrete_value(self.delta)
+        if d is not None and d.dtype != object and not np.all(np.abs(d) < 0.5):
+            raise ValueError(f"RadiusError.delta must be in (-0.5, 0.5), got {d.tolist()}")
+
+    def radius(self, r):
+        return r * (1.0 + self.delta)
+
+
+@EFFECTS.register("load_transfer")
+class LoadTransfer(AbstractEffect):
+    """Normal load changes with the body's acceleration: ``N = N_0 + k M a`` (``k`` = height
+    of the centre of mass over the wheelbase, signed: > 0 for a wheel loaded when
+    accelerating forward, e.g. a rear wheel)."""
+
+    k: ScalarLike = param(0.2)
+    mass: ScalarLike = param(2.0)
+
+    description: ClassVar[str] = "normal-load transfer with acceleration: N = N0 + k * M * a"
+    parameters: ClassVar[dict[str, str]] = {
+        "k": "1: centre-of-mass height / wheelbase (signed)",
+        "mass": "kg: the mass whose acceleration moves the load (fixed, not fitted)",
+    }
+
+    def __check_init__(self):
+        _check("LoadTransfer", positive=("mass",), k=self.k, mass=self.mass)
+
+    def load_transfer(self):
+        return self.k * self.mass
+
+
+class SlipScaledCurve(AbstractTractionCurve):
+    """``mu(s) = base(s / scale)``: the base curve stretched in slip (peak at ``scale``
+    times the base's peak slip, same peak friction)."""
+
+    base: AbstractTractionCurve
+    scale: ScalarLike = param(1.0)
+
+    def __call__(self, slip):
+        return self.base(slip / self.scale)
+
+    def peak(self):
+        mu, s = self.base.peak()
+        return mu, s * self.scale
+
+
+@EFFECTS.register("peak_slip_shift")
+class PeakSlipShift(AbstractEffect):
+    """The traction curve's shape is wrong: its peak sits at ``scale`` times the modelled
+    peak slip (the curve stretched in slip, same peak friction)."""
+
+    scale: ScalarLike = param(1.5)
+
+    description: ClassVar[str] = "wrong traction-curve shape: peak slip scaled by `scale`"
+    parameters: ClassVar[dict[str, str]] = {"scale": "1: true / modelled slip at the peak"}
+
+    def __check_init__(self):
+        _check("PeakSlipShift", positive=("scale",), scale=self.scale)
+
+    def curve(self, curve):
+        return SlipScaledCurve(base=curve, scale=self.scale)
+
+
+@EFFECTS.register("quadratic_drag")
+class QuadraticDrag(AbstractEffect):
+    """Aerodynamic or fluid drag ``F = c_d v |v|`` opposing the motion."""
+
+    c_d: ScalarLike = param(0.5)
+
+    description: ClassVar[str] = "quadratic drag: a force c_d * v * |v| opposing the motion"
+    parameters: ClassVar[dict[str, str]] = {"c_d": "N s^2/m^2: drag coefficient"}
+
+    def __check_init__(self):
+        _check("QuadraticDrag", nonneg=("c_d",), c_d=self.c_d)
+
+    def resistance(self, v, N):
+        # v |v| written as v sqrt(v^2 + eps^2): smooth at standstill.
+        return self.c_d * v * jnp.sqrt(v**2 + V_SMOOTH**2), 0.0
+
+
+@EFFECTS.register("ground_slope")
+class GroundSlope(AbstractEffect):
+    """The ground rises by ``angle`` along +x: gravity pulls back with ``M g sin(angle)``
+    (the load's ``cos`` factor is second order for small slopes and left out)."""
+
+    angle: ScalarLike = param(0.05)
+    mass: ScalarLike = param(2.0)
+    gravity: ScalarLike = param(STANDARD_GRAVITY)
+
+    description: ClassVar[str] = "ground slope: gravity component M g sin(angle) along the path"
+    parameters: ClassVar[dict[str, str]] = {
+        "angle": "rad: slope, positive uphill along +x",
+        "mass": "kg: the mass on the slope (fixed, not fitted)",
+        "gravity": "m/s^2 (fixed)",
+    }
+
+    def __check_init__(self):
+        _check("GroundSlope", positive=("mass", "gravity"), angle=self.angle, mass=self.mass,
+               gravity=self.gravity)  # fmt: skip
+
+    def resistance(self, v, N):
+        return self.mass * self.gravity * jnp.sin(self.angle), 0.0
+
+
+class _SensorEffect(AbstractEffect):
+    kind: ClassVar[str] = "sensor"
+
+
+@EFFECTS.register("sensor_bias")
+class SensorBias(_SensorEffect):
+    """A sensor reads its channel plus a constant ``bias`` (in the channel's units)."""
+
+    bias: ScalarLike = param(0.0)
+    channel: str = eqx.field(default="v", static=True)
+
+    description: ClassVar[str] = "sensor bias: channel reads x + bias"
+    parameters: ClassVar[dict[str, str]] = {
+        "bias": "channel units: offset",
+        "channel": "name of the measured channel (static)",
+    }
+
+    def __check_init__(self):
+        _check("SensorBias", bias=self.bias)
+
+    def measure(self, name, x):
+        return x + self.bias if name == self.channel else x
+
+
+@EFFECTS.register("sensor_scale")
+class SensorScale(_SensorEffect):
+    """A sensor reads its channel times ``1 + scale_error``."""
+
+    scale_error: ScalarLike = param(0.0)
+    channel: str = eqx.field(default="v", static=True)
+
+    description: ClassVar[str] = "sensor scale error: channel reads x * (1 + scale_error)"
+    parameters: ClassVar[dict[str, str]] = {
+        "scale_error": "1: relative gain error",
+        "channel": "name of the measured channel (static)",
+    }
+
+    def __check_init__(self):
+        _check("SensorScale", scale_error=self.scale_error)
+
+    def measure(self, name, x):
+        return x * (1.0 + self.scale_error) if name == self.channel else x
+
+
+def effect_id(effect: AbstractEffect | type[AbstractEffect]) -> str:
+    """The registry id of an effect or effect class."""
+    cls = effect if isinstance(effect, type) else type(effect)
+    return EFFECTS.name_of(cls)
+
+
+def list_effects() -> list[dict[str, Any]]:
+    """Every registered effect's ``{id, description, kind, parameters, states}``."""
+    return [EFFECTS[name].info() for name in EFFECTS.names()]

@@ -1,0 +1,184 @@
+"""The physical-effect library (jaxslip.effects) on the single wheel (AugmentedWheel)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxslip as js
+from jaxslip import effects as fx
+
+G = 9.80665
+TORQUE = js.Trapezoid(peak=2.0, t_start=0.1, t_rise=0.5, t_hold=1.0, t_fall=0.5)
+
+
+def wheel(**kw):
+    return js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=0.8), torque=TORQUE, **kw)
+
+
+def rate(effects, y, t=0.7, base=None):
+    m = js.AugmentedWheel(wheel() if base is None else base, tuple(effects))
+    return np.asarray(m.vector_field(jnp.asarray(t), jnp.asarray(y, dtype=float), None))
+
+
+# A state rolling without slip at 1 m/s (v = r thetadot): no traction force acts.
+ROLLING = [0.0, 1.0, 0.0, 1.0 / 0.3]
+
+
+def test_library_lists_every_effect_with_description_and_parameters():
+    infos = fx.list_effects()
+    ids = [i["id"] for i in infos]
+    assert len(ids) >= 12 and len(set(ids)) == len(ids)
+    for i in infos:
+        assert i["description"] and "\n" not in i["description"]
+        cls = fx.EFFECTS[i["id"]]
+        for p in i["parameters"]:
+            assert hasattr(cls(), p), (i["id"], p)
+        assert fx.effect_id(cls()) == i["id"]
+
+
+def test_no_effects_is_the_wheel_itself():
+    base = wheel()
+    aug = js.AugmentedWheel(base, ())
+    y = jnp.array([0.1, 0.5, 0.2, 3.0])
+    np.testing.assert_array_equal(aug.vector_field(0.7, y, None), base.vector_field(0.7, y, None))
+    ts = jnp.linspace(0, 2.5, 26)
+    a = js.simulate(aug, ts=ts, t1=2.5)
+    b = js.simulate(base, ts=ts, t1=2.5)
+    np.testing.assert_allclose(a.ys, b.ys, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "effect, dv, dw",
+    [
+        # Rolling at 1 m/s with no traction: only the effect's force/torque changes anything.
+        (fx.RollingResistance(c_rr=0.02), -0.02 * 2.0 * G / 2.0, 0.0),
+        (fx.QuadraticDrag(c_d=0.5), -0.5 * 1.0 * np.sqrt(1 + 1e-4) / 2.0, 0.0),
+        (fx.GroundSlope(angle=0.05, mass=2.0), -G * np.sin(0.05), 0.0),
+        (fx.ViscousBearingFriction(b=0.01), 0.0, -0.01 * (1 / 0.3) / 0.09),
+        (fx.CoulombDrivetrainFriction(T_c=0.1), 0.0, -0.1 * np.tanh((1 / 0.3) / 0.01) / 0.09),
+    ],
+)
+def test_forces_and_torques_by_hand(effect, dv, dw):
+    base = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=0.8), torque=js.Constant(0.0))
+    d0 = rate([], ROLLING, base=base)
+    d1 = rate([effect], ROLLING, base=base)
+    np.testing.assert_allclose(d1[1] - d0[1], dv, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(d1[3] - d0[3], dw, rtol=1e-9, atol=1e-12)
+
+
+def test_torque_saturation():
+    base = js.SingleWheel(torque=js.Constant(3.0))
+    d0 = rate([], [0, 0, 0, 0], base=base)
+    d1 = rate([fx.TorqueSaturation(tau_max=1.0)], [0, 0, 0, 0], base=base)
+    assert d0[3] == pytest.approx(3.0 / 0.09)
+    assert d1[3] == pytest.approx(np.tanh(3.0) / 0.09)
+
+
+def test_actuator_lag_follows_a_first_order_response():
+    # Wheel held still by a huge inertia; the lagged torque is tau (1 - exp(-t / T)).
+    base = js.SingleWheel(torque=js.Step(t_step=0.0, before=0.0, after=2.0), inertia=1e9)
+    m = js.AugmentedWheel(base, (fx.ActuatorLag(T=0.2),))
+    assert m.state_names == ("x", "v", "theta", "thetadot", "tau_m")
+    y0 = jnp.zeros(5)
+    ts = jnp.linspace(0.0, 1.0, 11)
+    sol = js.simulate(m, y0, ts=ts, t1=1.0, config=js.SolverConfig(rtol=1e-10, atol=1e-12))
+    np.testing.assert_allclose(sol.ys[:, 4], 2.0 * (1 - np.exp(-ts / 0.2)), atol=1e-8)
+    out = m.evaluate_outputs(sol.ts, sol.ys)
+    np.testing.assert_allclose(out["torque"], sol.ys[:, 4])
+
+
+def test_radius_error_changes_the_slip():
+    m = js.AugmentedWheel(wheel(), (fx.RadiusError(delta=0.1),))
+    y = jnp.array(ROLLING)  # rolling for the nominal radius: slips for the true one
+    slip = m.outputs(0.0, y)["slip"]
+    r_true = 0.33
+    w, ground = 1 / 0.3, 1 / r_true
+    assert slip == pytest.approx((w - ground) / w, rel=1e-4)
+
+
+def test_load_transfer_is_consistent_with_the_acceleration():
+    m = js.AugmentedWheel(wheel(), (fx.LoadTransfer(k=0.3, mass=2.0),))
+    y = jnp.array([0.0, 0.5, 0.0, 2.5])  # slipping forward: accelerating
+    out = m.outputs(0.7, y)
+    a = m.vector_field(0.7, y, None)[1]
+    assert out["normal_load"] == pytest.approx(2.0 * G + 0.3 * 2.0 * a, rel=1e-12)
+    assert out["normal_load"] > 2.0 * G
+
+
+def test_peak_slip_shift_moves_the_peak():
+    curve = js.SmoothPiecewiseLinear(mu_peak=0.8, lambda_peak=0.15)
+    shifted = fx.PeakSlipShift(scale=1.5).curve(curve)
+    mu0, s0 = curve.peak()
+    mu1, s1 = shifted.peak()
+    assert mu1 == pytest.approx(mu0) and s1 == pytest.approx(1.5 * s0)
+    assert shifted(0.3) == pytest.approx(curve(0.2))
+
+
+def test_sensor_effects_change_only_the_measurement():
+    eff = (fx.SensorBias(bias=0.05, channel="v"), fx.SensorScale(scale_error=0.1, channel="v"))
+    m = js.AugmentedWheel(wheel(), eff)
+    y = jnp.array([0.0, 1.0, 0.0, 4.0])
+    np.testing.assert_array_equal(m.vector_field(0.7, y, None), wheel().vector_field(0.7, y, None))
+    assert m.outputs(0.7, y)["v_measured"] == pytest.approx((1.0 + 0.05) * 1.1)
+    ts = jnp.linspace(0, 1, 5)
+    ys = jnp.tile(y, (5, 1))
+    meas = m.measured(ts, ys)
+    np.testing.assert_allclose(meas["v"], 1.155)
+    np.testing.assert_allclose(meas["thetadot"], 4.0)
+
+
+def test_gradients_are_finite_at_standstill():
+    # Every effect's parameters, differentiated at rest (v = thetadot = 0): the smooth signs
+    # keep the resistances differentiable there.
+    y0 = jnp.zeros(4)
+    for info in fx.list_effects():
+        e = fx.EFFECTS[info["id"]]()
+        m = js.AugmentedWheel(wheel(), (e,))
+        y = jnp.concatenate([y0, m.default_initial_state()[4:]])
+
+        def f(mm):
+            return jnp.sum(mm.vector_field(0.0, y, None) ** 2) + sum(
+                jnp.sum(v) for v in mm.outputs(0.0, y).values()
+            )
+
+        g = jax.grad(f)(m)
+        leaves = jax.tree.leaves(g)
+        assert all(bool(jnp.all(jnp.isfinite(x))) for x in leaves), info["id"]
+
+
+def test_bad_parameters_are_rejected():
+    with pytest.raises(ValueError, match="c_rr must be >= 0"):
+        fx.RollingResistance(c_rr=-0.1)
+    with pytest.raises(ValueError, match="T must be > 0"):
+        fx.ActuatorLag(T=0.0)
+    with pytest.raises(ValueError, match="delta must be in"):
+        fx.RadiusError(delta=0.7)
+    with pytest.raises(TypeError, match="effects\\[0\\]"):
+        js.AugmentedWheel(wheel(), (js.Constant(1.0),))
+
+
+def test_effect_parameter_recovered_through_fit_dynamics():
+    # The identification machinery reaches effect parameters by dotted path.
+    cfg = js.SolverConfig("Rodas4", rtol=1e-8, atol=1e-10, adjoint="forward")
+    true = js.AugmentedWheel(wheel(), (fx.RollingResistance(c_rr=0.05),))
+    ts = np.linspace(0.0, 2.5, 101)
+    sol = js.simulate(true, ts=ts, t1=2.5, config=cfg)
+    data = {"v": np.asarray(sol.state("v")), "thetadot": np.asarray(sol.state("thetadot"))}
+    start = js.AugmentedWheel(wheel(), (fx.RollingResistance(c_rr=0.02),))
+    fit = js.fit_dynamics(start, ts, data, params=["effects.0.c_rr"], sigma=1e-3, config=cfg)
+    assert fit.success, fit.summary()
+    assert fit.values["effects.0.c_rr"] == pytest.approx(0.05, rel=1e-4)
+
+
+def test_cli_lists_the_effects(capsys):
+    import json
+
+    from jaxslip.cli import main
+
+    assert main(["effects"]) == 0
+    out = capsys.readouterr().out
+    for info in fx.list_effects():
+        assert info["id"] in out and info["description"] in out
+    assert main(["effects", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == fx.list_effects()

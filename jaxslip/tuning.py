@@ -150,6 +150,17 @@ class TrackingLoss(eqx.Module):
 # --------------------------------------------------------------------------------------
 
 
+def _std_normal_cdf(x: float) -> float:
+    return 0.5 * math.erfc(-x / math.sqrt(2.0)) if math.isfinite(x) else float(x > 0)
+
+
+def _std_normal_ppf(p: np.ndarray) -> np.ndarray:
+    from ._precision import float64_mode
+
+    with float64_mode():
+        return np.asarray(jax.scipy.special.ndtri(jnp.asarray(p, dtype=jnp.float64)))
+
+
 def scenario_points(distribution: str, n: int, **kw: float) -> np.ndarray:
     """``n`` equally weighted points representing a distribution of a scalar parameter.
 
@@ -163,8 +174,6 @@ def scenario_points(distribution: str, n: int, **kw: float) -> np.ndarray:
             of the log).
         n: number of points (>= 1).
     """
-    from scipy import stats
-
     if not (isinstance(n, int) and n >= 1):
         raise ValueError(f"n must be a positive integer, got {n!r}")
     q = (np.arange(n) + 0.5) / n
@@ -188,13 +197,14 @@ def scenario_points(distribution: str, n: int, **kw: float) -> np.ndarray:
         if not s > 0:
             raise ValueError(f"normal distribution needs std > 0, got {s}")
         lo, hi = float(kw.get("low", -np.inf)), float(kw.get("high", np.inf))
-        a, b = (lo - m) / s, (hi - m) / s
-        return np.asarray(stats.truncnorm.ppf(q, a, b, loc=m, scale=s))
+        # Truncation: map the quantiles into [Phi(a), Phi(b)] before inverting Phi.
+        pa, pb = (_std_normal_cdf((x - m) / s) for x in (lo, hi))
+        return m + s * _std_normal_ppf(pa + q * (pb - pa))
     if distribution == "lognormal":
         med, s = need("median", "sigma")
         if not (med > 0 and s > 0):
             raise ValueError(f"lognormal distribution needs median > 0, sigma > 0, got {med}, {s}")
-        return med * np.exp(s * stats.norm.ppf(q))
+        return med * np.exp(s * _std_normal_ppf(q))
     raise ValueError(f"unknown distribution {distribution!r}; allowed: uniform, normal, lognormal")
 
 

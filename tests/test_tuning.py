@@ -54,6 +54,15 @@ def test_scenario_points():
     assert p.min() > 0.05 and p.max() < 0.9
     p = tuning.scenario_points("lognormal", 3, median=0.3, sigma=0.5)
     assert p[1] == pytest.approx(0.3) and p[0] * p[2] == pytest.approx(0.09)
+    # Against SciPy's quantile functions (jaxslip itself does not need SciPy).
+    from scipy import stats
+
+    q = (np.arange(7) + 0.5) / 7
+    ref = stats.truncnorm.ppf(q, -1.0, 3.0, loc=0.3, scale=0.1)
+    got = tuning.scenario_points("normal", 7, mean=0.3, std=0.1, low=0.2, high=0.6)
+    np.testing.assert_allclose(got, ref, rtol=1e-12)
+    got = tuning.scenario_points("lognormal", 7, median=0.3, sigma=0.5)
+    np.testing.assert_allclose(got, 0.3 * np.exp(0.5 * stats.norm.ppf(q)), rtol=1e-12)
     with pytest.raises(ValueError, match="low < high"):
         tuning.scenario_points("uniform", 3, low=0.5, high=0.1)
     with pytest.raises(ValueError, match="unknown distribution"):

@@ -173,14 +173,19 @@ def test_fit_curve_identifiability_warning(tmp_path, capsys):
 # fit_dynamics: the shipped config on every 4th sample of its data (via --data)
 
 
+def reduced_csv(src: Path, dst: Path, step: int) -> Path:
+    """Every ``step``-th data row of ``src`` (comments and header kept) into ``dst``."""
+    lines = src.read_text().splitlines()
+    comments = [ln for ln in lines if ln.startswith("#")]
+    header, rows = lines[len(comments)], lines[len(comments) + 1 :]
+    dst.write_text("\n".join([*comments, header, *rows[::step]]) + "\n")
+    return dst
+
+
 @pytest.fixture(scope="module")
 def dynamics_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fit_dynamics")
-    lines = (CONFIGS / "data" / "wheel_run.csv").read_text().splitlines()
-    comments = [ln for ln in lines if ln.startswith("#")]
-    header, rows = lines[len(comments)], lines[len(comments) + 1 :]
-    reduced = tmp / "reduced.csv"
-    reduced.write_text("\n".join([*comments, header, *rows[::4]]) + "\n")
+    reduced = reduced_csv(CONFIGS / "data" / "wheel_run.csv", tmp / "reduced.csv", 4)
     out = tmp / "out"
     code = main(
         [
@@ -228,6 +233,267 @@ def test_fit_dynamics_data_override_is_recorded(dynamics_run):
     assert r["data"]["sha256"] == jaxslip.cli.data.sha256_of(reduced.read_bytes())
     assert r["data"]["time_column"] == "t" and "time" not in r
     assert summary(out)["data"]["from_command_line"] is True
+
+
+@pytest.mark.slow
+def test_fit_dynamics_wheel_torque_from_a_data_column(tmp_path, capsys):
+    # The shipped wheel fit with its trapezoid torque given as a data column instead: the
+    # corners lie on the sample grid, so the linear input is the same torque.
+    lines = (CONFIGS / "data" / "wheel_run.csv").read_text().splitlines()
+    comments = [ln for ln in lines if ln.startswith("#")]
+    header, rows = lines[len(comments)], lines[len(comments) + 1 :]
+    torque = jaxslip.Trapezoid(peak=9.0, t_start=0.1, t_rise=1.0, t_hold=0.2, t_fall=0.5)
+    t = np.asarray([float(r.split(",")[0]) for r in rows])
+    tau = np.asarray(torque(t))
+    rows = [f"{r},{x:.12g}" for r, x in zip(rows, tau, strict=True)]
+    (tmp_path / "run.csv").write_text("\n".join([*comments, header + ",tau", *rows]) + "\n")
+    text = (CONFIGS / "fit_dynamics_wheel.yaml").read_text()
+    text = text.replace("  torque: {signal: trapezoid", "  # torque: {signal: trapezoid")
+    text = text.replace("  time_column: t ", "  inputs: {torque: tau}\n  time_column: t ")
+    text = text.replace("data/wheel_run.csv", "run.csv").replace("plots: [fit]", "plots: []")
+    config = write(tmp_path / "config.yaml", text)
+    code, _, err = run_cli(capsys, "run", config, "--out", tmp_path / "out", "-q")
+    assert code == 0, err
+    s = summary(tmp_path / "out")
+    m = s["members"][0]
+    assert m["status"] == "successful" and s["data"]["inputs"] == {"torque": "tau"}
+    for p, v in {"curve.mu_peak": 0.8, "curve.lambda_peak": 0.15}.items():
+        assert abs(m["metrics"][p] / v - 1) < 0.02, (p, m["metrics"][p])
+    assert resolved(tmp_path / "out")["model"]["torque"] is None
+
+
+# --------------------------------------------------------------------------------------
+# fit_dynamics of the open-loop omni robot: the shipped config on every 5th sample of its
+# data (dt = 0.1 s keeps the torque pulses' corners on the grid: the linear inputs stay
+# exact)
+
+ROBOT_TRUE = {"curve.mu_peak": 0.3, "curve.lambda_peak": 0.15}  # experiments/make_robot_data.py
+ROBOT_STATES = ("X", "Y", "psi", "V1", "V2", "psidot", "thetadot1", "thetadot2", "thetadot3")
+
+
+@pytest.fixture(scope="module")
+def robot_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fit_robot")
+    reduced = reduced_csv(CONFIGS / "data" / "robot_run.csv", tmp / "reduced.csv", 5)
+    text = (CONFIGS / "fit_dynamics_robot.yaml").read_text().replace("dpi: 90", "dpi: 40")
+    config = write(tmp / "config.yaml", text)
+    out = tmp / "out"
+    code = main(["run", str(config), "--out", str(out), "--data", str(reduced), "--quiet"])
+    return tmp, reduced, out, code
+
+
+def test_fit_dynamics_robot_recovers_the_traction_curve(robot_run, capsys):
+    tmp, reduced, out, code = robot_run
+    assert code == 0
+    s = summary(out)
+    m = s["members"][0]
+    assert m["status"] == "successful" and s["vehicle"] == "omni_robot"
+    for p, v in ROBOT_TRUE.items():
+        assert abs(m["metrics"][p] / v - 1) < 0.02, (p, m["metrics"][p])
+        assert 0 < m["metrics"][f"{p}_se"] < 0.01 * v
+        assert m["fit"]["start"][p] == pytest.approx(1.5 * v)  # the config starts 50 % off
+    assert m["metrics"]["cost"] < 1e-3 * m["metrics"]["initial_cost"]
+    assert set(m["fit"]["rmse"]) == {"V1", "V2", "psidot", "thetadot1", "thetadot2", "thetadot3"}
+    assert m["initial_state"] == dict.fromkeys(ROBOT_STATES, 0.0)
+    assert s["data"]["inputs"] == {"torques.0": "tau1", "torques.1": "tau2", "torques.2": "tau3"}
+    assert s["data"]["input_interpolation"] == "linear" and s["time"]["n_save"] == 41
+    ds = xr.open_zarr(out / TRAJECTORIES)
+    assert ds.sizes["time"] == 41 and ds.attrs["vehicle_model"] == "omni_robot"
+    taus = read_table(reduced, ["tau1", "tau2", "tau3"])
+    for i in range(3):
+        np.testing.assert_array_equal(ds[f"input_torques_{i}"].values, taus[f"tau{i + 1}"])
+        # the excitation drives every wheel well past the peak slip
+        assert np.abs(ds[f"slip{i + 1}"].values[0]).max() > 2 * ROBOT_TRUE["curve.lambda_peak"]
+    for name in ("data_V1", "V1", "start_thetadot3", "traction3", "kinetic_energy", "X"):
+        assert name in ds
+    assert ds["traction1"].attrs["units"] == "N" and ds["V1"].attrs["units"] == "m/s"
+    assert (out / "fit.png").read_bytes()[:8] == PNG_MAGIC
+    r = resolved(out)
+    assert r["model"]["vehicle"] == "omni_robot" and r["model"]["plant"] == "slip"
+    assert r["data"]["inputs"] == {"torques": ["tau1", "tau2", "tau3"]}
+    assert r["initial_state"] == dict.fromkeys(ROBOT_STATES, 0.0)
+    code, _, err = run_cli(capsys, "validate", out / RESOLVED)
+    assert code == 0, err
+
+
+def test_fit_dynamics_robot_uses_the_input_columns(robot_run, capsys):
+    # Two torque columns swapped: driven by the wrong torques, the model matches the data
+    # at no traction curve. (Compiled by the fixture's fit: same shapes, so this is quick.)
+    tmp, reduced, out, _ = robot_run
+    text = (tmp / "config.yaml").read_text().replace("[tau1, tau2, tau3]", "[tau2, tau1, tau3]")
+    config = write(tmp / "swapped.yaml", text.replace("plots: [fit]", "plots: []"))
+    code, _, err = run_cli(capsys, "run", config, "--out", tmp / "swapped", "--data", reduced, "-q")
+    assert code == 0, err
+    good = summary(out)["members"][0]["metrics"]
+    bad = summary(tmp / "swapped")["members"][0]["metrics"]
+    assert bad["cost"] > 1e4 * good["cost"], (bad["cost"], good["cost"])
+
+
+@pytest.mark.slow
+def test_fit_dynamics_robot_shipped_config(tmp_path):
+    out = tmp_path / "out"
+    code = main(["run", str(CONFIGS / "fit_dynamics_robot.yaml"), "--out", str(out), "-q"])
+    assert code == 0
+    m = summary(out)["members"][0]
+    assert m["status"] == "successful"
+    for p, v in ROBOT_TRUE.items():
+        assert abs(m["metrics"][p] / v - 1) < 0.02, (p, m["metrics"][p])
+
+
+def robot_plan(**changes):
+    """The shipped robot config, with top-level sections replaced, validated."""
+    from jaxslip.cli.config import validate_config
+
+    raw = yaml.load((CONFIGS / "fit_dynamics_robot.yaml").read_text(), Loader=ConfigLoader)
+    return validate_config({**raw, **changes}, base_dir=CONFIGS)
+
+
+def test_fit_dynamics_robot_plant_and_initial_state():
+    plan = robot_plan()
+    plant = plan.config.plant
+    assert isinstance(plant, jaxslip.OmniRobot) and plant.state_names == ROBOT_STATES
+    table = read_table(CONFIGS / "data" / "robot_run.csv", ["t", "tau1", "tau2", "tau3"])
+    for i, sig in enumerate(plant.torques):
+        assert isinstance(sig, jaxslip.Sampled) and sig.method == "linear"
+        np.testing.assert_array_equal(sig.times, table["t"])
+        np.testing.assert_array_equal(sig.values, table[f"tau{i + 1}"])
+    np.testing.assert_array_equal(plan.config.y0, np.zeros(9))
+    # from_data: the measured states at the first sample, the others 0 or as given.
+    data = plan.config.data.series()
+    plan = robot_plan(initial_state="from_data")
+    expected = [data[n][0] if n in data else 0.0 for n in ROBOT_STATES]
+    np.testing.assert_array_equal(plan.config.y0, expected)
+    assert plan.resolved()["initial_state"] == {"X": 0.0, "Y": 0.0, "psi": 0.0, "from_data": True}
+    plan = robot_plan(initial_state={"from_data": True, "psi": 0.5})
+    assert plan.config.y0[2] == 0.5 and plan.config.y0[3] == data["V1"][0]
+    # The cubic interpolation of the same columns.
+    raw_data = yaml.load((CONFIGS / "fit_dynamics_robot.yaml").read_text(), Loader=ConfigLoader)
+    plan = robot_plan(data={**raw_data["data"], "input_interpolation": "cubic"})
+    assert all(s.method == "cubic" for s in plan.config.plant.torques)
+
+
+ROBOT_CONFIG = """\
+name: robot_test
+experiment: fit_dynamics
+model:
+  vehicle: omni_robot
+  wheel_angles: false
+  traction: {model: piecewise_linear, mu_peak: 0.5}
+data:
+  file: run.csv
+  time_column: t
+  inputs: {torques: [tau1, tau2, tau3]}
+params: [curve.mu_peak]
+"""
+ROBOT_CSV = "t,tau1,tau2,tau3,V1\n0,0,0,0,0\n0.1,1,-1,1,0.01\n0.2,2,-2,2,0.02\n"
+
+
+@pytest.mark.parametrize(
+    "old, new, parts",
+    [
+        (
+            "inputs: {torques: [tau1, tau2, tau3]}",
+            "inputs: {torque: tau1}",
+            (
+                "data.inputs.torque: unknown input target 'torque' of the omni robot; allowed: "
+                "torques.0, torques.1, torques.2 (or torques: [COLUMN, ...])",
+            ),
+        ),
+        (
+            "[tau1, tau2, tau3]",
+            "[tau1, tau9, tau3]",
+            ("data.inputs.torques[1]:", "run.csv: no column 'tau9'; columns are: t, tau1, tau2"),
+        ),
+        (
+            "inputs: {torques: [tau1, tau2, tau3]}",
+            "inputs: {torques: [tau1, tau2, tau3], torques.1: tau1}",
+            ("data.inputs['torques.1']: input target 'torques.1' is given twice",),
+        ),
+        ("[tau1, tau2, tau3]", "[tau1, 2.0]", ("data.inputs.torques[1]: must be a column name",)),
+        (
+            "time_column: t\n",
+            "time_column: t\n  input_interpolation: spline\n",
+            ("data.input_interpolation: unknown value 'spline'; allowed: linear, cubic",),
+        ),
+        (
+            "params: [curve.mu_peak]",
+            "params: [torques.0.values]",
+            ("params[0]: 'torques.0.values' is an input from the data (data.inputs)",),
+        ),
+        (
+            "params: [curve.mu_peak]",
+            "params: [curve.mu_peak]\ninitial_state: {x: 1.0, theta1: 0.5}",
+            (
+                "initial_state.x: 'x' is not a state of the omni robot",
+                "initial_state.theta1: 'theta1' is not a state of the omni robot (the wheel "
+                "angles are dropped: wheel_angles is false)",
+            ),
+        ),
+        (
+            "params: [curve.mu_peak]",
+            "params: [curve.mu_peak]\ninitial_state: {from_data: true, V1: 0.5}",
+            ("initial_state.V1: V1 is a data channel, which from_data starts at its first",),
+        ),
+        (
+            "params: [curve.mu_peak]",
+            "params: [curve.mu_peak]\ninitial_state: rest",
+            ("initial_state: must be a mapping of state names to values, or from_data",),
+        ),
+        (
+            "vehicle: omni_robot",
+            "vehicle: car",
+            ("model.vehicle: unknown vehicle 'car'; allowed: single_wheel, omni_robot",),
+        ),
+        (
+            "vehicle: omni_robot",
+            "vehicle: omni_robot\n  plant: ideal",
+            ("model.plant: unknown value 'ideal'; allowed: slip",),
+        ),
+        (
+            "vehicle: omni_robot",
+            "vehicle: omni_robot\n  torque: {signal: constant}",
+            ("model.torque: unknown key 'torque'; allowed keys: plant, L, radius",),
+        ),
+        (
+            "time_column: t\n",
+            "time_column: t\n  channels: {x: V1}\n",
+            ("data.channels.x: channel 'x' is not a channel of the omni robot: states X, Y",),
+        ),
+    ],
+)
+def test_fit_dynamics_robot_config_errors(tmp_path, capsys, old, new, parts):
+    (tmp_path / "run.csv").write_text(ROBOT_CSV)
+    assert old in ROBOT_CONFIG
+    config = write(tmp_path / "config.yaml", ROBOT_CONFIG.replace(old, new))
+    code, _, err = run_cli(capsys, "validate", config)
+    assert code == 2 and "Traceback" not in err
+    assert all(p in err for p in parts), (parts, err)
+    config.write_text(ROBOT_CONFIG)
+    code, _, err = run_cli(capsys, "validate", config)
+    assert code == 0, err
+
+
+def test_fit_dynamics_wheel_torque_sources(tmp_path, capsys):
+    (tmp_path / "run.csv").write_text("t,v,tau\n0,0,0\n0.1,1,1\n0.2,2,2\n")
+    with_data = DYN_CONFIG.replace("time_column: t}", "time_column: t, inputs: {torque: tau}}")
+    config = write(tmp_path / "config.yaml", with_data)
+    code, _, err = run_cli(capsys, "validate", config)
+    assert code == 2
+    assert "data.inputs.torque: the torque is given by model.torque too; give one" in err
+    config.write_text(with_data.replace("  torque: {signal: trapezoid, peak: 2.0}\n", ""))
+    code, out, err = run_cli(capsys, "validate", "--print-resolved", config)
+    assert code == 0, err
+    r = yaml.load(out, Loader=ConfigLoader)
+    assert r["model"]["vehicle"] == "single_wheel" and r["model"]["torque"] is None
+    assert r["data"]["inputs"] == {"torque": "tau"} and r["data"]["channels"] == {"v": "v"}
+    config.write_text(DYN_CONFIG.replace("  torque: {signal: trapezoid, peak: 2.0}\n", ""))
+    code, _, err = run_cli(capsys, "validate", config)
+    assert code == 2 and "model.torque: missing: the axle torque" in err
+    config.write_text(with_data.replace("inputs: {torque: tau}", "inputs: {torques: [tau]}"))
+    code, _, err = run_cli(capsys, "validate", config)
+    assert code == 2
+    assert "data.inputs.torques[0]: unknown input target 'torques.0' of the single wheel" in err
+    assert "allowed: torque" in err
 
 
 # --------------------------------------------------------------------------------------

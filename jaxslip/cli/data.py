@@ -60,7 +60,8 @@ class DataFileError(ValueError):
         line: 1-based line in the file, where the problem is in one line.
         row: 1-based data row (header and comment lines not counted), where it applies.
         column: the column at fault, where one is.
-        key: the config key at fault (``"file"``, or the key that names ``column``).
+        key: the config key at fault (``"file"``, or the key that names ``column``), or its
+            path below the data section (``("inputs", "torques", 1)``) where it is nested.
     """
 
     def __init__(
@@ -71,7 +72,7 @@ class DataFileError(ValueError):
         line: int | None = None,
         row: int | None = None,
         column: str | None = None,
-        key: str = "file",
+        key: str | tuple[str | int, ...] = "file",
     ):
         super().__init__(message)
         self.path, self.line, self.row, self.column, self.key = path, line, row, column, key
@@ -129,7 +130,7 @@ class CsvText:
     def error(self, message: str, **where: Any) -> DataFileError:
         return DataFileError(message, path=self.path, **where)
 
-    def index_of(self, column: str, key: str = "file") -> int:
+    def index_of(self, column: str, key: str | tuple[str | int, ...] = "file") -> int:
         """Position of ``column`` in the header; a located error if absent or repeated."""
         hits = [j for j, h in enumerate(self.header) if h == column]
         if not hits:
@@ -156,7 +157,7 @@ class CsvText:
         *,
         time_column: str | None = None,
         min_rows: int = 2,
-        keys: Mapping[str, str] | None = None,
+        keys: Mapping[str, str | tuple[str | int, ...]] | None = None,
     ) -> Table:
         """The ``columns`` (default: all) as float64 arrays, every cell checked.
 
@@ -291,7 +292,7 @@ def read_table(
     *,
     time_column: str | None = None,
     min_rows: int = 2,
-    keys: Mapping[str, str] | None = None,
+    keys: Mapping[str, str | tuple[str | int, ...]] | None = None,
 ) -> Table:
     """Read numeric columns of a CSV file: :func:`load_csv` then :meth:`CsvText.numeric`."""
     return load_csv(path).numeric(columns, time_column=time_column, min_rows=min_rows, keys=keys)
@@ -379,7 +380,8 @@ class DataFile(StrictModel):
                 )
             table = self.read(text)
         except DataFileError as e:
-            raise _fail_at("data", [((e.key,), f"{e}{suffix}", None)]) from None
+            loc = e.key if isinstance(e.key, tuple) else (e.key,)
+            raise _fail_at("data", [(loc, f"{e}{suffix}", None)]) from None
         self._table = table
         self._from_override = override is not None
         return self

@@ -15,14 +15,27 @@
     sigma: null                 # known noise sd of mu; null: estimated from the residuals
 
 ``fit_dynamics`` (:func:`jaxslip.fit_dynamics`): model parameters fitted through the ODE
-solve to measured time series of a single wheel. ``model`` and ``initial_state`` are those
-of the ``single_wheel`` kind; the run's time span is the data's time column::
+solve to a measured run of a single wheel or of the three-omni-wheel robot in open loop.
+``model.vehicle`` picks the vehicle: ``single_wheel`` (the default; the keys of the
+``single_wheel`` kind's model) or ``omni_robot`` (``jaxslip.OmniRobot``; the keys of the
+``robot`` kind's model). Input signals (the wheel's ``torque``, the robot's
+``torques.0..2``, N m) may be data columns, turned into ``jaxslip.Sampled`` signals; the
+run's time span is the data's time column::
 
+    model:                      # the start model
+      vehicle: omni_robot       # single_wheel (default) | omni_robot
+      wheel_angles: false
+      traction: {model: smooth_piecewise_linear, mu_peak: 0.45, lambda_peak: 0.225}
+    initial_state: {}           # {state: value} (others 0, i.e. rest), or from_data: the
+                                # measured states at the first sample, the others as given
     data:
-      file: data/wheel_run.csv
+      file: data/robot_run.csv
       time_column: t            # s, strictly increasing
-      channels: {v: v, thetadot: thetadot}   # channel: column; null -> every other column
-      sigma_columns: {v: sigma_v}            # per-sample noise sd columns (optional)
+      channels: {V1: V1, thetadot1: thetadot1}   # channel: column; null -> every other column
+      sigma_columns: {V1: sigma_V1}              # per-sample noise sd columns (optional)
+      inputs: {torques: [tau1, tau2, tau3]}      # target: column; a list: torques.0, .1, .2
+                                                 # (single wheel: {torque: tau}, N m)
+      input_interpolation: linear                # linear | cubic
     params: [curve.mu_peak, curve.lambda_peak]   # dotted paths into the library model
     bounds: {}
     sigma: null                 # a number, or {channel: number}
@@ -60,8 +73,11 @@ from pydantic import (
     Field,
     PlainValidator,
     PrivateAttr,
+    SerializeAsAny,
     ValidationInfo,
+    create_model,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -72,9 +88,13 @@ from ..config import (
     Allowed,
     ExperimentConfig,
     Finite,
+    Flag,
     Integer,
+    ModuleSpec,
     Plan,
+    RegistryRef,
     SolverSection,
+    StrictModel,
     SweepConfig,
     Text,
     TimeConfig,
@@ -83,11 +103,13 @@ from ..config import (
     _finite_number,
     _got,
     registry_field,
-    state_spec,
 )
 from ..data import CsvText, DataFile, DataFileError, Table, sha256_of
+from ..errors import Loc, Problem
 from ..output import atomic_write_text
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from .robot import _OUTPUT_UNITS as _ROBOT_OUTPUT_UNITS
+from .robot import RobotModelConfig
 from .single_wheel import VEHICLE, SingleWheelModelConfig
 
 __all__ = [
@@ -97,6 +119,9 @@ __all__ = [
     "FitDynamicsConfig",
     "FitDynamicsData",
     "FitDynamicsExperiment",
+    "FitInitialState",
+    "FitRobotModelConfig",
+    "FitWheelModelConfig",
     "FitTirConfig",
     "FitTirExperiment",
 ]
@@ -773,34 +798,271 @@ def _plain(v: Any) -> Any:
 # ======================================================================================
 # fit_dynamics
 
+_ROBOT = "omni_robot"
+_INTERPOLATIONS = ("linear", "cubic")
+
+
+def _optional_registry_field(registry: jaxslip.Registry, key: str) -> Any:
+    """A :func:`registry_field` that may be left out (``None``)."""
+    ref = RegistryRef(registry, key)
+
+    def check(v: Any, info: ValidationInfo) -> ModuleSpec | None:
+        return None if v is None else ref.validate(v, info)
+
+    desc = f"null or a mapping with {key!r}: one of {', '.join(registry.names())}"
+    return Annotated[
+        SerializeAsAny[ModuleSpec] | None,
+        PlainValidator(check, json_schema_input_type=dict | None),
+        ref,
+        Allowed(desc),
+    ]
+
+
+class _VehicleFirst(ModuleSpec):
+    """Base of the ``model`` specs of ``fit_dynamics``: ``vehicle`` picks the spec, so it is
+    no argument of the library class, and it comes first in the resolved config."""
+
+    @classmethod
+    def library_fields(cls) -> Sequence[str]:
+        return [k for k in super().library_fields() if k != "vehicle"]
+
+    @model_serializer(mode="wrap")
+    def _vehicle_first(self, handler: Any) -> dict[str, Any]:
+        out = handler(self)
+        return {"vehicle": out.pop("vehicle"), **out}
+
+
+class FitWheelModelConfig(_VehicleFirst, SingleWheelModelConfig):
+    """``model`` of ``fit_dynamics`` for the single wheel (``vehicle: single_wheel``, the
+    default): the keys of the ``single_wheel`` kind, where ``torque`` (N m) may instead be a
+    data column (``data.inputs: {torque: COLUMN}``).
+    """
+
+    vehicle: Text(choices=(VEHICLE,)) = Field(VEHICLE, description="the vehicle model")
+    torque: _optional_registry_field(jaxslip.SIGNALS, "signal") = Field(
+        None, description="axle torque, N m: {signal: NAME, ...}; null: from data.inputs.torque"
+    )
+
+
+class FitRobotModelConfig(_VehicleFirst, RobotModelConfig):
+    """``model`` of ``fit_dynamics`` for the open-loop robot (``vehicle: omni_robot``): the
+    keys of the ``robot`` kind's model (:class:`~jaxslip.cli.experiments.robot.
+    RobotModelConfig`), building ``jaxslip.OmniRobot``. Its wheel torques (N m) come from
+    data columns, ``data.inputs: {torques: [COL1, COL2, COL3]}``; torques not given are 0.
+    Only the slipping plant is fitted (the ideal one has no traction to identify).
+    """
+
+    vehicle: Text(choices=(_ROBOT,)) = Field(_ROBOT, description="the vehicle model")
+    plant: Text(choices=("slip",)) = Field(
+        "slip", description="slip (OmniRobot), the only plant fit_dynamics fits"
+    )
+
+
+_MODEL_SPECS: dict[str, type[ModuleSpec]] = {
+    VEHICLE: FitWheelModelConfig,
+    _ROBOT: FitRobotModelConfig,
+}
+_VEHICLE_LABELS = {VEHICLE: "the single wheel", _ROBOT: "the omni robot"}
+
+
+class _VehicleRef(RegistryRef):
+    """The ``model`` section of ``fit_dynamics``: the spec its ``vehicle`` key names
+    (default ``single_wheel``), found the same way for validation, for the keys listed in
+    error messages and for sweep paths."""
+
+    def spec_for(self, value: Any) -> type[ModuleSpec] | None:
+        if not isinstance(value, Mapping):
+            return None
+        name = value.get(self.key, VEHICLE)
+        return _MODEL_SPECS.get(name) if isinstance(name, str) else None
+
+    def validate(self, value: Any, info: ValidationInfo) -> ModuleSpec:
+        if isinstance(value, ModuleSpec):
+            return value
+        allowed = ", ".join(_MODEL_SPECS)
+        if not isinstance(value, Mapping):
+            raise _fail(f"must be a mapping (vehicle: {allowed}, and its keys), got {_got(value)}")
+        spec = self.spec_for(value)
+        if spec is None:
+            name = value.get(self.key)
+            raise _fail_at(
+                "model",
+                [((self.key,), f"unknown vehicle {_got(name)}; allowed: {allowed}", name)],
+            )
+        return spec.model_validate(value, context=info.context)
+
+
+_vehicle_ref = _VehicleRef(jaxslip.VEHICLE_MODELS, "vehicle")
+FitModel = Annotated[
+    SerializeAsAny[ModuleSpec],
+    PlainValidator(_vehicle_ref.validate, json_schema_input_type=dict),
+    _vehicle_ref,
+    Allowed("a mapping: vehicle (single_wheel, the default, or omni_robot) and its keys"),
+]
+
+
+def _state_units() -> dict[str, str]:
+    """State name -> unit of every vehicle ``fit_dynamics`` fits (the names are distinct)."""
+    out = dict(zip(_Wheel.state_names, _Wheel.state_units, strict=True))
+    robot = jaxslip.OmniRobot(wheel_angles=True)
+    out.update(zip(robot.state_names, robot.state_units, strict=True))
+    return out
+
+
+_WHEEL_ANGLES = ("theta1", "theta2", "theta3")  # robot states only with wheel_angles: true
+
+
+class _InitialStateBase(StrictModel):
+    from_data: Flag() = Field(
+        False, description="measured states start at their first sample; the others as given"
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _shorthand(cls, data: Any) -> Any:
+        if data == "from_data":
+            return {"from_data": True}
+        if isinstance(data, str):
+            raise _fail(
+                f"must be a mapping of state names to values, or from_data, got {_got(data)}"
+            )
+        return data
+
+    @model_serializer(mode="wrap")
+    def _given_only(self, handler: Any) -> dict[str, Any]:
+        # The other vehicle's states stay null; the resolved config lists only this one's.
+        out = handler(self)
+        return {k: v for k, v in out.items() if v is not None and k != "from_data"} | (
+            {"from_data": True} if self.from_data else {}
+        )
+
+    def given(self) -> dict[str, float]:
+        """The states given a value, by name."""
+        return {
+            k: getattr(self, k)
+            for k in type(self).model_fields
+            if k != "from_data" and getattr(self, k) is not None
+        }
+
+
+FitInitialState = create_model(
+    "FitInitialState",
+    __base__=_InitialStateBase,
+    __doc__="""``initial_state`` of ``fit_dynamics``: the known state at the first sample time.
+
+    A mapping of the vehicle's state names to values in the states' units (states left out
+    are 0, i.e. rest), or ``from_data`` (the same as ``{from_data: true}``): the states
+    that are data channels start at their first measured sample, the others at the values
+    given (default 0).
+    """,
+    **{
+        name: (Finite(unit=unit, optional=True), Field(None, description=f"initial {name}, {unit}"))
+        for name, unit in _state_units().items()
+    },
+)
+
+
+def _input_map(v: Any) -> dict[str, str | list[str]]:
+    desc = "a mapping from input targets (torque, torques.0, ...) to columns, or lists of columns"
+    if not isinstance(v, Mapping):
+        raise _fail(f"must be {desc}, got {_got(v)}")
+    bad = []
+    for k, c in v.items():
+        if not isinstance(k, str) or not k:
+            bad.append(((str(k),), "an input target must be a non-empty string", k))
+        elif isinstance(c, list):
+            if not c:
+                bad.append(((k,), "must be a non-empty list of column names", c))
+            bad += [
+                ((k, i), f"must be a column name (a string), got {_got(x)}", x)
+                for i, x in enumerate(c)
+                if not isinstance(x, str) or not x
+            ]
+        elif not isinstance(c, str) or not c:
+            bad.append(((k,), f"must be a column name or a list of them, got {_got(c)}", c))
+    if bad:
+        raise _fail_at("inputs", bad)
+    return {k: list(c) if isinstance(c, list) else c for k, c in v.items()}
+
+
+InputMap = Annotated[
+    dict[str, str | list[str]],
+    PlainValidator(_input_map),
+    Allowed("a mapping from input targets to columns (a list: TARGET.0, TARGET.1, ...)"),
+]
+
 
 class FitDynamicsData(DataFile):
-    """The measured run of ``fit_dynamics``: a time column and channel columns.
+    """The measured run of ``fit_dynamics``: a time column, channel columns and input columns.
 
     Attributes:
         file, sha256: see :class:`~jaxslip.cli.data.DataFile`.
         time_column: sample times, s, strictly increasing; the run starts at the first.
-        channels: channel -> column, channels being the model's states (``x``, ``v``,
-            ``theta``, ``thetadot``) or derived outputs (``slip``, ``mu``, ...); null: every
-            column besides the time and sigma columns, each named as a channel.
+        channels: channel -> column, channels being the model's states (single wheel:
+            ``x``, ``v``, ``theta``, ``thetadot``; robot: ``V1``, ``psidot``,
+            ``thetadot1``, ...) or derived outputs (``slip``, ``mu``, ``slip1``,
+            ``traction1``, ...); null: every column besides the time, sigma and input
+            columns, each named as a channel.
         sigma_columns: channel -> column of its per-sample noise standard deviation (in the
             channel's unit, > 0).
+        inputs: input target -> column: the model's input signals taken from the data
+            (single wheel: ``torque``; robot: ``torques.0``, ``torques.1``, ``torques.2``,
+            N m), each a ``jaxslip.Sampled`` signal through the column's samples (held at
+            the end values outside the data's time span). A list of columns stands for
+            ``TARGET.0``, ``TARGET.1``, ... (``torques: [tau1, tau2, tau3]``).
+        input_interpolation: ``linear`` (exact for piecewise-linear inputs sampled at
+            their corners; the solver steps onto every sample) or ``cubic`` (C1 Hermite).
     """
 
     time_column: Text() = "time"
     channels: NameMap | None = None
     sigma_columns: NameMap = Field(default_factory=dict)
+    inputs: InputMap = Field(default_factory=dict)
+    input_interpolation: Text(choices=_INTERPOLATIONS) = "linear"
     _auto_channels: bool = PrivateAttr(False)
 
+    def input_columns(self) -> dict[str, tuple[str, tuple[str | int, ...]]]:
+        """Input target -> (column, its config location below ``data``), lists expanded."""
+        out: dict[str, tuple[str, tuple[str | int, ...]]] = {}
+        for k, c in self.inputs.items():
+            if isinstance(c, list):
+                out.update({f"{k}.{i}": (x, ("inputs", k, i)) for i, x in enumerate(c)})
+            else:
+                out[k] = (c, ("inputs", k))
+        return out
+
     def read(self, text: CsvText) -> Table:
+        inputs: dict[str, tuple[str, tuple[str | int, ...]]] = {}
+        for k, c in self.inputs.items():
+            items = (
+                [(f"{k}.{i}", x, ("inputs", k, i)) for i, x in enumerate(c)]
+                if isinstance(c, list)
+                else [(k, c, ("inputs", k))]
+            )
+            for target, col, loc in items:
+                if target in inputs:
+                    raise DataFileError(
+                        f"input target {target!r} is given twice (also as "
+                        f"data.{'.'.join(str(x) for x in inputs[target][1][1:])})",
+                        path=text.path,
+                        key=loc,
+                    )
+                inputs[target] = (col, loc)
+        input_cols = {c for c, _ in inputs.values()}
         sigma_cols = set(self.sigma_columns.values())
         if self.channels is None:
-            chans = {h: h for h in text.header if h != self.time_column and h not in sigma_cols}
+            chans = {
+                h: h
+                for h in text.header
+                if h != self.time_column and h not in sigma_cols and h not in input_cols
+            }
             text.index_of(self.time_column, "time_column")
             if not chans:
                 raise DataFileError(
                     f"{text.path}: no channel columns besides the time column "
-                    f"{self.time_column!r}; columns are: {', '.join(text.header)}",
+                    f"{self.time_column!r}"
+                    + (" and the input columns" if input_cols else "")
+                    + f"; columns are: {', '.join(text.header)}",
                     path=text.path,
                 )
         else:
@@ -815,10 +1077,16 @@ class FitDynamicsData(DataFile):
                     path=text.path,
                     key="sigma_columns",
                 )
-        keys = {self.time_column: "time_column"}
+        keys: dict[str, str | tuple[str | int, ...]] = {self.time_column: "time_column"}
         keys.update({c: "sigma_columns" for c in self.sigma_columns.values()})
         keys.update({c: "channels" for c in chans.values()} if self.channels is not None else {})
-        cols = [self.time_column, *chans.values(), *self.sigma_columns.values()]
+        keys.update({c: loc for c, loc in inputs.values()})
+        cols = [
+            self.time_column,
+            *chans.values(),
+            *self.sigma_columns.values(),
+            *(c for c, _ in inputs.values()),
+        ]
         table = text.numeric(cols, time_column=self.time_column, min_rows=3, keys=keys)
         for col in self.sigma_columns.values():
             bad = table[col] <= 0
@@ -846,6 +1114,15 @@ class FitDynamicsData(DataFile):
         """channel -> measured values."""
         return {ch: self.table[col] for ch, col in (self.channels or {}).items()}
 
+    def input_signals(self) -> dict[str, jaxslip.Sampled]:
+        """Input target -> the ``jaxslip.Sampled`` signal through its column's samples."""
+        return {
+            target: jaxslip.Sampled(
+                times=self.times, values=self.table[col], method=self.input_interpolation
+            )
+            for target, (col, _) in self.input_columns().items()
+        }
+
 
 _DYN_SOLVER_DEFAULTS = {"name": "Rodas4", "rtol": 1e-8, "atol": 1e-10, "adjoint": "forward"}
 
@@ -863,41 +1140,86 @@ class FitDynamicsSolverSection(SolverSection):
         return data
 
 
+def _path_text(path: Sequence[Any]) -> str:
+    import jax.tree_util as jtu
+
+    parts = []
+    for key in path:
+        if isinstance(key, jtu.GetAttrKey):
+            parts.append(key.name)
+        elif isinstance(key, jtu.SequenceKey):
+            parts.append(str(key.idx))
+        else:
+            parts.append(str(getattr(key, "key", key)))
+    return ".".join(parts)
+
+
 def _leaf_paths(module: Any) -> list[str]:
     """Dotted paths of the float array leaves of a module (what ``params`` may name)."""
     import jax.tree_util as jtu
 
-    out = []
-    for path, leaf in jtu.tree_flatten_with_path(module)[0]:
-        if hasattr(leaf, "dtype") and np.issubdtype(np.asarray(leaf).dtype, np.floating):
-            parts = []
-            for key in path:
-                if isinstance(key, jtu.GetAttrKey):
-                    parts.append(key.name)
-                elif isinstance(key, jtu.SequenceKey):
-                    parts.append(str(key.idx))
-                else:
-                    parts.append(str(getattr(key, "key", key)))
-            out.append(".".join(parts))
-    return out
+    return [
+        _path_text(path)
+        for path, leaf in jtu.tree_flatten_with_path(module)[0]
+        if hasattr(leaf, "dtype") and np.issubdtype(np.asarray(leaf).dtype, np.floating)
+    ]
 
 
-def _leaf(module: Any, path: str) -> np.ndarray:
+def _signal_paths(module: Any) -> list[str]:
+    """Dotted paths of a model's input signals (what ``data.inputs`` may name)."""
+    import jax.tree_util as jtu
+
+    is_signal = lambda x: isinstance(x, jaxslip.AbstractSignal)  # noqa: E731
+    flat = jtu.tree_flatten_with_path(module, is_leaf=is_signal)[0]
+    return [_path_text(path) for path, leaf in flat if is_signal(leaf)]
+
+
+def _node(module: Any, path: str) -> Any:
     node = module
     for p in path.split("."):
         node = node[int(p)] if p.isdigit() else getattr(node, p)
-    return np.asarray(node, dtype=np.float64)
+    return node
+
+
+def _leaf(module: Any, path: str) -> np.ndarray:
+    return np.asarray(_node(module, path), dtype=np.float64)
+
+
+def _output_names(model: Any) -> tuple[str, ...]:
+    """Names of ``model.outputs`` (traced on shapes only, nothing evaluated)."""
+    import jax
+
+    with jaxslip.float64_mode():
+        y = jax.ShapeDtypeStruct((model.num_states,), np.float64)
+        return tuple(jax.eval_shape(lambda y: model.outputs(0.0, y), y))
+
+
+def _units(model: Any) -> dict[str, str]:
+    """Unit of every state and output of ``model``, by name."""
+    units = dict(zip(model.state_names, model.state_units, strict=True))
+    known = {**_ROBOT_OUTPUT_UNITS, **model.output_units()}
+    units.update({k: known.get(k, "") for k in _output_names(model)})
+    return units
+
+
+def _input_var(target: str) -> str:
+    """Dataset variable of an input signal: ``torques.0`` -> ``input_torques_0``."""
+    return "input_" + target.replace(".", "_")
 
 
 class FitDynamicsConfig(_FitConfig):
     """Config of the ``fit_dynamics`` experiment kind (see the module docstring).
 
     Attributes:
-        model: the start model, as in the ``single_wheel`` kind (its values are the start).
-        initial_state: the known initial state at the first sample time.
+        model: the start model (its values are the start): ``vehicle: single_wheel`` (the
+            default; the ``single_wheel`` kind's keys, :class:`FitWheelModelConfig`) or
+            ``vehicle: omni_robot`` (the ``robot`` kind's model keys,
+            :class:`FitRobotModelConfig`).
+        initial_state: the known initial state at the first sample time
+            (:class:`FitInitialState`).
         data: :class:`FitDynamicsData`.
         params: dotted paths of the fitted leaves of the library model
-            (``curve.mu_peak``, ``inertia``, ``torque.peak``, ...).
+            (``curve.mu_peak``, ``inertia``, ``torque.peak``, ``wheel_loads``, ...).
         bounds: ``{path: [lo, hi]}``, null for no bound; without bounds a positive
             parameter is fitted in log (stays positive).
         sigma: noise standard deviation: a number for every channel, or ``{channel:
@@ -908,6 +1230,9 @@ class FitDynamicsConfig(_FitConfig):
         continuity_weight: weight of the scaled continuity residuals (multiple shooting).
         max_steps, rtol, atol: Levenberg-Marquardt step budget and tolerances.
         solver: the ODE solve (:class:`FitDynamicsSolverSection`).
+
+    After validation, :attr:`plant` is the start model with the data's input signals in
+    place and :attr:`y0` the initial state vector.
     """
 
     unused_keys: ClassVar = {"time": "the run's time span is the data's time column"}
@@ -915,8 +1240,8 @@ class FitDynamicsConfig(_FitConfig):
     default_plots: ClassVar[tuple[str, ...]] = ("fit",)
 
     experiment: Literal["fit_dynamics"]
-    model: SingleWheelModelConfig
-    initial_state: state_spec(_Wheel) = Field(default_factory=state_spec(_Wheel))
+    model: FitModel = Field(description="the start model: {vehicle: NAME, KEY: VALUE, ...}")
+    initial_state: FitInitialState = Field(default_factory=FitInitialState)
     data: FitDynamicsData
     params: Names = Field(description="dotted paths into the model, e.g. curve.mu_peak")
     bounds: Bounds = Field(default_factory=dict, description="{path: [lo, hi]}")
@@ -930,19 +1255,136 @@ class FitDynamicsConfig(_FitConfig):
     solver: FitDynamicsSolverSection = Field(
         default_factory=lambda: FitDynamicsSolverSection.model_validate({})
     )
+    _plant: Any = PrivateAttr(None)
+    _y0: Any = PrivateAttr(None)
+
+    @property
+    def plant(self) -> Any:
+        """The start model with the data's input signals in place."""
+        assert self._plant is not None, "the config was not validated"
+        return self._plant
+
+    @property
+    def y0(self) -> np.ndarray:
+        """The initial state at the first sample time, in ``plant.state_names`` order."""
+        return self._y0
+
+    @property
+    def vehicle(self) -> str:
+        return self.model.vehicle
+
+    def _place_inputs(self, problems: list) -> Any:
+        """The model with the data's input signals in place; unknown targets -> problems."""
+        import equinox as eqx
+
+        what = _VEHICLE_LABELS[self.vehicle]
+        plant = self.model.module
+        targets = _signal_paths(plant)
+        columns = self.data.input_columns()
+        signals = self.data.input_signals()
+        for target, (_, loc) in columns.items():
+            if target not in targets:
+                stems = sorted({t.rsplit(".", 1)[0] for t in targets if "." in t})
+                hint = "".join(f" (or {s}: [COLUMN, ...])" for s in stems)
+                problems.append(
+                    (
+                        ("data", *loc),
+                        f"unknown input target {target!r} of {what}; allowed: "
+                        f"{', '.join(targets)}{hint}",
+                        target,
+                    )
+                )
+            else:
+                plant = eqx.tree_at(lambda m, t=target: _node(m, t), plant, signals[target])
+        if self.vehicle == VEHICLE:
+            if self.model.torque is None and "torque" not in columns:
+                problems.append(
+                    (
+                        ("model", "torque"),
+                        "missing: the axle torque, N m: {signal: NAME, ...}, or a data column "
+                        "(data.inputs: {torque: COLUMN})",
+                        None,
+                    )
+                )
+            elif self.model.torque is not None and "torque" in columns:
+                problems.append(
+                    (
+                        ("data", *columns["torque"][1]),
+                        "the torque is given by model.torque too; give one of the two",
+                        None,
+                    )
+                )
+        return plant
+
+    def _initial_vector(self, plant: Any, problems: list) -> np.ndarray:
+        """``y0`` from ``initial_state``; fills in the resolved config's values."""
+        what = _VEHICLE_LABELS[self.vehicle]
+        states = tuple(plant.state_names)
+        init = self.initial_state
+        series = self.data.series()
+        measured = {s: float(series[s][0]) for s in states if s in series}
+        y0 = np.zeros(len(states))
+        for name, x in init.given().items():
+            if name not in states:
+                extra = ""
+                if name in _WHEEL_ANGLES and self.vehicle == _ROBOT:
+                    extra = " (the wheel angles are dropped: wheel_angles is false)"
+                problems.append(
+                    (
+                        ("initial_state", name),
+                        f"{name!r} is not a state of {what}{extra}; states: {', '.join(states)}",
+                        x,
+                    )
+                )
+            elif init.from_data and name in measured:
+                problems.append(
+                    (
+                        ("initial_state", name),
+                        f"{name} is a data channel, which from_data starts at its first "
+                        f"sample ({measured[name]:g}); remove it here, or from_data",
+                        x,
+                    )
+                )
+            else:
+                y0[states.index(name)] = x
+        if init.from_data:
+            if not measured:
+                problems.append(
+                    (
+                        ("initial_state", "from_data"),
+                        f"no data channel is a state of {what} (states: {', '.join(states)})",
+                        True,
+                    )
+                )
+            for name, x in measured.items():
+                y0[states.index(name)] = x
+        for i, name in enumerate(states):
+            if getattr(init, name) is None and not (init.from_data and name in measured):
+                setattr(init, name, float(y0[i]))  # recorded in the resolved config
+        return y0
 
     @model_validator(mode="after")
     def _check_fit(self) -> FitDynamicsConfig:
-        wheel = self.model.module
-        problems = []
-        allowed = _leaf_paths(wheel)
+        problems: list[tuple[Loc, str, Any]] = []
+        what = _VEHICLE_LABELS[self.vehicle]
+        plant = self._place_inputs(problems)
+        name = type(plant).__name__
+        inputs = list(self.data.input_columns())
+        params = [
+            p
+            for p in _leaf_paths(plant)
+            if not any(p.startswith(f"{t}.") for t in inputs)  # data, not parameters
+        ]
         for i, p in enumerate(self.params):
-            if p not in allowed:
+            if any(p == t or p.startswith(f"{t}.") for t in inputs):
+                problems.append(
+                    (("params", i), f"{p!r} is an input from the data (data.inputs)", p)
+                )
+            elif p not in params:
                 problems.append(
                     (
                         ("params", i),
-                        f"unknown parameter path {p!r} of "
-                        f"{type(wheel).__name__}; allowed: {', '.join(allowed)}",
+                        f"unknown parameter path {p!r} of {name}; allowed: {', '.join(params)}",
                         p,
                     )
                 )
@@ -951,8 +1393,8 @@ class FitDynamicsConfig(_FitConfig):
                 problems.append(
                     (("bounds", k), f"{k!r} is not fitted; fitted: {', '.join(self.params)}", None)
                 )
-            elif k in allowed:
-                for x in _leaf(wheel, k).ravel():
+            elif k in params:
+                for x in _leaf(plant, k).ravel():
                     if (lo is not None and not x > lo) or (hi is not None and not x < hi):
                         problems.append(
                             (
@@ -962,17 +1404,17 @@ class FitDynamicsConfig(_FitConfig):
                                 None,
                             )
                         )
-        states = tuple(_Wheel.state_names)
-        outputs = tuple(wheel.output_units())
+        states = tuple(plant.state_names)
+        outputs = _output_names(plant)
         auto = self.data._auto_channels
         for ch in self.data.channels or {}:
             if ch not in states and ch not in outputs:
                 loc = ("data", "file") if auto else ("data", "channels", ch)
-                what = f"column {ch!r} of {self.data.path}" if auto else f"channel {ch!r}"
+                col = f"column {ch!r} of {self.data.path}" if auto else f"channel {ch!r}"
                 problems.append(
                     (
                         loc,
-                        f"{what} is not a channel of the single wheel: states "
+                        f"{col} is not a channel of {what}: states "
                         f"{', '.join(states)}; outputs {', '.join(outputs)}"
                         + (" (name the channel columns with data.channels)" if auto else ""),
                         ch,
@@ -998,11 +1440,13 @@ class FitDynamicsConfig(_FitConfig):
                             None,
                         )
                     )
+        y0 = self._initial_vector(plant, problems)
         n = self.data.table.n_rows
         if self.method == "multiple" and self.n_segments > n - 1:
             problems.append((("n_segments",), f"must be <= samples - 1 = {n - 1}", self.n_segments))
         if problems:
             raise _fail_at("fit_dynamics", problems)
+        self._plant, self._y0 = plant, y0
         t = self.data.times
         self.time = TimeConfig.model_construct(t0=float(t[0]), t1=float(t[-1]), n_save=int(n))
         return self
@@ -1026,6 +1470,7 @@ class FitDynamicsConfig(_FitConfig):
 class _DynPrepared:
     ts: np.ndarray
     series: dict[str, np.ndarray]
+    inputs: dict[str, np.ndarray]
 
 
 _DYN_METRICS = {
@@ -1040,7 +1485,8 @@ _DYN_METRICS = {
 
 @EXPERIMENTS.register("fit_dynamics")
 class FitDynamicsExperiment(Experiment):
-    """Single-wheel parameters fitted to a measured run through the ODE (jaxslip.fit_dynamics)."""
+    """Single-wheel or open-loop robot parameters fitted to a measured run through the ODE
+    (jaxslip.fit_dynamics)."""
 
     name: ClassVar[str] = "fit_dynamics"
     Config: ClassVar = FitDynamicsConfig
@@ -1060,13 +1506,30 @@ class FitDynamicsExperiment(Experiment):
     }
 
     def reserved_names(self, config: Any) -> set[str]:
-        channels = {*_Wheel.state_names, "slip", "mu", "traction_force", "torque", "v_over_r"}
+        channels = set(_units(config.plant))
         prefixed = {f"{p}_{c}" for p in ("data", "start") for c in channels}
-        return {*super().reserved_names(config), *channels, *prefixed}
+        inputs = {_input_var(t) for t in config.data.input_columns()}
+        return {*super().reserved_names(config), *channels, *prefixed, *inputs}
 
     def prepare(self, plan: Plan) -> _DynPrepared:
-        data = plan.config.data
-        return _DynPrepared(data.times, data.series())
+        # The members' runs share one dataset: the same vehicle and states for all.
+        first = plan.members[0].config
+        for m in plan.members[1:]:
+            if _units(m.config.plant) != _units(first.plant):
+                raise plan.error(
+                    [
+                        Problem(
+                            ("model",),
+                            f"sweep member {plan.label(m)} has other states or outputs than "
+                            f"member {plan.label(plan.members[0])} (vehicle "
+                            f"{m.config.vehicle} vs {first.vehicle}); the members must "
+                            "share the vehicle and its states",
+                        )
+                    ]
+                )
+        data = first.data
+        inputs = {t: data.table[c] for t, (c, _) in data.input_columns().items()}
+        return _DynPrepared(data.times, data.series(), inputs)
 
     def run(self, plan: Plan, prepared: _DynPrepared, reporter: Any) -> RunResult:
         import xarray as xr
@@ -1085,13 +1548,13 @@ class FitDynamicsExperiment(Experiment):
                 cfg = member.config
                 try:
                     fit = jaxslip.fit_dynamics(
-                        cfg.model.module,
+                        cfg.plant,
                         ts,
                         prepared.series,
                         params=cfg.params,
                         bounds={k: tuple(b) for k, b in cfg.bounds.items()} or None,
                         sigma=cfg.sigma_argument(),
-                        y0=cfg.initial_state.vector(),
+                        y0=cfg.y0,
                         method=cfg.method,
                         n_segments=cfg.n_segments,
                         continuity_weight=cfg.continuity_weight,
@@ -1135,7 +1598,7 @@ class FitDynamicsExperiment(Experiment):
                 "sigma2": fit.sigma2,
                 **{f"rmse_{c}": float(fit.rmse[c]) for c in chans},
             }
-            start = {p: _plain(_leaf(cfg.model.module, p)) for p in fit.param_names}
+            start = {p: _plain(_leaf(cfg.plant, p)) for p in fit.param_names}
             for p in fit.param_names:
                 v, s = fit.values[p], fit.standard_errors[p]
                 if np.ndim(v) == 0:
@@ -1167,16 +1630,22 @@ class FitDynamicsExperiment(Experiment):
                         "initial_cost": fit.initial_cost,
                         "continuity_defect": fit.continuity_defect,
                         "simulation_ok": runs[k]["ok"],
-                    }
+                    },
+                    "initial_state": dict(
+                        zip(cfg.plant.state_names, (float(x) for x in cfg.y0), strict=True)
+                    ),
                 }
             )
 
         nt = ts.shape[0]
         data_vars: dict[str, Any] = {}
-        units = dict(zip(_Wheel.state_names, _Wheel.state_units, strict=True))
-        units.update(plan.members[0].config.model.module.output_units())
+        units = _units(plan.members[0].config.plant)
         for c in chans:
             data_vars[f"data_{c}"] = (("time",), prepared.series[c], {"units": units.get(c, "")})
+        for target, values in prepared.inputs.items():
+            col = plan.config.data.input_columns()[target][0]
+            attrs = {"long_name": f"input {target} (data column {col})"}
+            data_vars[_input_var(target)] = (("time",), values, attrs)
         for which in ("start", "fit"):
             for name in units:
                 arr = np.full((n, nt), np.nan)
@@ -1196,8 +1665,8 @@ class FitDynamicsExperiment(Experiment):
             **_sweep_coords(plan),
         }
         ds = xr.Dataset(data_vars, coords=coords)
-        ds.attrs.update(name=plan.config.name, experiment=self.name, vehicle_model=VEHICLE)
         cfg = plan.config
+        ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model=cfg.vehicle)
         return RunResult(
             dataset=ds,
             members=statuses,
@@ -1205,7 +1674,13 @@ class FitDynamicsExperiment(Experiment):
             metric_definitions=defs,
             extra={
                 "member_extra": extra,
-                "data": {**cfg.data.describe(), "channels": cfg.data.channels},
+                "data": {
+                    **cfg.data.describe(),
+                    "channels": cfg.data.channels,
+                    "inputs": {t: c for t, (c, _) in cfg.data.input_columns().items()},
+                    "input_interpolation": cfg.data.input_interpolation,
+                },
+                "vehicle": cfg.vehicle,
                 "solver": {
                     "ode": cfg.solver.model_dump(),
                     **_summary_solver(cfg, ("method", "n_segments", "max_steps", "rtol", "atol")),
@@ -1225,11 +1700,11 @@ def _start_and_fit_runs(cfg: FitDynamicsConfig, fit: Any, ts: np.ndarray) -> dic
     import equinox as eqx
     import jax
 
-    models = [cfg.model.module] + ([fit.model] if fit is not None else [])
+    models = [cfg.plant] + ([fit.model] if fit is not None else [])
     stacked = jaxslip.stack_models(models)
     sol = jaxslip.simulate_batch(
         stacked,
-        cfg.initial_state.vector(),
+        cfg.y0,
         t0=float(ts[0]),
         t1=float(ts[-1]),
         ts=ts,
@@ -1242,10 +1717,15 @@ def _start_and_fit_runs(cfg: FitDynamicsConfig, fit: Any, ts: np.ndarray) -> dic
     codes = np.asarray(sol.result_codes())
     out: dict[str, Any] = {"start": None, "fit": None, "ok": bool(np.all(codes == 0))}
     for i, which in enumerate(("start", "fit")[: len(models)]):
-        run = {s: ys[i, :, j] for j, s in enumerate(_Wheel.state_names)}
+        run = {s: ys[i, :, j] for j, s in enumerate(cfg.plant.state_names)}
         run.update({k: np.asarray(v)[i] for k, v in outs.items()})
         out[which] = run
     return out
+
+
+def _slip_names(names: Sequence[str]) -> list[str]:
+    """The slip outputs: ``slip`` (single wheel) or ``slip1``, ``slip2``, ... (robot)."""
+    return [n for n in names if n == "slip" or (n.startswith("slip") and n[4:].isdigit())]
 
 
 def plot_dynamics_fit(plan: Plan, result: RunResult, path: Path, dpi: int = 150) -> None:
@@ -1284,26 +1764,42 @@ def plot_dynamics_fit(plan: Plan, result: RunResult, path: Path, dpi: int = 150)
     for a in axes[-2]:
         a.set_xlabel("time t [s]")
     ax_c, ax_text = axes[-1]
-    slip_fit = ds["slip"].values
-    finite = slip_fit[np.isfinite(slip_fit)]
+    slips = _slip_names(list(ds.data_vars))
+    visited = np.concatenate([ds[s].values.ravel() for s in slips])
+    finite = visited[np.isfinite(visited)]
     hi = max(0.3, float(finite.max()) * 1.3) if finite.size else 1.0
-    grid = np.linspace(0.0, min(hi, 1.0), 400)
+    lo = min(0.0, float(finite.min()) * 1.3) if finite.size else 0.0
+    grid = np.linspace(max(lo, -1.0), min(hi, 1.0), 400)
+
+    def curve_at(curve: Any, x: np.ndarray) -> np.ndarray | None:
+        # A fit without bounds may end where the curve refuses its values (lambda_peak >= 1
+        # after a bad fit): then it is not drawn, which the text says.
+        try:
+            with jaxslip.float64_mode():
+                return np.asarray(curve(jnp.asarray(x)))
+        except ValueError:
+            return None
+
     lines = []
     for k, fit in enumerate(result.context["fits"]):
         color = f"C{k % 10}"
-        start = plan.members[k].config.model.module.curve
-        with jaxslip.float64_mode():
-            ax_c.plot(grid, np.asarray(start(jnp.asarray(grid))), color=color, ls="--", lw=1.0)
-            if fit is not None:
-                ax_c.plot(grid, np.asarray(fit.model.curve(jnp.asarray(grid))), color=color, lw=1.6)
-        ax_c.plot(slip_fit[k], ds["mu"].values[k], color=color, lw=3.5, alpha=0.5)
+        start = curve_at(plan.members[k].config.plant.curve, grid)
+        if start is not None:
+            ax_c.plot(grid, start, color=color, ls="--", lw=1.0)
+        drawn = fit is not None and (mu_fit := curve_at(fit.model.curve, grid)) is not None
+        if drawn:
+            ax_c.plot(grid, mu_fit, color=color, lw=1.6)
+            for s in slips:
+                lam = ds[s].values[k]
+                ax_c.plot(lam, curve_at(fit.model.curve, lam), color=color, lw=3.5, alpha=0.5)
         if fit is not None:
             vals = ", ".join(
                 f"{p} = {fit.values[p]:.4g} +- {fit.standard_errors[p]:.2g}"
                 for p in fit.param_names
                 if np.ndim(fit.values[p]) == 0
             )
-            lines.append(f"{_label(plan, k)}{fit.status}; {vals}")
+            note = "" if drawn else " (the fitted curve rejects these values: not drawn)"
+            lines.append(f"{_label(plan, k)}{fit.status}; {vals}{note}")
         else:
             lines.append(f"{_label(plan, k)}error: {result.members[k].message}")
     ax_c.set(

@@ -137,7 +137,7 @@ def test_gradients_are_finite_at_standstill():
         m = js.AugmentedWheel(wheel(), (e,))
         y = jnp.concatenate([y0, m.default_initial_state()[4:]])
 
-        def f(mm):
+        def f(mm, y=y):
             return jnp.sum(mm.vector_field(0.0, y, None) ** 2) + sum(
                 jnp.sum(v) for v in mm.outputs(0.0, y).values()
             )

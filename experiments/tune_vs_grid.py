@@ -8,6 +8,7 @@ solve of one scenario member; a gradient evaluation's adjoint solve is not count
 separately), wall time on this machine.
 
     python experiments/tune_vs_grid.py [--out DIR]
+    python experiments/tune_vs_grid.py --from-run runs/tune_gains   # table of a finished run
 
 Writes the run into ``experiments/results/tune_gains/`` (summary.json, history.csv, plots)
 and the table into ``experiments/results/tune_vs_grid.json``.
@@ -27,13 +28,36 @@ CONFIG = HERE.parent / "configs" / "tune_gains.yaml"
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=HERE / "results" / "tune_gains")
+    ap.add_argument(
+        "--from-run",
+        type=Path,
+        default=None,
+        help="tabulate a finished `jaxslip run configs/tune_gains.yaml` output folder "
+        "(its summary, history and plots are copied into --out) instead of running it",
+    )
     args = ap.parse_args()
 
-    from jaxslip.cli import main as cli
+    if args.from_run is not None:
+        if args.out.exists():
+            shutil.rmtree(args.out)
+        args.out.mkdir(parents=True)
+        for name in (
+            "summary.json",
+            "history.csv",
+            "config.resolved.yaml",
+            "loss.png",
+            "gains.png",
+            "paths.png",
+            "grid.png",
+        ):
+            shutil.copy2(args.from_run / name, args.out / name)
+        code = 0
+    else:
+        from jaxslip.cli import main as cli
 
-    if args.out.exists():
-        shutil.rmtree(args.out)
-    code = cli(["run", str(CONFIG), "--out", str(args.out)])
+        if args.out.exists():
+            shutil.rmtree(args.out)
+        code = cli(["run", str(CONFIG), "--out", str(args.out)])
     s = json.loads((args.out / "summary.json").read_text())
     t, g = s["tuning"], s["grid"]
     rows = [

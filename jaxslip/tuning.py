@@ -30,7 +30,7 @@ per-axis ``(3,)`` one (``x``, ``y``, ``psi``).
 loss and gradient are dropped (replaced by zero *after* differentiation, so a NaN in its
 adjoint cannot leak) and the risk measure is taken over the remaining members. If the
 gradient is non-finite anyway, or every member failed, the step is skipped (gains kept,
-optimiser state reset) and the iteration is marked in the history; after
+optimiser state unchanged) and the iteration is marked in the history; after
 ``max_failed_steps`` consecutive skips tuning stops with status ``"failed"``.
 
 **Gradient accuracy.** A gradient through an adaptive solve is the derivative of the
@@ -524,7 +524,7 @@ def _step(problem: TuningProblem, opt, z, state, lr):
     grad = jnp.where(good, grad, 0.0)
     updates, new_state = opt.update(grad, state, z)
     new_z = jnp.where(good, z + updates, z)
-    # A skipped step must not leave stale moments behind.
+    # A skipped step leaves the optimiser state as it was (no moments from a bad gradient).
     new_state = jax.tree.map(lambda a, b: jnp.where(good, a, b), new_state, state)
     info = dict(
         loss=jnp.where(jnp.any(ok), total, jnp.nan),

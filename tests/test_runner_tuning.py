@@ -155,3 +155,17 @@ def _sections(text: str) -> dict[str, str]:
             out[key] = ""
         out[key] += line
     return out
+
+
+def test_pid_per_axis_config_validates(tmp_path, capsys):
+    from jaxslip.cli.runner import load_plan
+
+    base = _sections(CONFIG)
+    base["controller"] = "controller: {law: pid, kp: 5.0, kv: 3.0, ki: 0.1}\n"
+    base["tune"] = "tune:\n  gains: [kp, kv, ki]\n  per_axis: [kp]\n  risk: cvar\n"
+    base.pop("grid")
+    config = write(tmp_path / "c.yaml", "".join(base.values()))
+    plan, prepared = load_plan(config)
+    assert prepared.params == ["controller.kp", "controller.kv", "controller.ki"]
+    assert prepared.problem.shapes == ((3,), (), ())
+    assert isinstance(prepared.model.controller, __import__("jaxslip").CartesianPID)

@@ -251,3 +251,19 @@ def test_errors():
         tuning.TrackingLoss(power=1.0)
     with pytest.raises(ValueError, match="effort_weight"):
         tuning.TrackingLoss(effort_weight=-1.0)
+
+
+@pytest.mark.slow
+def test_every_member_failing_stops_with_status_failed_and_finite_gains():
+    import dataclasses
+
+    m = closed_loop()
+    starved = dataclasses.replace(tuning.DEFAULT_CONFIG, max_steps=3)
+    r = tuning.tune_gains(
+        m, scenarios={MU: [0.2]}, y0=rest, steps=5, max_failed_steps=2, config=starved, **RUN
+    )
+    assert r.status == "failed" and not r.success
+    assert "every member failed" in r.message and "max_steps_reached" in r.message
+    assert r.history["skipped"].all() and len(r.history["loss"]) == 2
+    for v in r.gains.values():
+        assert np.isfinite(v)

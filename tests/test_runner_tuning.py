@@ -111,6 +111,11 @@ def test_shipped_config_validates(capsys):
             "missing",
         ),
         ("solver: {adjoint: forward}\n", "solver.adjoint", "reverse-mode"),
+        (
+            "tune:\n  scenarios: {mu_peak: [0.1, 0.2], lambda_peak: [0.1]}\n",
+            "tune.scenarios.lambda_peak",
+            "must have equal lengths",
+        ),
         ("grid:\n  axes: {kp: {low: 1, high: 2, n: 3}}\n", "grid.axes", "kv"),
         ("sweep: {grid: {model.mass: [40, 50]}}\n", "sweep", "tune.scenarios"),
     ],

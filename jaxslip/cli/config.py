@@ -745,6 +745,26 @@ SweepAxes = Annotated[
 ]
 
 
+def unequal_lengths(
+    lengths: Mapping[str, int], prefix: tuple[str, ...], what: str
+) -> list[tuple[tuple[str, ...], str, None]]:
+    """Problems for the lists whose length differs from the first's (keys under ``prefix``;
+    ``what`` names the lists in the message)."""
+    if len(set(lengths.values())) <= 1:
+        return []
+    first = next(iter(lengths))
+    return [
+        (
+            (*prefix, k),
+            f"has {n} values but {first} has {lengths[first]}; {what} lists must "
+            "have equal lengths",
+            None,
+        )
+        for k, n in lengths.items()
+        if n != lengths[first]
+    ]
+
+
 class SweepConfig(StrictModel):
     """Members of a run, solved together in one vmapped call.
 
@@ -762,19 +782,7 @@ class SweepConfig(StrictModel):
         problems = []
         for p in sorted(set(self.grid) & set(self.zip)):
             problems.append((("zip", p), "is also in grid; sweep each path once", None))
-        lengths = {p: len(v) for p, v in self.zip.items()}
-        if len(set(lengths.values())) > 1:
-            first = next(iter(lengths))
-            for p, n in lengths.items():
-                if n != lengths[first]:
-                    problems.append(
-                        (
-                            ("zip", p),
-                            f"has {n} values but {first} has {lengths[first]}; zip "
-                            "lists must have equal lengths",
-                            None,
-                        )
-                    )
+        problems += unequal_lengths({p: len(v) for p, v in self.zip.items()}, ("zip",), "zip")
         if problems:
             raise _fail_at("sweep", problems)
         return self

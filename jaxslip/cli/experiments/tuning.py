@@ -54,6 +54,7 @@ from ..config import (
     _fail_at,
     _finite_number,
     _got,
+    unequal_lengths,
 )
 from ..errors import Problem
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
@@ -248,18 +249,7 @@ class TuneSection(StrictModel):
                         (("per_axis", i), f"{g!r} is not tuned (tune.gains: {self.gains})", g)
                     )
         lengths = {k: len(self.points(k)) for k in self.scenarios}
-        if len(set(lengths.values())) > 1:
-            first = next(iter(lengths))
-            for k, n in lengths.items():
-                if n != lengths[first]:
-                    problems.append(
-                        (
-                            ("scenarios", k),
-                            f"has {n} members but {first} has {lengths[first]}; "
-                            "all scenario lists must have equal lengths",
-                            None,
-                        )
-                    )
+        problems += unequal_lengths(lengths, ("scenarios",), "scenario")
         if problems:
             raise _fail_at("tune", problems)
         return self

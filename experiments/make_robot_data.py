@@ -64,20 +64,12 @@ def robot_run(path) -> None:
         torques=tuple(js.Sampled(times=TS, values=tau, method="linear") for tau in taus),
         wheel_angles=False,
     )
-    sol = js.simulate(robot, ts=TS, t1=float(TS[-1]), config=CFG)
-    assert sol.failures() == [], sol.failures()
-    outs = robot.evaluate_outputs(sol.ts, sol.ys)
+    run = js.synthetic.synthetic_run(robot, TS, CHANNELS, seed=0, config=CFG)
+    outs = robot.evaluate_outputs(run.ts, run.solution.ys)
     peak = [float(np.max(np.abs(np.asarray(outs[f"slip{i}"])))) for i in (1, 2, 3)]
     assert min(peak) > 2 * TRUE["lambda_peak"], peak  # every wheel well past the peak
-    rng = np.random.default_rng(0)
     cols = {"t": TS, **{f"tau{i + 1}": tau for i, tau in enumerate(taus)}}
-    sig = {}
-    for c in CHANNELS:
-        y = np.asarray(sol.state(c))
-        s = 0.01 * np.maximum(np.abs(y), 0.01 * np.abs(y).max())
-        cols[c] = y + s * rng.standard_normal(y.shape)
-        sig[f"sigma_{c}"] = s
-    cols.update(sig)
+    cols.update({k: v for k, v in run.columns("t").items() if k != "t"})
     pulses = "; ".join(
         f"tau{i + 1}: "
         + ", ".join(

@@ -44,18 +44,9 @@ TS = np.linspace(0.0, 2.5, 401)
 
 def wheel_run(path: Path) -> None:
     wheel = js.SingleWheel(curve=js.SmoothPiecewiseLinear(**TRUE), torque=TORQUE)
-    sol = js.simulate(wheel, ts=TS, t1=float(TS[-1]), config=CFG)
-    assert sol.failures() == [], sol.failures()
-    slip = np.asarray(wheel.evaluate_outputs(sol.ts, sol.ys)["slip"])
-    rng = np.random.default_rng(0)
-    cols = {"t": TS}
-    sig = {}
-    for c in ("v", "thetadot"):
-        y = np.asarray(sol.state(c))
-        s = 0.01 * np.maximum(np.abs(y), 0.01 * np.abs(y).max())
-        cols[c] = y + s * rng.standard_normal(y.shape)
-        sig[f"sigma_{c}"] = s
-    cols.update(sig)
+    run = js.synthetic.synthetic_run(wheel, TS, ("v", "thetadot"), seed=0, config=CFG)
+    slip = np.asarray(wheel.evaluate_outputs(run.ts, run.solution.ys)["slip"])
+    cols = run.columns("t")
     header = [
         "Synthetic single-wheel run written by experiments/make_wheel_data.py (do not edit).",
         "jaxslip.SingleWheel (M = 2 kg, r = 0.3 m) on SmoothPiecewiseLinear with TRUE",

@@ -32,6 +32,7 @@ from .inputs import SIGNALS, AbstractSignal, Constant, Sampled, Step, Trapezoid
 from .models import (
     VEHICLE_MODELS,
     AbstractVehicleModel,
+    AugmentedOmniRobot,
     AugmentedWheel,
     ClosedLoop,
     IdealOmniRobot,
@@ -77,6 +78,7 @@ __all__ = [
     "CONTROLLERS",
     "EFFECTS",
     "AbstractEffect",
+    "AugmentedOmniRobot",
     "AugmentedWheel",
     "effects",
     "REFERENCES",

@@ -88,6 +88,11 @@ class AbstractEffect(eqx.Module):
         state_names_: names of those states.
         kind: ``"dynamics"`` (changes the motion) or ``"sensor"`` (changes only what is
             measured).
+        body_level: a force on the whole body (drag, slope) rather than at each wheel
+            (rolling resistance): on a multi-wheel body it acts through :meth:`body_force`.
+
+    Drivetrain hooks and states act per actuator: on the robot ``tau`` and ``w`` have shape
+    ``(3,)`` and an effect's states are ``num_states`` per wheel.
     """
 
     description: ClassVar[str]
@@ -95,6 +100,7 @@ class AbstractEffect(eqx.Module):
     num_states: ClassVar[int] = 0
     state_names_: ClassVar[tuple[str, ...]] = ()
     kind: ClassVar[str] = "dynamics"
+    body_level: ClassVar[bool] = False
 
     def drive(self, tau, w, z):
         """Applied axle torque(s), N m (same shape as ``tau``)."""
@@ -119,6 +125,13 @@ class AbstractEffect(eqx.Module):
 
     def load_transfer(self):
         return 0.0
+
+    def body_force(self, V, psi):
+        """On a vehicle body in the plane (the robot): the generalised force ``(F_1, F_2,
+        M_z)`` in body coordinates (N, N, N m) from the body velocity ``V = (V_1, V_2,
+        psidot)`` and heading ``psi`` (rad). Used instead of :meth:`resistance` by effects
+        with ``body_level = True``."""
+        return jnp.zeros(3)
 
     def measure(self, name: str, x):
         return x
@@ -321,14 +334,21 @@ class QuadraticDrag(AbstractEffect):
     def __check_init__(self):
         _check("QuadraticDrag", nonneg=("c_d",), c_d=self.c_d)
 
+    body_level: ClassVar[bool] = True
+
     def resistance(self, v, N):
         # v |v| written as v sqrt(v^2 + eps^2): smooth at standstill.
         return self.c_d * v * jnp.sqrt(v**2 + V_SMOOTH**2), 0.0
 
+    def body_force(self, V, psi):
+        speed = jnp.sqrt(V[0] ** 2 + V[1] ** 2 + V_SMOOTH**2)
+        return jnp.stack([-self.c_d * speed * V[0], -self.c_d * speed * V[1], 0.0 * V[2]])
+
 
 @EFFECTS.register("ground_slope")
 class GroundSlope(AbstractEffect):
-    """The ground rises by ``angle`` along +x: gravity pulls back with ``M g sin(angle)``
+    """The ground rises by ``angle`` along +x (world X for the robot): gravity pulls back
+    with ``M g sin(angle)``
     (the load's ``cos`` factor is second order for small slopes and left out)."""
 
     angle: ScalarLike = param(0.05)
@@ -346,8 +366,15 @@ class GroundSlope(AbstractEffect):
         _check("GroundSlope", positive=("mass", "gravity"), angle=self.angle, mass=self.mass,
                gravity=self.gravity)  # fmt: skip
 
+    body_level: ClassVar[bool] = True
+
     def resistance(self, v, N):
         return self.mass * self.gravity * jnp.sin(self.angle), 0.0
+
+    def body_force(self, V, psi):
+        # The ground rises along world +X: gravity pulls along world -X, seen in the body frame.
+        f = -self.mass * self.gravity * jnp.sin(self.angle)
+        return jnp.stack([f * jnp.cos(psi), -f * jnp.sin(psi), 0.0 * V[2]])
 
 
 class _SensorEffect(AbstractEffect):

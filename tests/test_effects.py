@@ -182,3 +182,64 @@ def test_cli_lists_the_effects(capsys):
         assert info["id"] in out and info["description"] in out
     assert main(["effects", "--json"]) == 0
     assert json.loads(capsys.readouterr().out) == fx.list_effects()
+
+
+# --------------------------------------------------------------------------------------
+# The robot
+
+
+def robot(**kw):
+    return js.OmniRobot(curve=js.SmoothPiecewiseLinear(mu_peak=0.3), wheel_angles=False, **kw)
+
+
+def test_robot_with_no_effects_is_the_robot():
+    base = robot(torques=(js.Constant(5.0), js.Constant(-3.0), js.Constant(1.0)))
+    aug = js.AugmentedOmniRobot(base, ())
+    y = jnp.array([0.1, 0.2, 0.3, 0.5, -0.2, 0.1, 4.0, 2.0, 1.0])
+    np.testing.assert_array_equal(aug.vector_field(0.1, y, None), base.vector_field(0.1, y, None))
+    assert aug.state_names == base.state_names
+
+
+def test_robot_resistances_by_hand():
+    base = robot()
+    V = jnp.array([0.8, 0.3, 0.2])
+    y = base.rolling_state(jnp.array([0.0, 0.0, 0.4]), V)  # rolling: no traction force
+    d0 = np.asarray(base.vector_field(0.0, y, None))
+    R = np.asarray(base.jacobian())
+    M = np.array([50.0, 50.0, 5.0])
+    N = np.asarray(base.wheel_loads)
+    # Rolling resistance at each contact, against that wheel's ground speed, like traction.
+    rr = js.AugmentedOmniRobot(base, (fx.RollingResistance(c_rr=0.02),))
+    F = 0.02 * N * np.tanh(0.1 * (R @ np.asarray(V)) / fx.V_SMOOTH)
+    np.testing.assert_allclose(rr.vector_field(0.0, y, None)[3:6] - d0[3:6], -0.1 * R.T @ F / M)
+    # Drag on the body's translational velocity.
+    dr = js.AugmentedOmniRobot(base, (fx.QuadraticDrag(c_d=0.5),))
+    speed = np.sqrt(0.8**2 + 0.3**2 + fx.V_SMOOTH**2)
+    want = np.array([-0.5 * speed * 0.8, -0.5 * speed * 0.3, 0.0]) / M
+    np.testing.assert_allclose(dr.vector_field(0.0, y, None)[3:6] - d0[3:6], want)
+    # Slope along world X, seen in the body frame at heading 0.4 rad.
+    sl = js.AugmentedOmniRobot(base, (fx.GroundSlope(angle=0.05, mass=50.0),))
+    f = -50.0 * G * np.sin(0.05)
+    want = np.array([f * np.cos(0.4), -f * np.sin(0.4), 0.0]) / M
+    np.testing.assert_allclose(sl.vector_field(0.0, y, None)[3:6] - d0[3:6], want, rtol=1e-12)
+
+
+def test_robot_actuator_lag_adds_one_state_per_wheel_and_works_in_closed_loop():
+    base = robot()
+    aug = js.AugmentedOmniRobot(base, (fx.ActuatorLag(T=0.3),))
+    assert aug.state_names[-3:] == ("tau_m1", "tau_m2", "tau_m3")
+    ref = js.Circle(radius=2.0, period=20.0)
+    ctrl = js.ModelBased(kp=1.0, kv=2.0)
+    cfg = js.SolverConfig("Rodas5", rtol=1e-8, atol=1e-10)
+    errs = []
+    for plant in (base, aug):
+        cl = js.ClosedLoop(plant, ctrl, ref)
+        sol = js.simulate(cl, cl.initial_state("rest"), t1=4.0, n_save=41, config=cfg)
+        assert sol.failures() == []
+        errs.append(np.asarray(cl.evaluate_outputs(sol.ts, sol.ys)["tracking_error"]).max())
+    assert errs[1] > 1.2 * errs[0]  # the law does not know the motors lag (0.32 vs 0.24 m)
+
+
+def test_robot_refuses_load_transfer():
+    with pytest.raises(ValueError, match="not modelled for the robot"):
+        js.AugmentedOmniRobot(robot(), (fx.LoadTransfer(),))

@@ -1,6 +1,6 @@
 """Vehicle models: each gives a diffrax vector field ``f(t, y, args)``."""
 
-from .augmented import AugmentedWheel
+from .augmented import AugmentedOmniRobot, AugmentedWheel
 from .base import VEHICLE_MODELS, AbstractVehicleModel
 from .closed_loop import ClosedLoop
 from .omni_robot import AbstractOmniPlant, IdealOmniRobot, OmniRobot, omni_jacobian
@@ -9,6 +9,7 @@ from .single_wheel import STANDARD_GRAVITY, IdealRollingWheel, SingleWheel
 __all__ = [
     "AbstractOmniPlant",
     "AbstractVehicleModel",
+    "AugmentedOmniRobot",
     "AugmentedWheel",
     "ClosedLoop",
     "IdealOmniRobot",

@@ -250,6 +250,46 @@ class OmniRobot(AbstractOmniPlant):
         angle_rates = [self.wheel_rates(y)] if self.wheel_angles else []
         return jnp.concatenate([self.pose_rate(y), Vdot, *angle_rates, thetaddot])
 
+    def augmented_dynamics(self, t, y, tau, effects):
+        """Eq. (10)-(11) with the hooks of ``effects`` (:mod:`jaxslip.effects`) applied.
+
+        ``y`` is the robot's state followed by the effects' own states (``num_states`` per
+        wheel each, in the order of ``effects``); ``tau`` the commanded wheel torques, N m,
+        shape ``(3,)``. Wheel-level resistances (rolling resistance) act at each contact
+        against that wheel's ground speed ``r ([R] V)_i``, like the traction force;
+        body-level ones (drag, slope) as a generalised force on ``V``. Returns
+        ``(dy/dt, signals)`` (applied torques, slips, traction forces, resistances).
+        """
+        n = len(self.state_names)
+        yr, z = y[:n], y[n:]
+        V, w = self.body_velocity(yr), self.wheel_rates(yr)
+        r, curve = self.radius, self.curve
+        for e in effects:
+            r, curve = e.radius(r), e.curve(curve)
+        R = omni_jacobian(self.L, r)
+        lam = wheel_slip(R @ V, w, self.slip_eps)  # eq. (1)
+        N = self.wheel_loads
+        F = curve(lam) * N  # eq. (4)
+        v_contact = r * (R @ V)
+        wheel_fx = [e for e in effects if not e.body_level]
+        F0 = sum(e.resistance(v_contact, N)[0] for e in wheel_fx) + jnp.zeros(3)
+        F1 = sum(e.resistance(v_contact, N)[1] for e in wheel_fx) + jnp.zeros(3)
+        resist = F0 + F1 * N
+        Q = sum(e.body_force(V, yr[2]) for e in effects if e.body_level) + jnp.zeros(3)
+        M = jnp.stack([self.mass, self.mass, self.inertia])
+        Vdot = (r * R.T @ (F - resist) + Q - self.coriolis(V)) / M  # eq. (10) + effects
+        rates, i = [], 0
+        for e in effects:
+            ze = z[i : i + 3 * e.num_states]
+            rates.append(e.drive_rate(tau, ze))
+            tau = e.drive(tau, w, ze)  # in the order listed: command -> ... -> wheel
+            i += 3 * e.num_states
+        thetaddot = (tau - r * F) / jnp.broadcast_to(self.wheel_inertia, (3,))  # eq. (11)
+        angle_rates = [w] if self.wheel_angles else []
+        dy = jnp.concatenate([self.pose_rate(yr), Vdot, *angle_rates, thetaddot, *rates])
+        signals = {"torques": tau, "slips": lam, "traction": F, "resistance": resist}
+        return dy, signals
+
     def default_initial_state(self):
         return jnp.zeros(len(self.state_names))
 

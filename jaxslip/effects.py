@@ -88,6 +88,10 @@ class AbstractEffect(eqx.Module):
         state_names_: names of those states.
         kind: ``"dynamics"`` (changes the motion) or ``"sensor"`` (changes only what is
             measured).
+        fixed: parameters that describe the vehicle, not the effect (a mass): held fixed
+            when the effect is fitted.
+        neutral: parameter values at which the effect is absent (where one exists), the
+            start of a screening fit: a nested model then starts at the baseline.
         body_level: a force on the whole body (drag, slope) rather than at each wheel
             (rolling resistance): on a multi-wheel body it acts through :meth:`body_force`.
 
@@ -101,6 +105,14 @@ class AbstractEffect(eqx.Module):
     state_names_: ClassVar[tuple[str, ...]] = ()
     kind: ClassVar[str] = "dynamics"
     body_level: ClassVar[bool] = False
+    fixed: ClassVar[tuple[str, ...]] = ()
+    neutral: ClassVar[dict[str, float]] = {}
+
+    @classmethod
+    def fitted_parameters(cls) -> tuple[str, ...]:
+        """The parameters a fit of this effect estimates (all but :attr:`fixed` ones and
+        static fields such as a sensor's ``channel``)."""
+        return tuple(p for p in cls.parameters if p not in cls.fixed and p != "channel")
 
     def drive(self, tau, w, z):
         """Applied axle torque(s), N m (same shape as ``tau``)."""
@@ -168,6 +180,7 @@ class RollingResistance(AbstractEffect):
     c_rr: ScalarLike = param(0.02)
 
     description: ClassVar[str] = "rolling resistance: a force c_rr * N opposing the motion"
+    neutral: ClassVar[dict[str, float]] = {"c_rr": 0.0}
     parameters: ClassVar[dict[str, str]] = {"c_rr": "1: resistance per unit normal load"}
 
     def __check_init__(self):
@@ -184,6 +197,7 @@ class ViscousBearingFriction(AbstractEffect):
     b: ScalarLike = param(0.01)
 
     description: ClassVar[str] = "viscous bearing friction: a torque -b * wheel rate"
+    neutral: ClassVar[dict[str, float]] = {"b": 0.0}
     parameters: ClassVar[dict[str, str]] = {"b": "N m s/rad: viscous coefficient"}
 
     def __check_init__(self):
@@ -200,6 +214,7 @@ class CoulombDrivetrainFriction(AbstractEffect):
     T_c: ScalarLike = param(0.1)
 
     description: ClassVar[str] = "Coulomb drivetrain friction: a torque -T_c * sign(wheel rate)"
+    neutral: ClassVar[dict[str, float]] = {"T_c": 0.0}
     parameters: ClassVar[dict[str, str]] = {"T_c": "N m: friction torque"}
 
     def __check_init__(self):
@@ -257,6 +272,7 @@ class RadiusError(AbstractEffect):
     delta: ScalarLike = param(0.02)
 
     description: ClassVar[str] = "effective wheel-radius error: rolling radius r * (1 + delta)"
+    neutral: ClassVar[dict[str, float]] = {"delta": 0.0}
     parameters: ClassVar[dict[str, str]] = {"delta": "1: relative radius error"}
 
     def __check_init__(self):
@@ -278,6 +294,8 @@ class LoadTransfer(AbstractEffect):
     mass: ScalarLike = param(2.0)
 
     description: ClassVar[str] = "normal-load transfer with acceleration: N = N0 + k * M * a"
+    fixed: ClassVar[tuple[str, ...]] = ("mass",)
+    neutral: ClassVar[dict[str, float]] = {"k": 0.0}
     parameters: ClassVar[dict[str, str]] = {
         "k": "1: centre-of-mass height / wheelbase (signed)",
         "mass": "kg: the mass whose acceleration moves the load (fixed, not fitted)",
@@ -313,6 +331,7 @@ class PeakSlipShift(AbstractEffect):
     scale: ScalarLike = param(1.5)
 
     description: ClassVar[str] = "wrong traction-curve shape: peak slip scaled by `scale`"
+    neutral: ClassVar[dict[str, float]] = {"scale": 1.0}
     parameters: ClassVar[dict[str, str]] = {"scale": "1: true / modelled slip at the peak"}
 
     def __check_init__(self):
@@ -329,6 +348,7 @@ class QuadraticDrag(AbstractEffect):
     c_d: ScalarLike = param(0.5)
 
     description: ClassVar[str] = "quadratic drag: a force c_d * v * |v| opposing the motion"
+    neutral: ClassVar[dict[str, float]] = {"c_d": 0.0}
     parameters: ClassVar[dict[str, str]] = {"c_d": "N s^2/m^2: drag coefficient"}
 
     def __check_init__(self):
@@ -356,6 +376,8 @@ class GroundSlope(AbstractEffect):
     gravity: ScalarLike = param(STANDARD_GRAVITY)
 
     description: ClassVar[str] = "ground slope: gravity component M g sin(angle) along the path"
+    fixed: ClassVar[tuple[str, ...]] = ("mass", "gravity")
+    neutral: ClassVar[dict[str, float]] = {"angle": 0.0}
     parameters: ClassVar[dict[str, str]] = {
         "angle": "rad: slope, positive uphill along +x",
         "mass": "kg: the mass on the slope (fixed, not fitted)",
@@ -389,6 +411,7 @@ class SensorBias(_SensorEffect):
     channel: str = eqx.field(default="v", static=True)
 
     description: ClassVar[str] = "sensor bias: channel reads x + bias"
+    neutral: ClassVar[dict[str, float]] = {"bias": 0.0}
     parameters: ClassVar[dict[str, str]] = {
         "bias": "channel units: offset",
         "channel": "name of the measured channel (static)",
@@ -409,6 +432,7 @@ class SensorScale(_SensorEffect):
     channel: str = eqx.field(default="v", static=True)
 
     description: ClassVar[str] = "sensor scale error: channel reads x * (1 + scale_error)"
+    neutral: ClassVar[dict[str, float]] = {"scale_error": 0.0}
     parameters: ClassVar[dict[str, str]] = {
         "scale_error": "1: relative gain error",
         "channel": "name of the measured channel (static)",

@@ -7,6 +7,7 @@ default (see :mod:`jaxslip._precision`).
 from . import (
     analysis,
     control,
+    diagnose,
     effects,
     fitting,
     identify,
@@ -81,6 +82,7 @@ __all__ = [
     "AugmentedOmniRobot",
     "AugmentedWheel",
     "effects",
+    "diagnose",
     "REFERENCES",
     "AbstractController",
     "AbstractReference",

@@ -54,7 +54,9 @@ class CandidateFit:
             residuals, fitted parameters.
         bic: ``chi2 + k ln(n)``; ``delta_bic`` against the baseline.
         noise_floor_z: ``(chi2 - dof) / sqrt(2 dof)`` (about N(0, 1) at the noise floor).
-        success, status: of the fit.
+        success, status: of the fit (a fit that used all its steps is still ranked, by
+            the best point it reached, and says so in ``status``).
+        usable: the fit produced a solution (its start solved).
     """
 
     effect: str
@@ -69,6 +71,7 @@ class CandidateFit:
     noise_floor_z: float
     success: bool
     status: str
+    usable: bool = True
 
     @property
     def at_noise_floor(self) -> bool:
@@ -85,7 +88,7 @@ class Screening:
     @property
     def best(self) -> CandidateFit | None:
         """The best candidate if it explains the discrepancy (see the module docstring)."""
-        ok = [c for c in self.candidates if c.success]
+        ok = [c for c in self.candidates if c.usable]
         if not ok:
             return None
         c = ok[0]
@@ -160,7 +163,7 @@ def screen_effects(
     candidates: Sequence[fx.AbstractEffect] | None = None,
     y0: Any = None,
     config: SolverConfig | None = None,
-    max_steps: int = 80,
+    max_steps: int = 200,
 ) -> Screening:
     """Fit the baseline and each candidate effect added to it; rank by BIC.
 
@@ -211,7 +214,9 @@ def screen_effects(
     def record(label, f, msg, k_base=None):
         if f is None:
             nan = float("nan")
-            return CandidateFit(label, {}, {}, nan, 0, 0, 0, math.inf, math.inf, nan, False, msg)
+            return CandidateFit(
+                label, {}, {}, nan, 0, 0, 0, math.inf, math.inf, nan, False, msg, usable=False
+            )
         chi2 = 2.0 * f.cost
         n, k = f.num_samples, len(f.element_names)
         dof = max(n - k, 1)
@@ -232,12 +237,12 @@ def screen_effects(
 
     f0, msg0 = fit(())
     baseline = record("baseline", f0, msg0)
-    if not baseline.success:
-        raise ValueError(f"the baseline fit failed: {baseline.status or msg0}")
+    if not baseline.usable:
+        raise ValueError(f"the baseline fit failed: {msg0}")
     rows = []
     for e in candidates:
         # Warm start from the baseline's optimum: a nested model can then only do better.
         f, msg = fit((e,), f0.model.base)
         rows.append(record(_label(e), f, msg, baseline.bic))
-    rows.sort(key=lambda c: (not c.success, c.bic))
+    rows.sort(key=lambda c: (not c.usable, c.bic))
     return Screening(baseline=baseline, candidates=rows)

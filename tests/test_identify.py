@@ -77,6 +77,7 @@ def test_single_wheel_recovers_traction(wheel_data, method):
         assert fit.n_segments == 8 and fit.continuity_defect < 1e-2
 
 
+@pytest.mark.slow
 def test_reverse_mode_matches_forward_mode():
     """The reverse-mode path: ``adjoint="recursive_checkpoint"`` (diffrax's checkpointed
     adjoint, a ``custom_vjp``), so Levenberg-Marquardt runs with ``jac="bwd"`` and

@@ -110,7 +110,7 @@ def test_gradient_through_rodas5_matches_finite_difference():
     np.testing.assert_allclose(g, fd, rtol=1e-4)
 
 
-@pytest.mark.parametrize("solver", [Rodas4(), Rodas5()])
+@pytest.mark.parametrize("solver", [pytest.param(Rodas4(), marks=pytest.mark.slow), Rodas5()])
 def test_vmapped_gradient_is_finite_when_members_finish_at_different_steps(solver):
     # Under vmap a member that has finished keeps being stepped (masked) with t1 == t0; the
     # solver must not divide by that zero step, or NaN leaks into reverse-mode gradients.

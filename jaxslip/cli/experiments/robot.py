@@ -33,6 +33,7 @@ model-based law (eq. (16)), tracking a reference path; all three in one
       source: Balakrishna & Ghosal (1995), Table I
       paper: {max_radial_error_m: [0.15, 0.58, 1.71]}
     sweep: {grid: {...}, zip: {...}, chunk_size: 64}
+    executor: {kind: in_process}   # optional: in_process | processes | dask (see ExecutorConfig)
     output: {plots: [...], dpi: 150, keep_trajectories: null}
 
 **How members are solved.** Every run, swept or not, goes through ``jaxslip.sweep``: the
@@ -70,7 +71,7 @@ from typing import Annotated, Any, ClassVar, Literal
 
 import equinox as eqx
 import numpy as np
-from pydantic import Field, PlainValidator, field_validator
+from pydantic import Field, PlainValidator, field_validator, model_validator
 
 import jaxslip
 
@@ -431,6 +432,48 @@ class RobotSweepConfig(SweepConfig):
     chunk_size: Integer(ge=1, le=1_000_000) = 64
 
 
+class ExecutorConfig(StrictModel):
+    """How the sweep's chunks run. It does not change the numbers, so it is not part of
+    the store's identity: a run may be resumed with another executor.
+
+    Attributes:
+        kind: ``in_process`` (one chunk after another in this process), ``processes``
+            (``workers`` local processes, :class:`jaxslip.sweeps.ProcessExecutor`) or
+            ``dask`` (tasks of a ``dask.distributed`` cluster whose workers write their
+            chunks into the store, :class:`jaxslip.sweeps.DaskExecutor`; needs
+            ``pip install "jaxslip[dask]"``).
+        address: ``dask`` only: ``local`` (start a local cluster of ``workers`` worker
+            processes; the default) or a scheduler address such as ``tcp://10.0.0.5:8786``
+            (its workers must see the output directory).
+        workers: worker processes of ``processes`` and of a local ``dask`` cluster.
+    """
+
+    kind: Text(choices=("in_process", "processes", "dask")) = "in_process"
+    address: Text(optional=True) = None
+    workers: Integer(ge=1, le=4096) = 2
+
+    @model_validator(mode="after")
+    def _address(self) -> ExecutorConfig:
+        a = self.address
+        if a is None:
+            return self
+        if self.kind != "dask":
+            why = f"is only for kind: dask (kind is {self.kind}); remove it"
+        elif a != "local" and "://" not in a:
+            why = f"must be local or a scheduler address such as tcp://host:8786, got {a!r}"
+        else:
+            return self
+        raise _fail_at("executor", [(("address",), why, a)])
+
+    def make(self) -> jaxslip.sweeps.AbstractExecutor | None:
+        """The executor (``None``: the sweep's in-process default)."""
+        if self.kind == "processes":
+            return jaxslip.sweeps.ProcessExecutor(self.workers)
+        if self.kind == "dask":
+            return jaxslip.sweeps.DaskExecutor(self.address or "local", n_workers=self.workers)
+        return None
+
+
 class RobotOutputConfig(OutputConfig):
     """Output options (see :class:`~jaxslip.cli.config.OutputConfig`).
 
@@ -515,6 +558,7 @@ class RobotConfig(ClosedLoopConfig):
         default_factory=lambda: RobotSolverSection.model_validate({})
     )
     sweep: RobotSweepConfig | None = None
+    executor: ExecutorConfig | None = None
     output: RobotOutputConfig = Field(default_factory=RobotOutputConfig, validate_default=True)
 
 
@@ -655,12 +699,13 @@ class _Prepared:
 
 def _identity(resolved: Mapping[str, Any]) -> dict[str, Any]:
     """The parts of a resolved config that decide the numbers (for resuming a store):
-    all but ``name``, ``description``, ``compare`` and the plot options."""
+    all but ``name``, ``description``, ``compare``, ``executor`` and the plot options."""
     import yaml
 
     from ..output import dump_yaml
 
-    data = {k: v for k, v in resolved.items() if k not in ("name", "description", "compare")}
+    skip = ("name", "description", "compare", "executor")
+    data = {k: v for k, v in resolved.items() if k not in skip}
     out = data.get("output")
     keep = out.get("keep_trajectories") if isinstance(out, Mapping) else None
     data["output"] = {"keep_trajectories": keep}
@@ -949,6 +994,7 @@ class RobotExperiment(Experiment):
                     config=solver.config,
                     chunk_size=chunk,
                     store=store,
+                    executor=cfg.executor.make() if cfg.executor is not None else None,
                     keep_trajectories=prepared.keep,
                     state_names=prepared.state_names,
                     fingerprint=prepared.fingerprint,

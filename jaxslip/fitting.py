@@ -327,13 +327,13 @@ def _resolve_bounds(names, bounds, start):
         lo, hi = _finite_or_none(n, "lower", lo), _finite_or_none(n, "upper", hi)
         if lo is not None and hi is not None and not lo < hi:
             raise ValueError(f"bounds[{n!r}]: need lo < hi, got ({lo}, {hi})")
-        x = start[n]
-        if not np.isfinite(x):
-            raise ValueError(f"start value of {n!r} is not finite: {x}")
-        if (lo is not None and not x > lo) or (hi is not None and not x < hi):
+        x = np.asarray(start[n], dtype=np.float64)  # a scalar, or an array fitted per element
+        if not np.all(np.isfinite(x)):
+            raise ValueError(f"start value of {n!r} is not finite: {x.tolist()}")
+        if (lo is not None and not np.all(x > lo)) or (hi is not None and not np.all(x < hi)):
             raise ValueError(
-                f"start value {n}={x} is outside its bounds ({lo}, {hi}); it must lie strictly "
-                "inside them"
+                f"start value {n}={x.tolist()} is outside its bounds ({lo}, {hi}); it must lie "
+                "strictly inside them"
             )
         out[n] = (lo, hi)
     return out
@@ -343,38 +343,35 @@ def _softplus_inv(y):
     return y + np.log(-np.expm1(-y))
 
 
-def _transform_spec(names, bounds, start):
-    """Per parameter: kind (static), lo, hi, scale, and the start in z."""
-    kinds, lo, hi, scale, z0 = [], [], [], [], []
-    for n in names:
-        b_lo, b_hi = bounds[n]
-        x = start[n]
-        if b_lo is None and b_hi is None:
-            s = abs(x) if x != 0 else 1.0
-            kinds.append(_FREE)
-            lo.append(0.0)
-            hi.append(0.0)
-            z0.append(x / s)
-        elif b_hi is None:
-            s = x - b_lo
-            kinds.append(_LOWER)
-            lo.append(b_lo)
-            hi.append(0.0)
-            z0.append(_softplus_inv(1.0))
-        elif b_lo is None:
-            s = b_hi - x
-            kinds.append(_UPPER)
-            lo.append(0.0)
-            hi.append(b_hi)
-            z0.append(_softplus_inv(1.0))
-        else:
-            s = b_hi - b_lo
-            p = (x - b_lo) / s
-            kinds.append(_BOTH)
-            lo.append(b_lo)
-            hi.append(b_hi)
-            z0.append(np.log(p) - np.log1p(-p))
-        scale.append(s)
+def _element_transform(x, b_lo, b_hi, log=False):
+    """``(kind, lo, hi, scale, z0)`` of one scalar start ``x`` inside ``(b_lo, b_hi)``.
+
+    ``log``: an unbounded positive start is fitted in log (``theta = x exp(z)``), so it
+    stays positive (used by :mod:`jaxslip.identify`)."""
+    if b_lo is None and b_hi is None:
+        if log and x > 0:
+            return _LOG, 0.0, 0.0, x, 0.0
+        s = abs(x) if x != 0 else 1.0
+        return _FREE, 0.0, 0.0, s, x / s
+    if b_hi is None:
+        return _LOWER, b_lo, 0.0, x - b_lo, float(_softplus_inv(1.0))
+    if b_lo is None:
+        return _UPPER, 0.0, b_hi, b_hi - x, float(_softplus_inv(1.0))
+    s = b_hi - b_lo
+    p = (x - b_lo) / s
+    return _BOTH, b_lo, b_hi, s, float(np.log(p) - np.log1p(-p))
+
+
+def _transform_spec(names, bounds, start, log=()):
+    """Per scalar element (a parameter's elements in C order): kind (static), lo, hi,
+    scale, and the start in z; parameters in ``log`` use the log transform when unbounded
+    and positive (see :func:`_element_transform`)."""
+    rows = [
+        _element_transform(float(x), *bounds[n], log=n in log)
+        for n in names
+        for x in np.ravel(start[n])
+    ]
+    kinds, lo, hi, scale, z0 = zip(*rows, strict=True) if rows else ((),) * 5
     f = functools.partial(np.asarray, dtype=np.float64)
     return tuple(kinds), f(lo), f(hi), f(scale), f(z0)
 

@@ -60,7 +60,6 @@ when every channel's noise ``sigma`` is given, else the residual variance of uni
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -250,54 +249,12 @@ def _element_names(names, start):
 
 
 def _transform_spec(names, start, bounds):
-    """Per scalar element: kind, lo, hi, scale; start in z."""
-    bounds = dict(bounds or {})
-    for n in bounds:
-        if n not in names:
-            raise ValueError(
-                f"bounds given for {n!r}, which is not fitted; fitted: {', '.join(names)}"
-            )
-    kinds, lo, hi, scale, z0 = [], [], [], [], []
-    for n in names:
-        b = bounds.get(n)
-        if b is None:
-            b_lo = b_hi = None
-        else:
-            try:
-                b_lo, b_hi = b
-            except (TypeError, ValueError):
-                raise ValueError(f"bounds[{n!r}] must be a pair (lo, hi), got {b!r}") from None
-            b_lo = _fitting._finite_or_none(n, "lower", b_lo)
-            b_hi = _fitting._finite_or_none(n, "upper", b_hi)
-            if b_lo is not None and b_hi is not None and not b_lo < b_hi:
-                raise ValueError(f"bounds[{n!r}]: need lo < hi, got ({b_lo}, {b_hi})")
-        for x in start[n].ravel():
-            x = float(x)
-            if (b_lo is not None and not x > b_lo) or (b_hi is not None and not x < b_hi):
-                raise ValueError(
-                    f"start value {n}={x} is outside its bounds ({b_lo}, {b_hi}); it must lie "
-                    "strictly inside them"
-                )
-            if b is None and x > 0:
-                kinds.append(_LOG), lo.append(0.0), hi.append(0.0), scale.append(x)
-                z0.append(0.0)
-            elif b_lo is None and b_hi is None:
-                kinds.append(_FREE), lo.append(0.0), hi.append(0.0)
-                s = abs(x) if x != 0 else 1.0
-                scale.append(s), z0.append(x / s)
-            elif b_hi is None:
-                kinds.append(_LOWER), lo.append(b_lo), hi.append(0.0), scale.append(x - b_lo)
-                z0.append(float(_fitting._softplus_inv(1.0)))
-            elif b_lo is None:
-                kinds.append(_UPPER), lo.append(0.0), hi.append(b_hi), scale.append(b_hi - x)
-                z0.append(float(_fitting._softplus_inv(1.0)))
-            else:
-                s = b_hi - b_lo
-                q = (x - b_lo) / s
-                kinds.append(_BOTH), lo.append(b_lo), hi.append(b_hi), scale.append(s)
-                z0.append(math.log(q) - math.log1p(-q))
-    f = lambda v: np.asarray(v, dtype=np.float64)  # noqa: E731
-    return tuple(kinds), f(lo), f(hi), f(scale), f(z0)
+    """Per scalar element: kind, lo, hi, scale; start in z (see :mod:`jaxslip.fitting`):
+    a parameter without bounds whose start is positive is fitted in log."""
+    given = dict(bounds or {})
+    resolved = _fitting._resolve_bounds(names, given, start)
+    log = {n for n in names if given.get(n) is None}
+    return _fitting._transform_spec(names, resolved, start, log=log)
 
 
 _theta_of = _fitting._theta_of

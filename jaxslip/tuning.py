@@ -59,11 +59,11 @@ import optax
 from jaxtyping import Array, ArrayLike, Float
 
 from . import identify as _identify
-from ._fields import param
+from ._fields import concrete_value, param
 from ._precision import float64_entry
 from .models.closed_loop import ClosedLoop
 from .references import Circle
-from .simulation import SolverConfig, _save_times, _solve_one
+from .simulation import SolverConfig, _check_times, _save_times, _solve_one
 
 __all__ = [
     "DEFAULT_CONFIG",
@@ -111,8 +111,6 @@ class TrackingLoss(eqx.Module):
     power: Float[Array, ""] = param(8.0)
 
     def __check_init__(self):
-        from ._fields import concrete_value
-
         for name in ("mse_weight", "max_weight", "effort_weight"):
             v = concrete_value(getattr(self, name))
             if v is not None and not (np.all(np.isfinite(v)) and np.all(v >= 0)):
@@ -425,8 +423,6 @@ def make_problem(
         )
     if not np.all(np.isfinite(y0s)):
         raise ValueError("y0 contains a non-finite value")
-    from .simulation import _check_times
-
     _check_times(t0, t1, ts)
     save = _save_times(jnp.asarray(float(t0)), jnp.asarray(float(t1)), ts, n_save)
     return TuningProblem(

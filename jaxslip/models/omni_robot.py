@@ -272,8 +272,9 @@ class OmniRobot(AbstractOmniPlant):
         F = curve(lam) * N  # eq. (4)
         v_contact = r * (R @ V)
         wheel_fx = [e for e in effects if not e.body_level]
-        F0 = sum(e.resistance(v_contact, N)[0] for e in wheel_fx) + jnp.zeros(3)
-        F1 = sum(e.resistance(v_contact, N)[1] for e in wheel_fx) + jnp.zeros(3)
+        parts = [e.resistance(v_contact, N) for e in wheel_fx]
+        F0 = sum(p[0] for p in parts) + jnp.zeros(3)
+        F1 = sum(p[1] for p in parts) + jnp.zeros(3)
         resist = F0 + F1 * N
         Q = sum(e.body_force(V, yr[2]) for e in effects if e.body_level) + jnp.zeros(3)
         M = jnp.stack([self.mass, self.mass, self.inertia])

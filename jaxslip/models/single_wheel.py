@@ -130,8 +130,9 @@ class SingleWheel(AbstractVehicleModel):
             r, curve = e.radius(r), e.curve(curve)
         lam = wheel_slip(v / r, w, self.slip_eps)  # eq. (1)
         mu = curve(lam)
-        F0 = sum(e.resistance(v, self.normal_load)[0] for e in effects) + 0.0
-        F1 = sum(e.resistance(v, self.normal_load)[1] for e in effects) + 0.0
+        parts = [e.resistance(v, self.normal_load) for e in effects]
+        F0 = sum(p[0] for p in parts) + 0.0
+        F1 = sum(p[1] for p in parts) + 0.0
         c = sum(e.load_transfer() for e in effects) + 0.0
         M = self.mass
         N = (self.normal_load - c * F0 / M) / (1.0 - c * (mu - F1) / M)

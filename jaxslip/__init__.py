@@ -12,9 +12,11 @@ from . import (
     fitting,
     identify,
     inputs,
+    loader_opt,
     metrics,
     models,
     references,
+    roads,
     slip,
     solvers,
     synthetic,
@@ -35,6 +37,7 @@ from .models import (
     AbstractVehicleModel,
     AugmentedOmniRobot,
     AugmentedWheel,
+    BackhoeLoader,
     ClosedLoop,
     IdealOmniRobot,
     IdealRollingWheel,
@@ -61,6 +64,9 @@ from .tuning import TrackingLoss, TuneResult, tune_gains
 __version__ = "0.1.0"
 
 __all__ = [
+    "BackhoeLoader",
+    "loader_opt",
+    "roads",
     "CurveFit",
     "IdentifiabilityWarning",
     "fit_curve",

@@ -1,62 +1,168 @@
-"""Which physical effect is the model missing? Screening candidate effects against a run.
+"""Which physical effect is the model missing? The discrepancy workflow.
 
-:func:`screen_effects` is the first step of the discrepancy workflow: it fits the baseline
-model, then each candidate effect of :mod:`jaxslip.effects` added to it (baseline
-parameters refitted together with the effect's own), all by :func:`jaxslip.fit_dynamics`
-through the ODE, and ranks the candidates by the Bayesian information criterion of the
-normalised residuals::
+:func:`diagnose` takes measured runs of one vehicle (some for training, some held out),
+calibrates the baseline model's free parameters on the training runs, and then looks for
+the physics it misses:
 
-    chi2 = sum_i ((h_i - d_i) / sigma_i)^2,     BIC = chi2 + k ln(n)
+1. **Where the disagreement lives** (:func:`residual_windows`): the normalised residuals
+   ``(model - data) / sigma`` per channel, the time windows where their moving mean square
+   exceeds the noise, and the conditions (speed, slip, acceleration, torque, load,
+   direction of motion) that go with them.
+2. **Which named effect explains it**: every candidate effect of :mod:`jaxslip.effects`
+   is added to the current model and fitted together with the baseline's parameters,
+   through the ODE (:func:`jaxslip.identify.fit_nested`). All candidates live in one
+   *superset* model that carries every effect, each held where it is absent (its
+   ``neutral`` value; torque saturation at ``1e3`` times the largest command, actuator lag
+   at ``T = 0``, which is exactly no lag), so the candidate fits are sub-models of one
+   model and run as one vmapped, once-compiled program. A score test at the current model
+   (one forward-mode Jacobian w.r.t. every effect parameter) picks the most promising
+   ``prescreen`` candidates for the full fit. They are ranked by the Bayesian information
+   criterion of the normalised residuals on the training runs::
 
-(``k`` fitted parameters, ``n`` residuals; with known noise ``sigma`` the log-likelihood is
-``-chi2 / 2`` up to a constant). A candidate *explains* the discrepancy when it lowers the
-BIC by more than ``10`` against the baseline (strong evidence) and its residuals are at the
-noise floor: ``chi2`` within ``3 sqrt(2 dof)`` of ``dof`` (the chi-square test's normal
-approximation).
+       chi2 = sum_i ((h_i - d_i) / sigma_i)^2,     BIC = chi2 + k ln(n)
 
-Not yet here (see the issue): several runs with held-out validation, greedy addition of a
-second effect, the residual-window analysis, the sparse-regression fallback, and vmapping
-the candidate fits (each candidate is now its own compiled fit).
+   and the best is added when it lowers the BIC by more than :data:`BIC_EVIDENCE` (strong
+   evidence); it is then refitted alone to convergence, and an effect added earlier that
+   the new one makes unnecessary is dropped (backward elimination). This repeats (greedy
+   forward selection: two hidden effects are found one after the other) until the
+   residuals are at the noise floor, which is tested by the chi-square statistic
+   (``z = (chi2 - dof) / sqrt(2 dof) < 3``) and by the residuals' whiteness (Ljung-Box on
+   the first :data:`WHITENESS_LAGS` lags per channel and run, Bonferroni-corrected at
+   0.1 %). The final model must also beat the baseline on the held-out runs.
+3. **When no named effect does**: the residual dynamics are regressed on a library of
+   candidate terms (:class:`~jaxslip.effects.DiscoveredTerms`: polynomial and smooth-sign
+   terms of the speeds and torques, forces on the body and torques on the wheels) by
+   sequentially thresholded least squares *through the ODE* (SINDy-style, without
+   differentiating noisy data), and the discovered terms are reported in closed form as
+   an *unnamed* effect instead of forcing a wrong name.
+4. **Identifiability**: the candidates' sensitivities (Jacobian columns of their own
+   parameter, the baseline's projected out) are correlated: two effects that look alike
+   in these runs (|correlation| > :data:`ALIKE`) cannot be told apart, and the report says
+   which run would excite them differently (each effect's ``excitation``).
+
+The gap is the held-out RMS of the normalised residuals per channel (1 at the noise
+floor); with no held-out run it is computed on the training runs (and says so).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import time
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from . import effects as fx
-from .identify import fit_dynamics
+from ._precision import float64_entry
+from .identify import DynamicsFit, fit_nested
+from .inputs import Sampled
 from .models.augmented import AugmentedOmniRobot, AugmentedWheel
 from .models.omni_robot import OmniRobot
 from .models.single_wheel import SingleWheel
-from .simulation import SolverConfig
+from .simulation import SolverConfig, simulate_batch, stack_models
 
-__all__ = ["CandidateFit", "Screening", "screen_effects", "candidate_effects"]
+__all__ = [
+    "BIC_EVIDENCE",
+    "CandidateFit",
+    "Diagnosis",
+    "MeasuredRun",
+    "Round",
+    "Screening",
+    "candidate_effects",
+    "candidate_label",
+    "diagnose",
+    "residual_windows",
+    "screen_effects",
+]
 
 BIC_EVIDENCE = 10.0
 """BIC drop that counts as strong evidence for a candidate (Kass & Raftery)."""
+NOISE_FLOOR_Z = 3.0
+"""Chi-square z-score below which residuals are at the noise floor."""
+WHITENESS_LAGS = 10
+"""Lags of the Ljung-Box whiteness test."""
+WHITENESS_ALPHA = 1e-3
+"""Family-wise level of the whiteness test (Bonferroni over channels and runs)."""
+ALIKE = 0.95
+"""|Correlation| of two candidates' sensitivities above which the runs cannot tell them
+apart."""
+
+DEFAULT_CONFIG = SolverConfig(
+    solver="Rodas4", rtol=1e-6, atol=1e-8, max_steps=16384, adjoint="forward"
+)
+"""The diagnosis' solve: at rtol 1e-6 the solver's error is far below 1 % noise and a 20 s
+robot run takes 3x fewer steps than at 1e-8 (408 vs 1344, measured)."""
+
+
+# --------------------------------------------------------------------------------------
+# Data and results
+# --------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class MeasuredRun:
+    """One measured run of the vehicle.
+
+    Attributes:
+        name: the run's name (its file, for reports).
+        model: the baseline vehicle under this run's inputs (a :class:`SingleWheel` or an
+            open-loop :class:`OmniRobot`, e.g. with ``Sampled`` torques read from the run).
+        ts: sample times, s, shape ``(n,)``.
+        data: measured channels ``{name: (n,) array}`` (states or outputs of ``model``, as
+            the sensors report them).
+        sigma: noise standard deviation per channel (scalar or ``(n,)``), in the channel's
+            units.
+        y0: the initial state (default: the model's).
+        role: ``"train"`` (calibrates the models) or ``"validate"`` (held out: scores them).
+    """
+
+    name: str
+    model: SingleWheel | OmniRobot
+    ts: Any
+    data: Mapping[str, Any]
+    sigma: Mapping[str, Any]
+    y0: Any = None
+    role: str = "train"
+
+    def __post_init__(self):
+        if self.role not in ("train", "validate"):
+            raise ValueError(f"run {self.name!r}: role must be 'train' or 'validate'")
+        if not isinstance(self.model, (SingleWheel, OmniRobot)):
+            raise TypeError(
+                f"run {self.name!r}: model must be a SingleWheel or an OmniRobot, got "
+                f"{type(self.model).__name__}"
+            )
+        missing = [c for c in self.data if c not in self.sigma]
+        if missing:
+            raise ValueError(f"run {self.name!r}: no sigma for channels {missing}")
 
 
 @dataclasses.dataclass(frozen=True)
 class CandidateFit:
-    """One fitted model of a screening.
+    """One fitted model of a screening round.
 
     Attributes:
-        effect: the effect's id (``"baseline"`` for the model without one), with the sensor
-            channel for sensor effects (``"sensor_bias:v"``).
+        effect: the candidate's label (``"baseline"`` / the current model, an effect id,
+            ``"sensor_bias:v"`` for a sensor effect on channel ``v``).
         values, standard_errors: fitted parameters by dotted path.
-        chi2, dof, n, k: chi-square of the normalised residuals, degrees of freedom,
-            residuals, fitted parameters.
-        bic: ``chi2 + k ln(n)``; ``delta_bic`` against the baseline.
+        chi2, dof, n, k: chi-square of the normalised training residuals, degrees of
+            freedom, residuals, fitted parameters.
+        bic: ``chi2 + k ln(n)``; ``delta_bic`` against the round's current model.
         noise_floor_z: ``(chi2 - dof) / sqrt(2 dof)`` (about N(0, 1) at the noise floor).
+        whiteness_p: smallest Bonferroni-corrected Ljung-Box p-value over channels and
+            runs (small: the residuals are still structured in time).
+        gap: normalised RMS residual per channel on the held-out runs (1 = noise).
         success, status: of the fit (a fit that used all its steps is still ranked, by
             the best point it reached, and says so in ``status``).
         usable: the fit produced a solution (its start solved).
+        detectable: per fitted effect parameter, three standard errors: the smallest
+            strength these runs would tell from zero.
     """
 
     effect: str
@@ -72,35 +178,57 @@ class CandidateFit:
     success: bool
     status: str
     usable: bool = True
+    whiteness_p: float = float("nan")
+    gap: dict[str, float] = dataclasses.field(default_factory=dict)
+    detectable: dict[str, float] = dataclasses.field(default_factory=dict)
+    fit: DynamicsFit | None = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def at_noise_floor(self) -> bool:
-        return self.noise_floor_z < 3.0
+        white = not (self.whiteness_p < WHITENESS_ALPHA)  # NaN (untested) passes
+        return self.noise_floor_z < NOISE_FLOOR_Z and white
+
+    @property
+    def gap_rms(self) -> float:
+        """The gap over all channels: RMS of the per-channel gaps."""
+        g = list(self.gap.values())
+        return float(np.sqrt(np.mean(np.square(g)))) if g else float("nan")
+
+    def effect_values(self) -> dict[str, Any]:
+        return {p: v for p, v in self.values.items() if p.startswith("effects.")}
 
 
 @dataclasses.dataclass(frozen=True)
 class Screening:
-    """The result of :func:`screen_effects`: the baseline and the candidates, best first."""
+    """One round: the current model refitted and each candidate added to it, best first."""
 
     baseline: CandidateFit
     candidates: list[CandidateFit]
+    alike: list[tuple[str, str, float]] = dataclasses.field(default_factory=list)
+    scores: dict[str, float] = dataclasses.field(default_factory=dict)
+    """Predicted delta BIC of every candidate from the score test (when prescreened: only
+    the best were then fitted in full)."""
 
     @property
     def best(self) -> CandidateFit | None:
-        """The best candidate if it explains the discrepancy (see the module docstring)."""
+        """The best candidate if it explains enough (see the module docstring)."""
         ok = [c for c in self.candidates if c.usable]
         if not ok:
             return None
         c = ok[0]
+        # Held-out gaps are not a per-round veto: with two effects missing, adding the
+        # first can worsen the held-out run while the other still distorts the calibration
+        # (measured: lag alone 99 -> 280 with rolling resistance also hidden). The final
+        # model must beat the baseline held out (see `diagnose`).
         return c if c.delta_bic < -BIC_EVIDENCE else None
 
     @property
     def verdict(self) -> str:
         b = self.best
         if self.baseline.at_noise_floor and b is None:
-            return "the baseline is at the noise floor: no missing effect found"
+            return "the model is at the noise floor: no missing effect found"
         if b is None:
-            return "the baseline misfits, and no single candidate explains it"
+            return "the model misfits, and no single candidate explains it"
         floor = "at" if b.at_noise_floor else "not yet at"
         return (
             f"missing effect: {b.effect} (delta BIC {b.delta_bic:.1f}; residuals {floor} the "
@@ -110,18 +238,63 @@ class Screening:
     def table(self) -> str:
         rows = [self.baseline, *self.candidates]
         lines = [
-            "| model | chi2/dof | delta BIC | noise-floor z | fitted |",
-            "|---|---|---|---|---|",
+            "| model | chi2/dof | delta BIC | noise-floor z | held-out gap | fitted |",
+            "|---|---|---|---|---|---|",
         ]
         for c in rows:
-            fitted = ", ".join(
-                f"{p.split('.')[-1]}={_fmt(v)}" for p, v in c.values.items() if "effects" in p
-            )
+            fitted = ", ".join(f"{_short(p)}={_fmt(v)}" for p, v in c.effect_values().items())
             lines.append(
                 f"| {c.effect} | {c.chi2 / max(c.dof, 1):.3f} | {c.delta_bic:.1f} | "
-                f"{c.noise_floor_z:.1f} | {fitted} |"
+                f"{c.noise_floor_z:.1f} | {c.gap_rms:.3f} | {fitted} |"
             )
         return "\n".join(lines)
+
+
+Round = Screening
+
+
+@dataclasses.dataclass(frozen=True)
+class Diagnosis:
+    """The result of :func:`diagnose`.
+
+    Attributes:
+        named_effects: the effects added, in order: ``{id, label, parameters: {name:
+            {value, standard_error}}}``.
+        unnamed: the discovered terms when no named effect explained a structured
+            residual (``None`` otherwise): ``{terms: [{term, coefficient,
+            standard_error}], formula, gap}``.
+        baseline, final: the first round's baseline fit and the final model's fit.
+        rounds: every screening round.
+        windows_before, windows_after: :func:`residual_windows` of the baseline and final
+            model on the training runs.
+        verdict, status: one line, and ``"explained"`` / ``"no_missing_effect"`` /
+            ``"unnamed_effect"`` / ``"unexplained"``.
+        gap_before, gap_after: held-out gaps per channel (1 = noise).
+        heldout: whether the gaps are on held-out runs (else on the training runs).
+        suggestions: runs that would tell alike candidates apart.
+        timings: seconds per stage.
+    """
+
+    named_effects: list[dict[str, Any]]
+    unnamed: dict[str, Any] | None
+    baseline: CandidateFit
+    final: CandidateFit
+    rounds: list[Screening]
+    windows_before: dict[str, Any]
+    windows_after: dict[str, Any]
+    verdict: str
+    status: str
+    gap_before: dict[str, float]
+    gap_after: dict[str, float]
+    heldout: bool
+    suggestions: list[str]
+    timings: dict[str, float]
+    final_models: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False)
+    baseline_models: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False)
+
+
+def _short(path: str) -> str:
+    return path.split(".")[-1]
 
 
 def _fmt(v):
@@ -129,10 +302,30 @@ def _fmt(v):
     return f"{float(a):.4g}" if a.ndim == 0 else str(np.round(a, 4).tolist())
 
 
+# --------------------------------------------------------------------------------------
+# Candidates
+# --------------------------------------------------------------------------------------
+
+
+def _max_command(model) -> float:
+    ts = np.linspace(0.0, 1.0, 2)
+    if isinstance(model, OmniRobot):
+        sigs = model.torques
+    else:
+        sigs = [model.torque]
+    peak = 0.0
+    for s in sigs:
+        t = np.asarray(getattr(s, "times", ts))
+        t = np.linspace(float(t.min()), float(t.max()) + 1.0, 2001)
+        peak = max(peak, float(np.max(np.abs(np.asarray(jax.vmap(s)(jnp.asarray(t)))))))
+    return max(peak, 1e-6)
+
+
 def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]:
-    """Every library effect applicable to ``model``, at its neutral values where it has them
-    (else its defaults: torque saturation, actuator lag): sensor effects once per measured
-    channel; masses set to the model's."""
+    """Every library effect applicable to ``model``, at the values a candidate fit starts
+    from: neutral where the effect has one (then the candidate starts at the baseline),
+    else 0.8 times the largest command (torque saturation) or 20 ms (actuator lag); sensor
+    effects once per measured channel; masses set to the model's."""
     robot = isinstance(model, OmniRobot)
     out = []
     for name in fx.EFFECTS.names():
@@ -140,7 +333,11 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
         if robot and cls is fx.LoadTransfer:
             continue  # not modelled for the robot
         kw = {"mass": model.mass} if "mass" in cls.parameters else {}
-        kw.update(cls.neutral)  # start where the effect is absent, where it can be
+        kw.update(cls.neutral)
+        if cls is fx.TorqueSaturation:
+            kw["tau_max"] = 0.8 * _max_command(model)
+        if cls is fx.ActuatorLag:
+            kw["T"] = 0.02
         if cls.kind == "sensor":
             out += [cls(channel=c, **cls.neutral) for c in channels]
         else:
@@ -148,11 +345,563 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
     return out
 
 
-def _label(e: fx.AbstractEffect) -> str:
+def _absent(e: fx.AbstractEffect, max_command: float) -> dict[str, float]:
+    """Values at which ``e`` is absent (or indistinguishable from absent)."""
+    if isinstance(e, fx.TorqueSaturation):
+        return {"tau_max": 1e3 * max_command}  # tanh(1e-3) = 1e-3 (1 - 3e-7)
+    if isinstance(e, fx.ActuatorLag):
+        return {"T": 0.0}  # exactly no lag (and no stiff mode)
+    return {p: type(e).neutral[p] for p in type(e).fitted_parameters()}
+
+
+def candidate_label(e: fx.AbstractEffect) -> str:
+    """A candidate's name in rankings: the effect id, with the channel for a sensor effect
+    (``"sensor_bias:v"``)."""
     eid = fx.effect_id(e)
     return f"{eid}:{e.channel}" if e.kind == "sensor" else eid
 
 
+def _typical(e: fx.AbstractEffect, model, data) -> dict[str, float]:
+    """Expected magnitude of each parameter started at 0 (conditions the fit)."""
+    tau = _max_command(model)
+    g = fx.STANDARD_GRAVITY
+    m = float(np.asarray(model.mass))
+    speed = max(float(np.max(np.abs(np.asarray(data.get(c, [1.0]))))) for c in data)
+    if isinstance(e, fx._SensorEffect):
+        rms = float(np.sqrt(np.mean(np.asarray(data[e.channel]) ** 2))) if e.channel in data else 1
+        return {"bias": 0.01 * max(rms, 1e-6), "scale_error": 0.01}
+    return {
+        "c_rr": 0.01,
+        "b": 0.01 * tau / max(speed, 1e-3),
+        "T_c": 0.01 * tau,
+        "delta": 0.01,
+        "k": 0.1,
+        "c_d": 0.01 * m * g / max(speed, 1e-3) ** 2,
+        "angle": 0.01,
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Statistics
+# --------------------------------------------------------------------------------------
+
+
+def _ljung_box_p(res: np.ndarray, lags: int = WHITENESS_LAGS) -> float:
+    """Smallest Bonferroni-corrected Ljung-Box p-value over the series ``res[r, :, c]``."""
+    from math import erf
+
+    ps = []
+    for r in range(res.shape[0]):
+        for c in range(res.shape[2]):
+            x = res[r, :, c]
+            x = x[np.isfinite(x)]
+            n = x.shape[0]
+            if n <= lags + 2:
+                continue
+            x = x - x.mean()
+            den = float(np.sum(x**2))
+            if den == 0:
+                continue
+            rho = np.array([np.sum(x[k:] * x[:-k]) / den for k in range(1, lags + 1)])
+            q = n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, lags + 1)))
+            # chi2(lags) upper tail via the Wilson-Hilferty normal approximation.
+            zq = ((q / lags) ** (1 / 3) - (1 - 2 / (9 * lags))) / math.sqrt(2 / (9 * lags))
+            ps.append(0.5 * (1 - erf(zq / math.sqrt(2))))
+    if not ps:
+        return float("nan")
+    return float(min(1.0, min(ps) * len(ps)))
+
+
+# --------------------------------------------------------------------------------------
+# The superset and its fits
+# --------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class _Setup:
+    wrap: type
+    effects: tuple[fx.AbstractEffect, ...]
+    labels: list[str]
+    absent: list[dict[str, float]]
+    start: list[dict[str, float]]
+    base_paths: list[str]
+    train: list[MeasuredRun]
+    valid: list[MeasuredRun]
+    typical: dict[str, float]
+    config: SolverConfig
+    max_steps: int
+
+    def cand_paths(self, i: int) -> list[str]:
+        e = self.effects[i]
+        return [f"effects.{i}.{p}" for p in type(e).fitted_parameters()]
+
+    @property
+    def all_paths(self) -> list[str]:
+        return self.base_paths + [p for i in range(len(self.effects)) for p in self.cand_paths(i)]
+
+    def models(self, runs, effects=None):
+        eff = self.effects if effects is None else effects
+        return [self.wrap(r.model, eff) for r in runs]
+
+    def y0(self, run, model):
+        full = np.asarray(model.default_initial_state())
+        if run.y0 is None:
+            return full
+        base = np.asarray(run.y0, dtype=np.float64)
+        return np.concatenate([base, full[base.shape[0] :]])
+
+    @property
+    def sizes(self) -> dict[str, int]:
+        from .identify import _get, _parts
+
+        out = {
+            p: int(np.size(_get(self.train[0].model, _parts(p[len("base.") :]))))
+            for p in self.base_paths
+        }
+        out.update({p: 1 for i in range(len(self.effects)) for p in self.cand_paths(i)})
+        return out
+
+    def start_differs(self, i: int) -> bool:
+        return any(self.start[i][p] != v for p, v in self.absent[i].items())
+
+    def absent_values(self) -> dict[str, float]:
+        out = {}
+        for i in range(len(self.effects)):
+            out.update({f"effects.{i}.{p}": v for p, v in self.absent[i].items()})
+        return out
+
+
+def _measured(data, sigma):
+    return (
+        {f"{c}_measured": np.asarray(v) for c, v in data.items()},
+        {f"{c}_measured": v for c, v in sigma.items()},
+    )
+
+
+def _fit_round(
+    setup: _Setup,
+    current: list[int],
+    current_values: dict[str, Any],
+    cands: list[int | None],
+    num_free: int | None,
+    linearise: bool = False,
+):
+    """The current model and each candidate added to it, as one vmapped nested fit (or,
+    ``linearise``: the residuals and Jacobian of the current model w.r.t. every parameter)."""
+    models = setup.models(setup.train)
+    dat = [_measured(r.data, r.sigma) for r in setup.train]
+    y0s = [setup.y0(r, m) for r, m in zip(setup.train, models, strict=True)]
+    base_free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
+    absent = setup.absent_values()
+    subsets, values = [], []
+    for i in [None, *cands]:
+        free = list(base_free)
+        v = dict(absent) | dict(current_values)
+        if i is not None and i not in current:  # (None, or one already in: the current)
+            free += setup.cand_paths(i)
+            v.update({f"effects.{i}.{p}": x for p, x in setup.start[i].items()})
+            if not current:
+                # First round: a candidate starts from the user's start, not the calibrated
+                # baseline, which may have pushed its parameters to an extreme to absorb
+                # the missing effect (lambda_peak -> 1e-10 against a hidden lag, measured),
+                # far from where the candidate's optimum lies.
+                v = {k: x for k, x in v.items() if not k.startswith("base.")}
+        subsets.append(free)
+        values.append(v)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # identifiability warnings are in the result
+        fits = fit_nested(
+            models if len(models) > 1 else models[0],
+            [r.ts for r in setup.train] if len(models) > 1 else setup.train[0].ts,
+            [d for d, _ in dat] if len(models) > 1 else dat[0][0],
+            params=setup.all_paths,
+            subsets=subsets,
+            values=values,
+            typical=setup.typical,
+            sigma=[s for _, s in dat] if len(models) > 1 else dat[0][1],
+            y0=y0s if len(models) > 1 else y0s[0],
+            config=setup.config,
+            max_steps=setup.max_steps,
+            num_free=num_free,
+            linearise_only=linearise,
+        )
+    return fits
+
+
+def _fit_one(
+    setup: _Setup, free: list[str], values: dict[str, Any], num_free: int, max_steps: int
+) -> DynamicsFit | None:
+    """One sub-model of the superset fitted alone (the batch-of-one program, compiled once
+    and shared by the calibration and every polish)."""
+    models = setup.models(setup.train)
+    dat = [_measured(r.data, r.sigma) for r in setup.train]
+    y0s = [setup.y0(r, m) for r, m in zip(setup.train, models, strict=True)]
+    multi = len(models) > 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        (fit,) = fit_nested(
+            models if multi else models[0],
+            [r.ts for r in setup.train] if multi else setup.train[0].ts,
+            [d for d, _ in dat] if multi else dat[0][0],
+            params=setup.all_paths,
+            subsets=[free],
+            values=[values],
+            typical=setup.typical,
+            sigma=[s for _, s in dat] if multi else dat[0][1],
+            y0=y0s if multi else y0s[0],
+            config=setup.config,
+            max_steps=max_steps,
+            num_free=num_free,
+        )
+    return fit
+
+
+def _calibrate(setup: _Setup, num_free: int) -> dict[str, Any]:
+    """The baseline's parameters fitted alone (every effect absent), with a generous step
+    budget: the start of the current model's refits."""
+    fit = _fit_one(
+        setup, setup.base_paths, setup.absent_values(), num_free, max(200, 4 * setup.max_steps)
+    )
+    if fit is None:
+        raise ValueError("the baseline fit failed: its start does not solve")
+    return dict(fit.values)
+
+
+def _polish(
+    setup: _Setup, current: list[int], best: CandidateFit, ref_bic: float, num_free: int
+) -> CandidateFit:
+    """The chosen candidate refitted alone from its batch optimum with a generous budget
+    (the batch's fits stop at ``max_steps``); the better of the two is kept."""
+    free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
+    f = _fit_one(
+        setup,
+        free,
+        setup.absent_values() | dict(best.values),
+        num_free,
+        max(200, 4 * setup.max_steps),
+    )
+    if f is None:
+        return best
+    pol = _record(best.effect, f, _gaps(setup, [f])[0], ref_bic, setup)
+    return pol if pol.usable and pol.bic <= best.bic else best
+
+
+def _prune(setup: _Setup, current: list[int], best: CandidateFit, num_free: int):
+    """Backward elimination: an effect added earlier that the later ones make unnecessary
+    (dropping it raises the BIC by less than ``BIC_EVIDENCE``) is dropped, e.g. viscous
+    friction standing in for quadratic drag until the drag is added (``current`` is
+    updated in place)."""
+    for j in list(current[:-1]):
+        keep = [i for i in current if i != j]
+        free = setup.base_paths + [p for i in keep for p in setup.cand_paths(i)]
+        vals = setup.absent_values() | {
+            k: v for k, v in best.values.items() if not k.startswith(f"effects.{j}.")
+        }
+        f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps))
+        if f is None:
+            continue
+        rec = _record(best.effect, f, _gaps(setup, [f])[0], best.bic - best.delta_bic, setup)
+        if rec.usable and rec.bic < best.bic + BIC_EVIDENCE:
+            current.remove(j)
+            best = rec
+    return best
+
+
+def _scores(setup: _Setup, current: list[int], current_values: dict[str, Any]) -> dict:
+    """Predicted delta BIC of adding each candidate, from the score test at the current
+    model: the chi-square reduction ``(U^T r)^T (U^T U)^-1 (U^T r)`` of the candidate's
+    sensitivities ``U`` with the current free parameters' projected out."""
+    r, J = _fit_round(setup, current, current_values, [], None, linearise=True)
+    J = np.nan_to_num(J)
+    off, k = {}, 0
+    for p in setup.all_paths:
+        off[p] = list(range(k, k + setup.sizes[p]))
+        k += setup.sizes[p]
+    free = [
+        j
+        for p in setup.base_paths + [q for i in current for q in setup.cand_paths(i)]
+        for j in off[p]
+    ]
+    B = J[:, free]
+    proj = lambda X: X - B @ np.linalg.lstsq(B, X, rcond=None)[0]  # noqa: E731
+    rp = proj(r)
+    n = int(np.count_nonzero(r)) or r.shape[0]
+    out = {}
+    for i in range(len(setup.effects)):
+        if i in current:
+            continue
+        cols = [j for p in setup.cand_paths(i) for j in off[p]]
+        U = proj(J[:, cols])
+        coef = np.linalg.lstsq(U, rp, rcond=None)[0]
+        red = float(rp @ (U @ coef))
+        out[i] = -red + len(cols) * math.log(n)
+    return out
+
+
+def _finalists(setup: _Setup, current: list[int], values: dict, prescreen: int | None):
+    """The candidates to fit in full this round: all (``prescreen`` None or at least their
+    number), else the ``prescreen`` best by score plus those that start away from absent
+    (saturation, lag: their score at absent says nothing). Always the same count (padded
+    with ``None``, a copy of the current model), so every round reuses one program."""
+    n = len(setup.effects)
+    forced = [i for i in range(n) if setup.start_differs(i)]
+    if prescreen is None or prescreen + len(forced) >= n:
+        return [i for i in range(n)], {}
+    scores = _scores(setup, current, values)
+    ranked = sorted((i for i in scores if i not in forced), key=lambda i: scores[i])
+    picks = [i for i in forced if i not in current] + ranked[:prescreen]
+    return picks + [None] * (prescreen + len(forced) - len(picks)), scores
+
+
+def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float]]:
+    """Held-out (else training) normalised RMS per channel of each fit."""
+    runs = setup.valid or setup.train
+    ok = [f for f in fits if f is not None]
+    if not ok:
+        return [{} for _ in fits]
+    sums: list[dict[str, list[float]]] = [dict() for _ in fits]
+    bad: set[int] = set()
+    for run in runs:
+        m0 = setup.wrap(run.model, setup.effects)
+        members = []
+        for f in fits:
+            if f is None:
+                members.append(m0)
+                continue
+            # The fitted run-0 model carries every parameter; move them onto this run.
+            members.append(_with_inputs_of(f.model, m0))
+        stacked = stack_models(members)
+        ts = np.asarray(run.ts)
+        y0 = setup.y0(run, m0)
+        sol = simulate_batch(stacked, y0, t0=ts[0], t1=ts[-1], ts=ts, config=setup.config)
+        for j, f in enumerate(fits):
+            if f is None or j in bad:
+                continue
+            mj = members[j]
+            meas = _measured_along(mj, sol.ts[j], sol.ys[j])[0]
+            for c, d in run.data.items():
+                s = np.broadcast_to(np.asarray(run.sigma[c], np.float64), ts.shape)
+                r = (np.asarray(meas[c]) - np.asarray(d)) / s
+                sums[j].setdefault(c, []).extend(np.where(np.isfinite(r), r, 1e6).tolist())
+    return [
+        {
+            c: (float("inf") if j in bad else float(np.sqrt(np.mean(np.square(v)))))
+            for c, v in s.items()
+        }
+        if j not in bad
+        else {c: float("inf") for c in runs[0].data}
+        for j, s in enumerate(sums)
+    ]
+
+
+def _with_inputs_of(src, dst):
+    """``dst`` (a superset model under another run's inputs) with the parameters of
+    ``src`` (every array leaf except the inputs)."""
+    base_src, base_dst = src.base, dst.base
+    inputs = (lambda m: m.torques) if isinstance(base_dst, OmniRobot) else (lambda m: m.torque)
+    new_base = eqx.tree_at(inputs, base_src, inputs(base_dst))
+    return eqx.tree_at(lambda m: m.base, src, new_base)
+
+
+def _record(label: str, f: DynamicsFit | None, gap, k_ref: float | None, setup: _Setup):
+    if f is None:
+        nan = float("nan")
+        return CandidateFit(
+            label,
+            {},
+            {},
+            nan,
+            0,
+            0,
+            0,
+            math.inf,
+            math.inf,
+            nan,
+            False,
+            "start does not solve",
+            usable=False,
+        )
+    chi2 = 2.0 * f.cost
+    n, k = f.num_samples, len(f.element_names)
+    dof = max(n - k, 1)
+    bic = chi2 + k * math.log(n)
+    det = {
+        p: 3.0 * float(np.max(np.asarray(se)))
+        for p, se in f.standard_errors.items()
+        if p.startswith("effects.")
+    }
+    # An effect parameter that trades off exactly against the baseline's (a peak-slip
+    # stretch against a free lambda_peak) has no finite standard error: nothing is learnt.
+    degenerate = [p for p, v in det.items() if not np.isfinite(v)]
+    chi2_ok = np.isfinite(chi2) and all(np.isfinite(v) for v in gap.values())
+    return CandidateFit(
+        effect=label,
+        values=dict(f.values),
+        standard_errors=dict(f.standard_errors),
+        chi2=chi2,
+        dof=dof,
+        n=n,
+        k=k,
+        bic=bic,
+        delta_bic=0.0 if k_ref is None else bic - k_ref,
+        noise_floor_z=(chi2 - dof) / math.sqrt(2 * dof),
+        success=bool(f.success),
+        status=(
+            f"not identifiable with the baseline's parameters ({', '.join(degenerate)})"
+            if degenerate
+            else f.status
+        ),
+        whiteness_p=_ljung_box_p(f.residuals),
+        gap=gap,
+        detectable=det,
+        fit=f,
+        usable=chi2_ok and not degenerate,
+    )
+
+
+def _alike(rows: list[CandidateFit], n_base: int) -> list[tuple[str, str, float]]:
+    """Pairs of candidates the runs cannot tell apart: both explain much (delta BIC below
+    ``-BIC_EVIDENCE``), their BICs differ by less than ``BIC_EVIDENCE``, with the correlation
+    of their own-parameter sensitivities (the baseline's parameters projected out)."""
+    cols = {}
+    for c in rows:
+        f = c.fit
+        if f is None or f.jacobian.shape[1] <= n_base:
+            continue
+        J = np.nan_to_num(f.jacobian)
+        B, e = J[:, :n_base], J[:, -1]
+        # The part of the effect's sensitivity the baseline parameters cannot mimic.
+        u = e - B @ np.linalg.lstsq(B, e, rcond=None)[0] if n_base else e
+        nrm = np.linalg.norm(u)
+        if nrm > 0:
+            cols[c.effect] = u / nrm
+    good = [c for c in rows if c.usable and c.delta_bic < -BIC_EVIDENCE]
+    out = []
+    for a in range(len(good)):
+        for b in range(a + 1, len(good)):
+            ca, cb = good[a], good[b]
+            if abs(ca.bic - cb.bic) < BIC_EVIDENCE:
+                rho = (
+                    float(cols[ca.effect] @ cols[cb.effect])
+                    if ca.effect in cols and cb.effect in cols
+                    else float("nan")
+                )
+                out.append((ca.effect, cb.effect, rho))
+    return out
+
+
+def _screen(
+    setup: _Setup,
+    current: list[int],
+    current_values: dict[str, Any],
+    num_free: int,
+    ref_bic: float | None = None,
+    prescreen: int | None = None,
+) -> Screening:
+    cands, scores = _finalists(setup, current, current_values, prescreen)
+    fits = _fit_round(setup, current, current_values, cands, num_free)
+    gaps = _gaps(setup, fits)
+    base = _record("current" if current else "baseline", fits[0], gaps[0], ref_bic, setup)
+    if not base.usable:
+        raise ValueError("the baseline fit failed: its start does not solve")
+    rows = []
+    for i, f, g in zip(cands, fits[1:], gaps[1:], strict=True):
+        if i is None or i in current:
+            continue
+        rows.append(_record(setup.labels[i], f, g, base.bic, setup))
+    rows.sort(key=lambda c: (not c.usable, c.bic))
+    n_base = len(base.fit.element_names)
+    return Screening(
+        baseline=base,
+        candidates=rows,
+        alike=_alike(rows, n_base),
+        scores={setup.labels[i]: v for i, v in scores.items()},
+    )
+
+
+def _setup(runs, params, candidates, config, max_steps) -> _Setup:
+    runs = list(runs)
+    if not runs:
+        raise ValueError("runs: give at least one measured run")
+    train = [r for r in runs if r.role == "train"]
+    valid = [r for r in runs if r.role == "validate"]
+    if not train:
+        raise ValueError("runs: at least one run must have role 'train'")
+    kinds = {type(r.model) for r in runs}
+    if len(kinds) > 1:
+        raise ValueError(f"runs: every run must be of one vehicle, got {sorted(map(str, kinds))}")
+    chans = list(train[0].data)
+    for r in runs:
+        if list(r.data) != chans:
+            raise ValueError(f"run {r.name!r} has channels {list(r.data)}; expected {chans}")
+    runs = _padded_inputs(runs)
+    train = [r for r in runs if r.role == "train"]
+    valid = [r for r in runs if r.role == "validate"]
+    model0 = train[0].model
+    wrap = AugmentedWheel if isinstance(model0, SingleWheel) else AugmentedOmniRobot
+    effects = tuple(candidate_effects(model0, chans) if candidates is None else candidates)
+    tau = max(_max_command(r.model) for r in runs)
+    absent = [_absent(e, tau) for e in effects]
+    start = [
+        {p: float(np.asarray(getattr(e, p))) for p in type(e).fitted_parameters()} for e in effects
+    ]
+    typical = {}
+    for i, e in enumerate(effects):
+        t = _typical(e, model0, train[0].data)
+        typical.update({f"effects.{i}.{p}": t[p] for p in type(e).fitted_parameters() if p in t})
+    # The superset's effects keep their start values: they set each parameter's transform
+    # (log about the start for a positive one, so a lag's T stays positive and T = 0, held
+    # at exp(-inf), is exactly absent). Every fit passes the values it holds.
+    if isinstance(params, str):
+        params = [params]
+    return _Setup(
+        wrap,
+        effects,
+        [candidate_label(e) for e in effects],
+        absent,
+        start,
+        [f"base.{p}" for p in params],
+        train,
+        valid,
+        typical,
+        config or DEFAULT_CONFIG,
+        max_steps,
+    )
+
+
+def _input_signals(model):
+    return (lambda m: m.torques) if isinstance(model, OmniRobot) else (lambda m: (m.torque,))
+
+
+def _padded_inputs(runs: list[MeasuredRun]) -> list[MeasuredRun]:
+    """Runs whose sampled inputs are padded to the longest run's (one structure)."""
+    sigs = [_input_signals(r.model)(r.model) for r in runs]
+    if not all(isinstance(s, Sampled) for ss in sigs for s in ss):
+        return runs
+    n = max(np.shape(s.times)[0] for ss in sigs for s in ss)
+    out = []
+    for r, ss in zip(runs, sigs, strict=True):
+        new = tuple(s.padded(n) for s in ss)
+        get = _input_signals(r.model)
+        m = eqx.tree_at(get, r.model, new)
+        out.append(dataclasses.replace(r, model=m))
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# Entry points
+# --------------------------------------------------------------------------------------
+
+
+def _as_runs(model, ts, data, sigma, y0):
+    if not isinstance(sigma, Mapping):
+        if sigma is None:
+            raise ValueError("sigma: screening needs the noise level of every channel")
+        sigma = {c: sigma for c in data}
+    return [MeasuredRun("run", model, ts, data, sigma, y0)]
+
+
+@float64_entry
 def screen_effects(
     model: SingleWheel | OmniRobot,
     ts: Any,
@@ -163,9 +912,10 @@ def screen_effects(
     candidates: Sequence[fx.AbstractEffect] | None = None,
     y0: Any = None,
     config: SolverConfig | None = None,
-    max_steps: int = 200,
+    max_steps: int = 100,
 ) -> Screening:
-    """Fit the baseline and each candidate effect added to it; rank by BIC.
+    """One screening round on one run: fit the baseline and each candidate effect added to
+    it (all in one vmapped fit), rank by BIC.
 
     Arguments:
         model: the baseline vehicle (a :class:`SingleWheel` or an open-loop
@@ -178,71 +928,480 @@ def screen_effects(
         config: the solve (default forward mode, Rodas4 at rtol 1e-8).
         max_steps: Levenberg-Marquardt steps per fit.
     """
-    if isinstance(model, SingleWheel):
-        wrap = AugmentedWheel
-    elif isinstance(model, OmniRobot):
-        wrap = AugmentedOmniRobot
-    else:
+    if not isinstance(model, (SingleWheel, OmniRobot)):
         raise TypeError(f"model must be a SingleWheel or an OmniRobot, got {type(model).__name__}")
-    if sigma is None:
-        raise ValueError("sigma: screening needs the noise level of every channel")
-    candidates = (
-        list(candidate_effects(model, list(data))) if candidates is None else list(candidates)
-    )
-    config = config or SolverConfig(solver="Rodas4", rtol=1e-8, atol=1e-10, adjoint="forward")
-    base_params = [f"base.{p}" for p in params]
-    # Fit what the sensors report (the augmented models' `<channel>_measured` outputs), so
-    # that sensor effects act on the comparison and dynamics effects on the motion.
-    data = {f"{c}_measured": v for c, v in data.items()}
-    if isinstance(sigma, Mapping):
-        sigma = {f"{c}_measured": v for c, v in sigma.items()}
-    y0_base = np.asarray(model.default_initial_state() if y0 is None else y0)
+    runs = _as_runs(model, ts, data, sigma, y0)
+    setup = _setup(runs, params, candidates, config, max_steps)
+    nf = _num_free(setup, 1)
+    return _screen(setup, [], _calibrate(setup, nf), nf)
 
-    def fit(effects, start=model):
-        m = wrap(start, tuple(effects))
-        extra = [f"effects.0.{p}" for e in effects for p in type(e).fitted_parameters()]
-        y0_all = np.concatenate([y0_base, np.asarray(m.default_initial_state())[len(y0_base) :]])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # identifiability warnings are in the result
-            try:
-                f = fit_dynamics(m, ts, data, params=base_params + extra, sigma=sigma, y0=y0_all,
-                                 config=config, max_steps=max_steps)  # fmt: skip
-            except ValueError as e:  # a start whose solve fails
-                return None, str(e)
-        return f, ""
 
-    def record(label, f, msg, k_base=None):
-        if f is None:
-            nan = float("nan")
-            return CandidateFit(
-                label, {}, {}, nan, 0, 0, 0, math.inf, math.inf, nan, False, msg, usable=False
+def _num_free(setup: _Setup, max_effects: int) -> int:
+    per = max((len(setup.cand_paths(i)) for i in range(len(setup.effects))), default=0)
+    n_base = len(setup.base_paths)  # scalar base parameters (array ones count their size)
+    for p in setup.base_paths:
+        from .identify import _get, _parts
+
+        n_base += int(np.size(_get(setup.train[0].model, _parts(p[len("base.") :])))) - 1
+    return n_base + per * (max_effects + 1)
+
+
+def residual_windows(
+    ts: Sequence[Any],
+    residuals: np.ndarray,
+    channels: Sequence[str],
+    conditions: Sequence[Mapping[str, Any]],
+    names: Sequence[str],
+    *,
+    window: int | None = None,
+) -> dict[str, Any]:
+    """Where the residuals exceed the noise, and what goes with it.
+
+    Arguments:
+        ts: per run, the sample times (s).
+        residuals: normalised residuals, shape ``(R, n_max, C)`` (NaN past a run's end).
+        channels: the ``C`` channel names.
+        conditions: per run, ``{condition: (n,) array}`` (speed, slip, ...).
+        names: the runs' names.
+        window: moving-window length in samples (default 5 % of a run, at least 5).
+
+    Returns:
+        ``{windows: [{run, t_start, t_end, excess, channel, conditions}], correlations:
+        {condition: Spearman rho of the moving mean square with the condition},
+        threshold, per_channel_rms, moving: per run (n,) moving mean square}``. The
+        threshold is the chi-square bound ``1 + 3 sqrt(2 / (w C))`` of a mean of ``w C``
+        unit-variance squares.
+    """
+    C = len(channels)
+    out_windows, moving, allm, allc = [], [], [], {}
+    thr = None
+    for r, t in enumerate(ts):
+        t = np.asarray(t)
+        n = t.shape[0]
+        w = window or max(5, n // 20)
+        thr = 1.0 + 3.0 * math.sqrt(2.0 / (w * C))
+        e2 = np.nanmean(residuals[r, :n] ** 2, axis=1)
+        k = np.ones(w) / w
+        mv = np.convolve(e2, k, mode="same")
+        moving.append(mv)
+        allm.append(mv)
+        for cname, v in conditions[r].items():
+            allc.setdefault(cname, []).append(np.asarray(v, np.float64)[:n])
+        above = mv > thr
+        i = 0
+        while i < n:
+            if not above[i]:
+                i += 1
+                continue
+            j = i
+            while j + 1 < n and above[j + 1]:
+                j += 1
+            seg = slice(i, j + 1)
+            per_ch = np.nanmean(residuals[r, seg] ** 2, axis=0)
+            out_windows.append(
+                {
+                    "run": names[r],
+                    "t_start": float(t[i]),
+                    "t_end": float(t[j]),
+                    "excess": float(np.max(mv[seg])),
+                    "channel": channels[int(np.argmax(per_ch))],
+                    "conditions": {
+                        c: float(np.mean(np.asarray(v, np.float64)[seg]))
+                        for c, v in conditions[r].items()
+                    },
+                }
             )
-        chi2 = 2.0 * f.cost
-        n, k = f.num_samples, len(f.element_names)
-        dof = max(n - k, 1)
-        return CandidateFit(
-            effect=label,
-            values=dict(f.values),
-            standard_errors=dict(f.standard_errors),
-            chi2=chi2,
-            dof=dof,
-            n=n,
-            k=k,
-            bic=chi2 + k * math.log(n),
-            delta_bic=0.0 if k_base is None else chi2 + k * math.log(n) - k_base,
-            noise_floor_z=(chi2 - dof) / math.sqrt(2 * dof),
-            success=bool(f.success),
-            status=f.status,
-        )
+            i = j + 1
+    m = np.concatenate(allm)
+    corr = {}
+    for cname, parts in allc.items():
+        v = np.concatenate(parts)
+        if np.std(v) > 0 and np.std(m) > 0:
+            ra, rb = _ranks(m), _ranks(v)
+            corr[cname] = float(np.corrcoef(ra, rb)[0, 1])
+    rms = {c: float(np.sqrt(np.nanmean(residuals[..., j] ** 2))) for j, c in enumerate(channels)}
+    return {
+        "windows": sorted(out_windows, key=lambda w: -w["excess"]),
+        "correlations": dict(sorted(corr.items(), key=lambda kv: -abs(kv[1]))),
+        "threshold": thr,
+        "per_channel_rms": rms,
+        "moving": moving,
+    }
 
-    f0, msg0 = fit(())
-    baseline = record("baseline", f0, msg0)
-    if not baseline.usable:
-        raise ValueError(f"the baseline fit failed: {msg0}")
-    rows = []
-    for e in candidates:
-        # Warm start from the baseline's optimum: a nested model can then only do better.
-        f, msg = fit((e,), f0.model.base)
-        rows.append(record(_label(e), f, msg, baseline.bic))
-    rows.sort(key=lambda c: (not c.usable, c.bic))
-    return Screening(baseline=baseline, candidates=rows)
+
+def _ranks(x):
+    order = np.argsort(x, kind="stable")
+    r = np.empty(len(x))
+    r[order] = np.arange(len(x))
+    return r
+
+
+def _conditions(model, ts, ys, outs=None) -> dict[str, np.ndarray]:
+    """Speed, slip, acceleration, torque, load and direction along a trajectory."""
+    ts = np.asarray(ts)
+    ys = np.asarray(ys)
+    if outs is None:
+        outs = _measured_along(model, jnp.asarray(ts), jnp.asarray(ys))[1]
+    outs = {k: np.asarray(v) for k, v in outs.items()}
+    if isinstance(model, AugmentedWheel):
+        v = ys[:, 1]
+        slip = outs["slip"]
+        torque = outs["torque"]
+        load = outs["normal_load"]
+    else:
+        V = ys[:, 3:6]
+        v = np.hypot(V[:, 0], V[:, 1]) * np.sign(V[:, 0] + 1e-12)
+        slip = np.max(np.abs(np.stack([outs[f"slip{i}"] for i in (1, 2, 3)], 1)), axis=1)
+        tau = np.stack([np.asarray(jax.vmap(s)(jnp.asarray(ts))) for s in model.base.torques], 1)
+        torque = np.max(np.abs(tau), axis=1)
+        load = np.full_like(v, float(np.sum(np.asarray(model.base.wheel_loads))))
+    acc = np.gradient(v, ts)
+    return {
+        "speed": np.abs(v),
+        "slip": np.abs(slip),
+        "acceleration": np.abs(acc),
+        "torque": np.abs(torque),
+        "load": load,
+        "direction": np.sign(v),
+    }
+
+
+@eqx.filter_jit
+def _measured_along(model, ts, ys):
+    """What the sensors report along a trajectory, and the model's outputs (compiled: the
+    superset model's outputs evaluated op by op would dominate the diagnosis' time)."""
+    return model.measured(ts, ys), model.evaluate_outputs(ts, ys)
+
+
+def _trajectories(setup: _Setup, fit: DynamicsFit, runs: list[MeasuredRun]):
+    """Per run: the fitted model, its trajectory, measured channels and outputs."""
+    out = {}
+    for run in runs:
+        m = _with_inputs_of(fit.model, setup.wrap(run.model, setup.effects))
+        ts = np.asarray(run.ts)
+        sol = simulate_batch(
+            stack_models([m]), setup.y0(run, m), t0=ts[0], t1=ts[-1], ts=ts, config=setup.config
+        )
+        ys = np.asarray(sol.ys[0])
+        meas, outs = _measured_along(m, jnp.asarray(ts), jnp.asarray(ys))
+        out[run.name] = {
+            "model": m,
+            "ts": ts,
+            "ys": ys,
+            "measured": {k: np.asarray(v) for k, v in meas.items()},
+            "outputs": {k: np.asarray(v) for k, v in outs.items()},
+        }
+    return out
+
+
+def _windows_of(setup: _Setup, fit: DynamicsFit, tr: dict[str, Any]) -> dict[str, Any]:
+    conds = [
+        _conditions(tr[r.name]["model"], tr[r.name]["ts"], tr[r.name]["ys"], tr[r.name]["outputs"])
+        for r in setup.train
+    ]
+    return residual_windows(
+        [r.ts for r in setup.train],
+        fit.residuals,
+        [c.removesuffix("_measured") for c in fit.channels],
+        conds,
+        [r.name for r in setup.train],
+    )
+
+
+def _suggest(alike: list[tuple[str, str, float]], effects) -> list[str]:
+    by = {}
+    for e in effects:
+        by[candidate_label(e)] = getattr(type(e), "excitation", "")
+    out = []
+    for a, b, rho in alike:
+        ea, eb = by.get(a, ""), by.get(b, "")
+        out.append(
+            f"{a} and {b} look alike in these runs (sensitivity correlation {rho:+.3f}): "
+            f"{a} is excited by {ea or 'its own conditions'}; {b} by {eb or 'its own'}; a run "
+            "that excites one and not the other tells them apart"
+        )
+    return out
+
+
+@float64_entry
+def diagnose(
+    runs: Sequence[MeasuredRun],
+    *,
+    params: Sequence[str],
+    candidates: Sequence[fx.AbstractEffect] | None = None,
+    max_effects: int = 2,
+    sparse_fallback: bool = True,
+    prescreen: int | None = 5,
+    config: SolverConfig | None = None,
+    max_steps: int = 40,
+    on_round: Any = None,
+) -> Diagnosis:
+    """Find the physical effects the model misses (see the module docstring).
+
+    Arguments:
+        runs: measured runs of one vehicle (:class:`MeasuredRun`), ``role="train"`` ones
+            calibrate, ``role="validate"`` ones are held out.
+        params: the baseline's free parameters (paths into the vehicle: ``curve.mu_peak``).
+        candidates: candidate effects at their start values (default
+            :func:`candidate_effects`: the whole library).
+        max_effects: at most this many effects are added.
+        sparse_fallback: regress a structured residual that no named effect explains on a
+            library of terms (:class:`~jaxslip.effects.DiscoveredTerms`).
+        prescreen: fit in full only this many candidates per round, the best by the score
+            test at the current model (plus torque saturation and actuator lag, whose score
+            at their absent values says nothing); ``None`` fits every candidate.
+        config: the solve (default Rodas4, rtol 1e-8, forward mode).
+        max_steps: Levenberg-Marquardt steps per candidate fit.
+        on_round: called as ``on_round(k, screening)`` after each round (to save it).
+    """
+    if not (isinstance(max_effects, int) and max_effects >= 0):
+        raise ValueError(f"max_effects must be a non-negative integer, got {max_effects!r}")
+    t_start = time.perf_counter()
+    setup = _setup(runs, params, candidates, config, max_steps)
+    nf = _num_free(setup, max_effects)
+    rounds: list[Screening] = []
+    current: list[int] = []
+    timings: dict[str, float] = {}
+    ref = None
+    t0 = time.perf_counter()
+    values = _calibrate(setup, nf)
+    timings["calibrate"] = time.perf_counter() - t0
+    final = None
+    while True:
+        t0 = time.perf_counter()
+        s = _screen(setup, current, values, nf, ref, prescreen)
+        timings[f"round_{len(rounds) + 1}"] = time.perf_counter() - t0
+        rounds.append(s)
+        if on_round is not None:
+            on_round(len(rounds), s)
+        ref = s.baseline.bic
+        best = s.best
+        if s.baseline.at_noise_floor or best is None or len(current) >= max_effects:
+            final = s.baseline
+            break
+        current.append(setup.labels.index(best.effect))
+        t0 = time.perf_counter()
+        best = _polish(setup, current, best, s.baseline.bic, nf)
+        timings[f"polish_{len(rounds)}"] = time.perf_counter() - t0
+        if len(current) > 1:
+            t0 = time.perf_counter()
+            best = _prune(setup, current, best, nf)
+            timings[f"prune_{len(rounds)}"] = time.perf_counter() - t0
+        values = dict(best.values)
+        if best.at_noise_floor or len(current) >= max_effects:
+            final = best  # nothing left to look for: no further round
+            break
+    baseline = rounds[0].baseline
+    named = []
+    for i in current:
+        e = setup.effects[i]
+        pars = {}
+        for p in type(e).fitted_parameters():
+            path = f"effects.{i}.{p}"
+            pars[p] = {
+                "value": float(np.asarray(final.values[path])),
+                "standard_error": float(np.asarray(final.standard_errors[path])),
+            }
+        named.append(
+            {
+                "id": fx.effect_id(e),
+                "label": setup.labels[i],
+                "parameters": pars,
+                "description": type(e).description,
+            }
+        )
+    unnamed = None
+    status = "no_missing_effect" if not current else "explained"
+    if not final.at_noise_floor:
+        status = "unexplained"
+        if sparse_fallback:
+            t0 = time.perf_counter()
+            unnamed = _sparse_terms(setup, current, final)
+            timings["sparse_regression"] = time.perf_counter() - t0
+            if unnamed is not None and unnamed["accepted"]:
+                status = "unnamed_effect"
+                gone = {setup.labels[j] for j in unnamed["dropped"]}
+                named = [n for n in named if n["label"] not in gone]
+                for n in named:  # the values refitted together with the terms
+                    i = setup.labels.index(n["label"])
+                    for p in n["parameters"]:
+                        q = f"effects.{i}.{p}"
+                        n["parameters"][p] = {
+                            "value": float(np.asarray(unnamed["values"][q])),
+                            "standard_error": float(np.asarray(unnamed["standard_errors"][q])),
+                        }
+            if unnamed is not None:
+                unnamed["dropped"] = [setup.labels[j] for j in unnamed["dropped"]]
+                unnamed.pop("values", None)
+                unnamed.pop("standard_errors", None)
+    t0 = time.perf_counter()
+    tr_before = _trajectories(setup, baseline.fit, setup.train + setup.valid)
+    tr_after = _trajectories(setup, final.fit, setup.train + setup.valid)
+    win_before = _windows_of(setup, baseline.fit, tr_before)
+    win_after = _windows_of(setup, final.fit, tr_after)
+    timings["windows"] = time.perf_counter() - t0
+    alike = [p for s in rounds for p in s.alike if p[0] in setup.labels]
+    sugg = _suggest(_relevant(alike, rounds), setup.effects)
+    for n, i in zip(named, current, strict=True):
+        # A named effect whose strength the runs pin only loosely: say what would pin it.
+        for p, v in n["parameters"].items():
+            ref = setup.absent[i].get(p, 0.0)
+            if v["standard_error"] > 0.1 * abs(v["value"] - ref):
+                what = type(setup.effects[i]).excitation or "a run that excites it"
+                sugg.append(
+                    f"{n['label']}.{p} = {v['value']:.4g} +- {v['standard_error']:.2g} is only "
+                    f"weakly excited by these runs; {what} would pin it"
+                )
+    gap_after = final.gap
+    if status == "unnamed_effect":
+        gap_after = unnamed["gap"]
+    if current and final.gap_rms > baseline.gap_rms and status == "explained":
+        status = "unexplained"  # better on the training runs, worse held out
+    verdict = _verdict(status, named, unnamed, final)
+    timings["total"] = time.perf_counter() - t_start
+    return Diagnosis(
+        named_effects=named,
+        unnamed=unnamed,
+        baseline=baseline,
+        final=final,
+        rounds=rounds,
+        windows_before=win_before,
+        windows_after=win_after,
+        verdict=verdict,
+        status=status,
+        gap_before=baseline.gap,
+        gap_after=gap_after,
+        heldout=bool(setup.valid),
+        suggestions=sugg,
+        timings=timings,
+        final_models=tr_after,
+        baseline_models=tr_before,
+    )
+
+
+def _relevant(alike, rounds):
+    """Alike pairs that matter: among the best few candidates of some round."""
+    top = set()
+    for s in rounds:
+        top |= {c.effect for c in s.candidates[:3] if c.delta_bic < -BIC_EVIDENCE}
+    seen, out = set(), []
+    for a, b, rho in alike:
+        if (a in top or b in top) and (a, b) not in seen:
+            seen.add((a, b))
+            out.append((a, b, rho))
+    return out
+
+
+def _verdict(status, named, unnamed, final) -> str:
+    ids = ", ".join(n["label"] for n in named)
+    if status == "no_missing_effect":
+        return "the baseline is at the noise floor: no missing effect found"
+    if status == "explained":
+        return f"missing effect(s): {ids}; the residuals are at the noise floor"
+    if status == "unnamed_effect":
+        pre = f"named: {ids}; " if ids else ""
+        return (
+            f"{pre}no library effect explains the rest: an unnamed effect "
+            f"{unnamed['formula']} brings the residuals to the noise floor"
+        )
+    pre = f"named: {ids}; " if ids else ""
+    if final.at_noise_floor:
+        return (
+            f"{pre}the training residuals are at the noise floor, but the held-out run "
+            "fits worse than with the baseline: a wrong or overfitted effect"
+        )
+    tried = "; sparse regression did not explain them either" if unnamed else ""
+    return (
+        f"{pre}the residuals are still above the noise floor (z = "
+        f"{final.noise_floor_z:.1f}) and no candidate explains them{tried}"
+    )
+
+
+def _sparse_terms(setup: _Setup, current: list[int], final: CandidateFit):
+    """Sequentially thresholded least squares of the residual dynamics, through the ODE."""
+    lib = fx.DiscoveredTerms.library(setup.wrap is AugmentedOmniRobot)
+    n_terms = len(lib)
+    scales = fx.DiscoveredTerms.term_scales(setup.train[0].model, setup.train[0].data, lib)
+    term = fx.DiscoveredTerms(terms=lib, coefficients=np.zeros(n_terms))
+    effects = (*setup.effects, term)
+    k = len(setup.effects)
+    path = f"effects.{k}.coefficients"
+    sub = dataclasses.replace(
+        setup,
+        effects=effects,
+        labels=[*setup.labels, "unnamed"],
+        absent=[*setup.absent, {}],
+        start=[*setup.start, {}],
+    )
+    sub.typical = dict(setup.typical) | {path: scales}
+    base_free = sub.base_paths + [p for i in current for p in sub.cand_paths(i)]
+    fixed = sub.absent_values() | {p: v for p, v in final.values.items()}
+    active = np.ones(n_terms, bool)
+    elems = [f"{path}[{i}]" for i in range(n_terms)]
+    nf = len(sub.base_paths) + len(current) + n_terms
+    best = None
+    for _ in range(4):
+        vals = fixed | {path: np.zeros(n_terms)}
+        free = base_free + [e for e, a in zip(elems, active, strict=True) if a]
+        f = _fit_one(sub, free, vals, nf, sub.max_steps)
+        if f is None:
+            return None
+        c = np.asarray(f.values[path])
+        se = np.asarray(f.standard_errors[path])
+        with np.errstate(over="ignore", invalid="ignore"):  # unidentified terms: se inf
+            keep = active & (np.abs(c) > 3.0 * np.nan_to_num(se, nan=np.inf))
+        best = (f, c, se, active.copy())
+        if keep.sum() == active.sum() or keep.sum() == 0:
+            active = keep
+            break
+        active = keep
+    f, c, se, act = best
+    if act.sum() == 0:
+        return {
+            "accepted": False,
+            "terms": [],
+            "formula": "(none)",
+            "gap": final.gap,
+            "dropped": [],
+        }
+    rec = _record("unnamed", f, _gaps(sub, [f])[0], final.bic, sub)
+    # Named effects that only stood in for the unnamed one (they were added while it was
+    # missing) are dropped when the terms make them unnecessary (backward elimination).
+    dropped = []
+    terms_free = [e for e, a in zip(elems, act, strict=True) if a]
+    for j in list(current):
+        keep = [i for i in current if i != j and i not in dropped]
+        free = sub.base_paths + [p for i in keep for p in sub.cand_paths(i)] + terms_free
+        vals = sub.absent_values() | {
+            q: v for q, v in f.values.items() if not q.startswith(f"effects.{j}.")
+        }
+        fj = _fit_one(sub, free, vals, nf, 4 * sub.max_steps)
+        if fj is None:
+            continue
+        rj = _record("unnamed", fj, _gaps(sub, [fj])[0], final.bic, sub)
+        if rj.usable and rj.bic < rec.bic + BIC_EVIDENCE:
+            dropped.append(j)
+            f, rec = fj, rj
+            c, se = np.asarray(f.values[path]), np.asarray(f.standard_errors[path])
+    terms = [
+        {"term": lib[i], "coefficient": float(c[i]), "standard_error": float(se[i])}
+        for i in range(n_terms)
+        if act[i]
+    ]
+    formula = fx.DiscoveredTerms.formula(terms)
+    return {
+        # Only a term set that reaches the noise floor and does better held out is reported
+        # as the missing effect; otherwise the residual stays unexplained.
+        "accepted": bool(
+            rec.delta_bic < -BIC_EVIDENCE and rec.at_noise_floor and rec.gap_rms <= final.gap_rms
+        ),
+        "terms": terms,
+        "formula": formula,
+        "dropped": dropped,
+        "values": dict(f.values),
+        "standard_errors": dict(f.standard_errors),
+        "gap": rec.gap,
+        "delta_bic": rec.delta_bic,
+        "noise_floor_z": rec.noise_floor_z,
+        "at_noise_floor": rec.at_noise_floor,
+    }

@@ -58,6 +58,7 @@ __all__ = [
     "SensorBias",
     "SensorScale",
     "SlipScaledCurve",
+    "DiscoveredTerms",
     "effect_id",
     "list_effects",
 ]
@@ -94,6 +95,7 @@ class AbstractEffect(eqx.Module):
             start of a screening fit: a nested model then starts at the baseline.
         body_level: a force on the whole body (drag, slope) rather than at each wheel
             (rolling resistance): on a multi-wheel body it acts through :meth:`body_force`.
+        excitation: what a run must do to excite the effect (for identifiability reports).
 
     Drivetrain hooks and states act per actuator: on the robot ``tau`` and ``w`` have shape
     ``(3,)`` and an effect's states are ``num_states`` per wheel.
@@ -107,6 +109,7 @@ class AbstractEffect(eqx.Module):
     body_level: ClassVar[bool] = False
     fixed: ClassVar[tuple[str, ...]] = ()
     neutral: ClassVar[dict[str, float]] = {}
+    excitation: ClassVar[str] = ""
 
     @classmethod
     def fitted_parameters(cls) -> tuple[str, ...]:
@@ -157,6 +160,7 @@ class AbstractEffect(eqx.Module):
             "kind": cls.kind,
             "parameters": dict(cls.parameters),
             "states": list(cls.state_names_),
+            "excitation": cls.excitation,
         }
 
 
@@ -179,6 +183,10 @@ class RollingResistance(AbstractEffect):
 
     c_rr: ScalarLike = param(0.02)
 
+    excitation: ClassVar[str] = (
+        "runs at several loads and both directions of motion (a force c_rr N that flips "
+        "with the direction)"
+    )
     description: ClassVar[str] = "rolling resistance: a force c_rr * N opposing the motion"
     neutral: ClassVar[dict[str, float]] = {"c_rr": 0.0}
     parameters: ClassVar[dict[str, str]] = {"c_rr": "1: resistance per unit normal load"}
@@ -196,6 +204,9 @@ class ViscousBearingFriction(AbstractEffect):
 
     b: ScalarLike = param(0.01)
 
+    excitation: ClassVar[str] = (
+        "runs at several wheel rates, and spinning (wheel rate away from v / r)"
+    )
     description: ClassVar[str] = "viscous bearing friction: a torque -b * wheel rate"
     neutral: ClassVar[dict[str, float]] = {"b": 0.0}
     parameters: ClassVar[dict[str, str]] = {"b": "N m s/rad: viscous coefficient"}
@@ -213,6 +224,10 @@ class CoulombDrivetrainFriction(AbstractEffect):
 
     T_c: ScalarLike = param(0.1)
 
+    excitation: ClassVar[str] = (
+        "slow runs and reversals of the wheel (a torque that flips with the wheel rate, "
+        "independent of its size)"
+    )
     description: ClassVar[str] = "Coulomb drivetrain friction: a torque -T_c * sign(wheel rate)"
     neutral: ClassVar[dict[str, float]] = {"T_c": 0.0}
     parameters: ClassVar[dict[str, str]] = {"T_c": "N m: friction torque"}
@@ -230,6 +245,7 @@ class TorqueSaturation(AbstractEffect):
 
     tau_max: ScalarLike = param(1.0)
 
+    excitation: ClassVar[str] = "commands near and above the actuator's limit"
     description: ClassVar[str] = "actuator torque saturation at +-tau_max (smooth tanh)"
     parameters: ClassVar[dict[str, str]] = {"tau_max": "N m: saturation torque"}
 
@@ -243,23 +259,29 @@ class TorqueSaturation(AbstractEffect):
 @EFFECTS.register("actuator_lag")
 class ActuatorLag(AbstractEffect):
     """First-order motor dynamics: the applied torque follows the command with time
-    constant ``T``, ``dtau_m/dt = (tau - tau_m) / T``. Adds the state ``tau_m``."""
+    constant ``T``, ``dtau_m/dt = (tau - tau_m) / T``. Adds the state ``tau_m``; ``T = 0``
+    is no lag (the command is applied, the state is unused)."""
 
     T: ScalarLike = param(0.05)
 
+    excitation: ClassVar[str] = "fast torque steps (the response is delayed by T)"
     description: ClassVar[str] = "actuator lag: applied torque follows the command, time constant T"
     parameters: ClassVar[dict[str, str]] = {"T": "s: motor time constant"}
     num_states: ClassVar[int] = 1
     state_names_: ClassVar[tuple[str, ...]] = ("tau_m",)
 
     def __check_init__(self):
-        _check("ActuatorLag", positive=("T",), T=self.T)
+        _check("ActuatorLag", nonneg=("T",), T=self.T)
 
+    # T = 0 is no lag at all (the command passes, the state is frozen): exactly absent, and
+    # no stiff 1/T mode. Double `where` so that the gradient stays finite there too.
     def drive(self, tau, w, z):
-        return z.reshape(jnp.shape(tau))
+        return jnp.where(self.T > 0, z.reshape(jnp.shape(tau)), tau)
 
     def drive_rate(self, tau, z):
-        return ((tau - z.reshape(jnp.shape(tau))) / self.T).reshape(-1)
+        on = self.T > 0
+        T = jnp.where(on, self.T, 1.0)
+        return jnp.where(on, (tau - z.reshape(jnp.shape(tau))) / T, 0.0).reshape(-1)
 
     def initial_states(self, tau0):
         return jnp.asarray(tau0).reshape(-1)
@@ -271,6 +293,9 @@ class RadiusError(AbstractEffect):
 
     delta: ScalarLike = param(0.02)
 
+    excitation: ClassVar[str] = (
+        "free rolling at several speeds with both v and the wheel rate measured"
+    )
     description: ClassVar[str] = "effective wheel-radius error: rolling radius r * (1 + delta)"
     neutral: ClassVar[dict[str, float]] = {"delta": 0.0}
     parameters: ClassVar[dict[str, str]] = {"delta": "1: relative radius error"}
@@ -293,6 +318,7 @@ class LoadTransfer(AbstractEffect):
     k: ScalarLike = param(0.2)
     mass: ScalarLike = param(2.0)
 
+    excitation: ClassVar[str] = "hard acceleration and braking"
     description: ClassVar[str] = "normal-load transfer with acceleration: N = N0 + k * M * a"
     fixed: ClassVar[tuple[str, ...]] = ("mass",)
     neutral: ClassVar[dict[str, float]] = {"k": 0.0}
@@ -330,6 +356,7 @@ class PeakSlipShift(AbstractEffect):
 
     scale: ScalarLike = param(1.5)
 
+    excitation: ClassVar[str] = "slip swept past the traction peak (spinning or locking the wheel)"
     description: ClassVar[str] = "wrong traction-curve shape: peak slip scaled by `scale`"
     neutral: ClassVar[dict[str, float]] = {"scale": 1.0}
     parameters: ClassVar[dict[str, str]] = {"scale": "1: true / modelled slip at the peak"}
@@ -347,6 +374,7 @@ class QuadraticDrag(AbstractEffect):
 
     c_d: ScalarLike = param(0.5)
 
+    excitation: ClassVar[str] = "runs at several speeds (a force growing with v^2)"
     description: ClassVar[str] = "quadratic drag: a force c_d * v * |v| opposing the motion"
     neutral: ClassVar[dict[str, float]] = {"c_d": 0.0}
     parameters: ClassVar[dict[str, str]] = {"c_d": "N s^2/m^2: drag coefficient"}
@@ -375,6 +403,9 @@ class GroundSlope(AbstractEffect):
     mass: ScalarLike = param(2.0)
     gravity: ScalarLike = param(STANDARD_GRAVITY)
 
+    excitation: ClassVar[str] = (
+        "runs in both directions (a force that does not flip with the direction) and at rest"
+    )
     description: ClassVar[str] = "ground slope: gravity component M g sin(angle) along the path"
     fixed: ClassVar[tuple[str, ...]] = ("mass", "gravity")
     neutral: ClassVar[dict[str, float]] = {"angle": 0.0}
@@ -410,6 +441,7 @@ class SensorBias(_SensorEffect):
     bias: ScalarLike = param(0.0)
     channel: str = eqx.field(default="v", static=True)
 
+    excitation: ClassVar[str] = "standstill (the channel reads the bias at zero)"
     description: ClassVar[str] = "sensor bias: channel reads x + bias"
     neutral: ClassVar[dict[str, float]] = {"bias": 0.0}
     parameters: ClassVar[dict[str, str]] = {
@@ -431,6 +463,9 @@ class SensorScale(_SensorEffect):
     scale_error: ScalarLike = param(0.0)
     channel: str = eqx.field(default="v", static=True)
 
+    excitation: ClassVar[str] = (
+        "runs at several magnitudes of the channel (an error proportional to it)"
+    )
     description: ClassVar[str] = "sensor scale error: channel reads x * (1 + scale_error)"
     neutral: ClassVar[dict[str, float]] = {"scale_error": 0.0}
     parameters: ClassVar[dict[str, str]] = {
@@ -443,6 +478,121 @@ class SensorScale(_SensorEffect):
 
     def measure(self, name, x):
         return x * (1.0 + self.scale_error) if name == self.channel else x
+
+
+_WHEEL_TERMS = (
+    "F: 1",
+    "F: v",
+    "F: v|v|",
+    "F: sign(v)",
+    "T: 1",
+    "T: w",
+    "T: w|w|",
+    "T: sign(w)",
+    "T: tau",
+)
+_ROBOT_TERMS = (
+    "F1: V1",
+    "F1: V1|V|",
+    "F1: sign(V1)",
+    "F2: V2",
+    "F2: V2|V|",
+    "F2: sign(V2)",
+    "Mz: psidot",
+    "Mz: sign(psidot)",
+    "T: w",
+    "T: w|w|",
+    "T: sign(w)",
+    "T: tau",
+)
+
+
+class DiscoveredTerms(AbstractEffect):
+    """An *unnamed* effect: a sparse sum of library terms added to the body force and the
+    wheel torque, found by sparse regression when no named effect explains a residual
+    (:func:`jaxslip.diagnose.diagnose`). Not in :data:`EFFECTS`.
+
+    Each term is ``"<target>: <function>"``: ``F`` (N, along the wheel's motion; the
+    robot's ``F1``, ``F2`` body-frame forces and ``Mz`` moment, N m) or ``T`` (N m on each
+    wheel's axle, added to the applied torque), of the speed ``v`` / body velocity ``V``
+    (m/s, rad/s), the wheel rate ``w`` (rad/s) or the command ``tau`` (N m); ``|x|`` and
+    ``sign`` are smooth (``sqrt(x^2 + eps^2)``, ``tanh``) as for the named effects.
+
+    Fields:
+        terms: the term names (static; see :meth:`library`).
+        coefficients: one per term, shape ``(len(terms),)``, in the target's unit per
+            unit of the function.
+    """
+
+    terms: tuple[str, ...] = eqx.field(static=True, default=_WHEEL_TERMS)
+    coefficients: Float[Array, " k"] = eqx.field(converter=jnp.asarray, default=())
+
+    description: ClassVar[str] = "unnamed: sparse library terms on the body force and wheel torque"
+    parameters: ClassVar[dict[str, str]] = {"coefficients": "per term: see terms"}
+    body_level: ClassVar[bool] = True
+
+    @staticmethod
+    def library(robot: bool) -> tuple[str, ...]:
+        return _ROBOT_TERMS if robot else _WHEEL_TERMS
+
+    @staticmethod
+    def term_scales(model, data, terms) -> np.ndarray:
+        """Coefficient magnitudes at which each term is about 1 % of the vehicle's force
+        (``M g``) or torque scale (conditions the regression)."""
+        m = float(np.asarray(model.mass))
+        force = 0.01 * m * STANDARD_GRAVITY
+        torque = force * float(np.asarray(model.radius))
+        v = max((float(np.max(np.abs(np.asarray(x)))) for c, x in data.items()
+                 if c in ("v", "V1", "V2")), default=1.0)  # fmt: skip
+        w = max((float(np.max(np.abs(np.asarray(x)))) for c, x in data.items()
+                 if c.startswith("thetadot")), default=1.0)  # fmt: skip
+        out = []
+        for t in terms:
+            target, fn = t.split(": ")
+            x = w if "w" in fn else v
+            mag = {"1": 1.0, "tau": torque * 100}.get(fn, None)
+            if mag is None:
+                mag = 1.0 if "sign" in fn else (x**2 if "|" in fn else x)
+            out.append((torque if target == "T" else force) / max(mag, 1e-6))
+        return np.asarray(out)
+
+    @staticmethod
+    def formula(terms: list[dict[str, Any]]) -> str:
+        by: dict[str, list[str]] = {}
+        for t in terms:
+            target, fn = t["term"].split(": ")
+            c = t["coefficient"]
+            by.setdefault(target, []).append(f"{c:+.4g}" + ("" if fn == "1" else f" {fn}"))
+        return "; ".join(f"{k} += {' '.join(v)}" for k, v in by.items())
+
+    def _sum(self, target, values):
+        out = 0.0
+        for k, t in enumerate(self.terms):
+            tgt, fn = t.split(": ")
+            if tgt == target:
+                out = out + self.coefficients[k] * values[fn]
+        return out
+
+    @staticmethod
+    def _fns(x, name, eps):
+        return {name: x, f"{name}|{name}|": x * jnp.sqrt(x**2 + eps**2),
+                f"sign({name})": jnp.tanh(x / eps)}  # fmt: skip
+
+    def resistance(self, v, N):
+        f = self._sum("F", {"1": 1.0, **self._fns(v, "v", V_SMOOTH)})
+        return -f + 0.0 * v, 0.0
+
+    def body_force(self, V, psi):
+        speed = jnp.sqrt(V[0] ** 2 + V[1] ** 2 + V_SMOOTH**2)
+        vals = {"V1": V[0], "V2": V[1], "psidot": V[2], "V1|V|": V[0] * speed,
+                "V2|V|": V[1] * speed, "sign(V1)": jnp.tanh(V[0] / V_SMOOTH),
+                "sign(V2)": jnp.tanh(V[1] / V_SMOOTH),
+                "sign(psidot)": jnp.tanh(V[2] / W_SMOOTH)}  # fmt: skip
+        return jnp.stack([self._sum(k, vals) + 0.0 * V[0] for k in ("F1", "F2", "Mz")])
+
+    def drive(self, tau, w, z):
+        vals = {"1": 1.0, "tau": tau, **self._fns(w, "w", W_SMOOTH)}
+        return tau + self._sum("T", vals)
 
 
 def effect_id(effect: AbstractEffect | type[AbstractEffect]) -> str:

@@ -21,6 +21,15 @@ Transforms: a parameter whose start is positive and that has no bounds is fitted
 transforms of :mod:`jaxslip.fitting` (softplus for one side, sigmoid for two); anything
 else is scaled, ``theta = |theta_0| z``.
 
+Several runs of one vehicle are fitted together by passing lists (one model per run, the
+same vehicle under each run's inputs; one ``ts``, ``data`` per run): the parameters are
+shared, the runs are solved in one vmapped solve (shorter runs padded and masked; give
+``Sampled`` inputs one length with :meth:`jaxslip.Sampled.padded`), and their residuals
+stacked. :func:`fit_nested` fits several *nested sub-models* of one model in one vmapped,
+once-compiled Levenberg-Marquardt program: each frees a subset of the listed parameters
+and holds the rest at given values (the candidate models of
+:func:`jaxslip.diagnose.diagnose`).
+
 Methods:
 
 * ``"single"`` shooting: one solve from ``y0`` over the whole run.
@@ -72,9 +81,9 @@ import optimistix as optx
 from . import fitting as _fitting
 from ._precision import float64_entry
 from .models.base import AbstractVehicleModel
-from .simulation import SolverConfig, _solve_one
+from .simulation import SolverConfig, _solve_one, simulate, stack_models
 
-__all__ = ["fit_dynamics", "DynamicsFit", "DEFAULT_CONFIG"]
+__all__ = ["fit_dynamics", "fit_nested", "DynamicsFit", "DEFAULT_CONFIG"]
 
 DEFAULT_CONFIG = SolverConfig(
     solver="Rodas4", rtol=1e-8, atol=1e-10, max_steps=16384, adjoint="forward"
@@ -120,7 +129,10 @@ class DynamicsFit:
             parameters, segment states marginalised).
         jacobian: d(normalised data residuals)/d(parameter elements) at the optimum
             (single shooting: total derivative through the solve).
-        y0: the initial state used.
+        y0: the initial state used (``(R, num_states)`` for ``R`` runs).
+        models: the fitted model of each run (``model`` is run 0's).
+        residuals: normalised ``(model - data) / sigma``, shape ``(R, n_max, C)`` (NaN
+            past a shorter run's end), channels in the order of :attr:`channels`.
     """
 
     model: AbstractVehicleModel
@@ -145,6 +157,9 @@ class DynamicsFit:
     correlation: np.ndarray
     condition_number: float
     y0: np.ndarray
+    models: tuple = ()
+    residuals: np.ndarray | None = None
+    channels: tuple[str, ...] = ()
 
     @property
     def result_code(self) -> int:
@@ -371,7 +386,17 @@ def _segments(n: int, n_seg: int):
 
 
 class _Problem(eqx.Module):
-    model: AbstractVehicleModel
+    """The residuals of a fit: ``R`` runs (a model stacked along a leading run axis, one
+    per run), each cut into ``S`` segments of ``m + 1`` saved samples (``S = 1``: single
+    shooting; runs shorter than the longest are padded and masked).
+
+    The unconstrained unknowns are ``z = (z_free, segment states)``: ``z_free`` (``F``)
+    overwrites the entries ``free_idx`` of the full vector ``z_fixed`` (``P``) of every
+    listed parameter element (an index ``P`` is a padding slot and dropped). A plain fit
+    frees every element; :func:`fit_nested` vmaps over ``free_idx`` and ``z_fixed`` to fit
+    several nested sub-models of one model in one program."""
+
+    model: AbstractVehicleModel  # every array leaf has a leading run axis R
     names: tuple[str, ...] = eqx.field(static=True)
     shapes: tuple[tuple[int, ...], ...] = eqx.field(static=True)
     kinds: tuple[str, ...] = eqx.field(static=True)
@@ -379,48 +404,59 @@ class _Problem(eqx.Module):
     chan_names: tuple[str, ...] = eqx.field(static=True)
     config: SolverConfig = eqx.field(static=True)
     n_free_seg: int = eqx.field(static=True)
+    free_idx: Any  # (F,) int
+    z_fixed: Any  # (P,)
     lo: Any
     hi: Any
     scale: Any
-    y0: Any
-    ts: Any
-    seg_t0: Any
-    seg_t1: Any
-    seg_ts: Any  # (S, m+1)
-    gidx: Any
-    mask: Any
-    data: Any  # (n, C)
-    sigma: Any  # (n, C)
-    s_ref: Any  # (S-1, ns) reference segment states
+    y0: Any  # (R, ns)
+    seg_t0: Any  # (R, S)
+    seg_t1: Any  # (R, S)
+    seg_ts: Any  # (R, S, m+1)
+    gidx: Any  # (R, S, m+1) sample index into the run's data
+    mask: Any  # (R, S, m+1) counted samples
+    data: Any  # (R, n, C)
+    sigma: Any  # (R, n, C)
+    s_ref: Any  # (R, S-1, ns) reference segment states
     s_scale: Any  # (ns,)
     cont_w: Any
 
+    @property
+    def num_free(self) -> int:
+        return self.free_idx.shape[0]
+
+    def z_full(self, z):
+        return self.z_fixed.at[self.free_idx].set(z[: self.num_free], mode="drop")
+
     def theta(self, z):
-        p = len(self.kinds)
-        return _theta_of(z[:p], self.kinds, self.lo, self.hi, self.scale)
+        return _theta_of(self.z_full(z), self.kinds, self.lo, self.hi, self.scale)
 
     def seg_states(self, z):
-        p = len(self.kinds)
-        ns = self.y0.shape[0]
-        s = z[p:].reshape(self.n_free_seg, ns) * self.s_scale + self.s_ref
-        return jnp.concatenate([self.y0[None], s], axis=0)
+        R, ns = self.y0.shape
+        s = z[self.num_free :].reshape(R, self.n_free_seg, ns) * self.s_scale + self.s_ref
+        return jnp.concatenate([self.y0[:, None], s], axis=1)  # (R, S, ns)
 
-    def model_at(self, theta):
+    def model_at(self, model, theta):
         shapes = dict(zip(self.names, self.shapes, strict=True))
-        return _place(self.model, self.names, _unflatten(self.names, shapes, theta))
+        return _place(model, self.names, _unflatten(self.names, shapes, theta))
 
     def simulate(self, theta, s0):
-        model = self.model_at(theta)
+        """Predicted channels ``(R, S, m+1, C)`` and states ``(R, S, m+1, ns)``."""
 
-        def one(y0, t0, t1, ts):
-            return _solve_one(model, y0, t0, t1, ts, None, self.config, False).ys
+        def run(model, s0, t0, t1, ts):
+            model = self.model_at(model, theta)
 
-        ys = jax.vmap(one)(s0, self.seg_t0, self.seg_t1, self.seg_ts)  # (S, m+1, ns)
-        return model, ys
+            def one(y0, t0, t1, ts):
+                return _solve_one(model, y0, t0, t1, ts, None, self.config, False).ys
 
-    def predictions(self, model, ys):
+            ys = jax.vmap(one)(s0, t0, t1, ts)  # (S, m+1, ns)
+            return self.predictions(model, ts, ys), ys
+
+        return eqx.filter_vmap(run)(self.model, s0, self.seg_t0, self.seg_t1, self.seg_ts)
+
+    def predictions(self, model, seg_ts, ys):
         S, M, ns = ys.shape
-        flat_t = self.seg_ts.reshape(-1)
+        flat_t = seg_ts.reshape(-1)
         flat_y = ys.reshape(-1, ns)
         need_out = any(i < 0 for i in self.chan_state)
         outs = model.evaluate_outputs(flat_t, flat_y) if need_out else {}
@@ -431,8 +467,8 @@ class _Problem(eqx.Module):
         return jnp.stack(cols, axis=1).reshape(S, M, -1)  # (S, m+1, C)
 
     def data_residuals(self, pred):
-        d = self.data[self.gidx]  # (S, m+1, C)
-        r = (pred - d) / self.sigma[self.gidx]
+        take = jax.vmap(lambda x, g: x[g])
+        r = (pred - take(self.data, self.gidx)) / take(self.sigma, self.gidx)
         return jnp.where(self.mask[..., None], r, 0.0)
 
     def forward_jac(self) -> bool:
@@ -441,12 +477,11 @@ class _Problem(eqx.Module):
 
     def raw_residuals(self, z):
         """All residuals (data, then continuity) at the unconstrained variables ``z``."""
-        theta = self.theta(z)
         s0 = self.seg_states(z)
-        model, ys = self.simulate(theta, s0)
-        r = self.data_residuals(self.predictions(model, ys)).reshape(-1)
+        pred, ys = self.simulate(self.theta(z), s0)
+        r = self.data_residuals(pred).reshape(-1)
         if self.n_free_seg:
-            cont = self.cont_w * (ys[:-1, -1, :] - s0[1:]) / self.s_scale
+            cont = self.cont_w * (ys[:, :-1, -1, :] - s0[:, 1:]) / self.s_scale
             r = jnp.concatenate([r, cont.reshape(-1)])
         return jnp.where(jnp.isfinite(r), r, _FAILED_RESIDUAL)
 
@@ -494,8 +529,7 @@ def _dense_jvp(f):
     return g
 
 
-@eqx.filter_jit
-def _lm_solve(problem, z0, solver, max_steps, jac_mode):
+def _lm_core(problem, z0, solver, max_steps, jac_mode):
     """Levenberg-Marquardt from ``z0``; returns the optimum, the optimistix result and step
     count, and, at the optimum, all residuals and their Jacobian w.r.t. ``z``, and the
     residuals at the start.
@@ -522,20 +556,372 @@ def _lm_solve(problem, z0, solver, max_steps, jac_mode):
     return sol.value, sol.result, sol.stats["num_steps"], r, jac, r0
 
 
+_lm_solve = eqx.filter_jit(_lm_core)
+
+
+@eqx.filter_jit
+def _residuals_and_jac(problem, z_full):
+    """Residuals and their Jacobian w.r.t. the full unconstrained vector (nothing freed)."""
+    sink = jnp.full((1,), z_full.shape[0])  # the one free slot is dropped
+
+    def f(zf):
+        p = eqx.tree_at(lambda p: (p.free_idx, p.z_fixed), problem, (sink, zf))
+        return p.raw_residuals(jnp.zeros(1 + p.n_free_seg * p.y0.size))
+
+    return _value_and_jac(f, z_full, problem.forward_jac())
+
+
+TRACE_COUNTS = {"fit_nested": 0}
+"""Traces of the vmapped nested-fit program (tests check that a second call reuses it)."""
+
+
+@eqx.filter_jit
+def _lm_solve_nested(problem, z0s, solver, max_steps, jac_mode):
+    """:func:`_lm_core` vmapped over sub-models: ``problem.free_idx``, ``problem.z_fixed``
+    and the starts ``z0s`` carry a leading sub-model axis."""
+    TRACE_COUNTS["fit_nested"] += 1
+    axes = eqx.tree_at(
+        lambda p: (p.free_idx, p.z_fixed),
+        jax.tree.map(lambda _: None, problem),
+        (0, 0),
+        is_leaf=lambda x: x is None,
+    )
+    fn = lambda p, z0: _lm_core(p, z0, solver, max_steps, jac_mode)  # noqa: E731
+    return eqx.filter_vmap(fn, in_axes=(axes, 0))(problem, z0s)
+
+
 # --------------------------------------------------------------------------------------
 # Entry point
 # --------------------------------------------------------------------------------------
 
 
+def _z_of(name, theta, kinds, lo, hi, scale):
+    """The unconstrained value of physical elements ``theta`` (inverse of ``_theta_of``)."""
+    out = np.empty(len(kinds))
+    for i, k in enumerate(kinds):
+        x = float(theta[i])
+        if k == _LOG:  # 0 is held exactly (exp(-inf) = 0), e.g. an effect switched off
+            ok, v = x >= 0, (np.log(x / scale[i]) if x > 0 else (-np.inf if x == 0 else np.nan))
+        elif k == _FREE:
+            ok, v = True, x / scale[i]
+        elif k == _LOWER:
+            ok = x > lo[i]
+            v = float(_fitting._softplus_inv((x - lo[i]) / scale[i])) if ok else np.nan
+        elif k == _UPPER:
+            ok = x < hi[i]
+            v = float(_fitting._softplus_inv((hi[i] - x) / scale[i])) if ok else np.nan
+        else:
+            ok = lo[i] < x < hi[i]
+            q = (x - lo[i]) / (hi[i] - lo[i])
+            v = float(np.log(q) - np.log1p(-q)) if ok else np.nan
+        if not (ok and (np.isfinite(v) or v == -np.inf)):
+            raise ValueError(
+                f"value {x} of {name} is outside the domain of its transform (a parameter "
+                "started positive without bounds is fitted in log and must stay > 0; a "
+                "bounded one must lie strictly inside its bounds)"
+            )
+        out[i] = v
+    return out
+
+
+def _as_runs(model, ts, data, sigma, y0):
+    """Lists of per-run ``(model, ts, data, sigma, y0)``; a single run is a list of one."""
+    if not isinstance(model, (list, tuple)):
+        return [model], [ts], [data], [sigma], [y0]
+    R = len(model)
+    if R == 0:
+        raise ValueError("model: give at least one run's model")
+    for name, x in (("ts", ts), ("data", data)):
+        if not isinstance(x, (list, tuple)) or len(x) != R:
+            raise ValueError(f"{name}: with {R} runs' models give a list of {R} (one per run)")
+
+    def per_run(name, x, single):
+        if isinstance(x, (list, tuple)) and not single(x):
+            if len(x) != R:
+                raise ValueError(f"{name}: {len(x)} entries for {R} runs")
+            return list(x)
+        return [x] * R
+
+    sig = per_run("sigma", sigma, lambda x: False)
+    y0s = per_run("y0", y0, lambda x: not all(np.ndim(e) == 1 for e in x))
+    return list(model), list(ts), list(data), sig, y0s
+
+
+@dataclasses.dataclass
+class _Prepared:
+    problem: _Problem
+    names: tuple[str, ...]
+    start: dict[str, np.ndarray]
+    z0_theta: np.ndarray
+    models: list
+    y0s: list
+    ns: list  # samples per run
+    chans: tuple[str, ...]
+    sig: np.ndarray  # (R, n_max, C)
+    sigma_given: bool
+    method: str
+    n_seg: int
+    continuity_weight: float
+
+
+def _prepare(model, ts, data, *, params, bounds, sigma, y0, method, n_segments,
+             continuity_weight, config, typical=None) -> _Prepared:  # fmt: skip
+    models, tss, datas, sigmas, y0s = _as_runs(model, ts, data, sigma, y0)
+    R = len(models)
+    for r, m in enumerate(models):
+        if not isinstance(m, AbstractVehicleModel):
+            raise TypeError(f"model{f' of run {r}' if R > 1 else ''} must be a vehicle model, "
+                            f"got {type(m).__name__}")  # fmt: skip
+    if method not in ("single", "multiple"):
+        raise ValueError(f"method must be 'single' or 'multiple', got {method!r}")
+    if method == "multiple" and R > 1:
+        raise ValueError("method='multiple' takes one run; fit several runs by single shooting")
+    config = DEFAULT_CONFIG if config is None else config
+    if not isinstance(config, SolverConfig):
+        raise TypeError("config must be a jaxslip.SolverConfig")
+    names, start = _resolve_params(models[0], params)
+    kinds, lo, hi, scale, z0_theta = _transform_spec(names, start, bounds)
+    if typical:
+        # A free parameter started at 0 gets the scale it is expected to have (so its
+        # unknown is of order one, which Levenberg-Marquardt's damping assumes).
+        elems = _element_names(names, start)
+        scale, z0_theta = scale.copy(), z0_theta.copy()
+        seen: dict[str, int] = {}
+        for j, e in enumerate(elems):
+            base = e.split("[")[0]
+            pos = seen[base] = seen.get(base, -1) + 1
+            if kinds[j] == _FREE and base in typical:
+                x = z0_theta[j] * scale[j]
+                scale[j] = float(np.ravel(typical[base])[pos if np.size(typical[base]) > 1 else 0])
+                z0_theta[j] = x / scale[j]
+    p = len(kinds)
+
+    runs = []
+    ns_ = models[0].num_states
+    where = lambda r: f" (run {r})" if R > 1 else ""  # noqa: E731
+    for r in range(R):
+        t = _check_ts(tss[r])
+        y0a = np.asarray(
+            models[r].default_initial_state() if y0s[r] is None else y0s[r], dtype=np.float64
+        )
+        if y0a.shape != (ns_,):
+            raise ValueError(
+                f"y0{where(r)} must have shape ({ns_},) for states {models[r].state_names}, "
+                f"got {y0a.shape}"
+            )
+        if not np.all(np.isfinite(y0a)):
+            raise ValueError(f"y0{where(r)} contains a non-finite value")
+        try:
+            chans, d, sig, given, states = _resolve_data(models[r], t, datas[r], sigmas[r], y0a)
+        except (ValueError, TypeError) as e:
+            raise type(e)(f"{e}{where(r)}") from None
+        if r and chans != runs[0][1]:
+            raise ValueError(f"run {r} has channels {chans}; run 0 has {runs[0][1]}")
+        if r and given != runs[0][3]:
+            raise ValueError("give sigma for every channel of every run, or for none")
+        runs.append((t, chans, d, given, sig, y0a, states))
+    chans, sigma_given, states = runs[0][1], runs[0][3], runs[0][6]
+    n_tot = sum(x[0].shape[0] for x in runs)
+    if n_tot * len(chans) < p:
+        raise ValueError(f"{n_tot * len(chans)} data values cannot determine {p} parameters")
+
+    if method == "single":
+        n_max = max(x[0].shape[0] for x in runs)
+        S = 1
+        seg_ts = np.stack([np.pad(x[0], (0, n_max - x[0].shape[0]), mode="edge") for x in runs])
+        gidx = np.minimum(np.arange(n_max)[None], np.asarray([[x[0].shape[0] - 1] for x in runs]))
+        mask = np.arange(n_max)[None] < np.asarray([[x[0].shape[0]] for x in runs])
+        seg_ts, gidx, mask = seg_ts[:, None], gidx[:, None], mask[:, None]
+        starts = np.zeros((1,), int)
+    else:
+        n = runs[0][0].shape[0]
+        if not (isinstance(n_segments, int) and 2 <= n_segments <= n - 1):
+            raise ValueError(
+                f"n_segments must be an integer in [2, n - 1 = {n - 1}], got {n_segments!r}"
+            )
+        if not (np.isfinite(continuity_weight) and continuity_weight > 0):
+            raise ValueError(f"continuity_weight must be finite and > 0, got {continuity_weight!r}")
+        S, _, starts, g, mk = _segments(n, n_segments)
+        seg_ts, gidx, mask = runs[0][0][g][None], g[None], mk[None]
+        n_max = n
+    pad = lambda a: np.pad(a, ((0, n_max - a.shape[0]), (0, 0)), mode="edge")  # noqa: E731
+    d_all = np.stack([pad(x[2]) for x in runs])
+    sig_all = np.stack([pad(x[4]) for x in runs])
+    chan_state = tuple(states.index(c) if c in states else -1 for c in chans)
+    shapes = tuple(start[nm].shape for nm in names)
+    try:
+        stacked = stack_models(models)
+    except ValueError as e:
+        raise ValueError(
+            f"the runs' models must share one structure (inputs of the same kind and number of "
+            f"samples; pad shorter input tables): {e}"
+        ) from None
+
+    # Reference segment states: the start-parameter simulation, measured states from data.
+    if S > 1:
+        t = runs[0][0]
+        ref = simulate(models[0], runs[0][5], t0=t[0], t1=t[-1], ts=t, config=config)
+        if ref.failures():
+            raise ValueError(f"the start model's simulation failed: {ref.failures()}")
+        ref_y = np.array(ref.ys)
+        for j in range(len(chans)):
+            if chan_state[j] >= 0:
+                ref_y[:, chan_state[j]] = d_all[0, :, j]
+        s_ref = ref_y[starts[1:]][None]
+        s_scale = np.maximum(np.sqrt(np.mean(ref_y**2, axis=0)), 1e-6)
+    else:
+        s_ref = np.zeros((R, 0, ns_))
+        s_scale = np.ones(ns_)
+
+    problem = _Problem(
+        model=stacked,
+        names=names,
+        shapes=shapes,
+        kinds=kinds,
+        chan_state=chan_state,
+        chan_names=chans,
+        config=config,
+        n_free_seg=S - 1,
+        free_idx=jnp.arange(p),
+        z_fixed=jnp.asarray(z0_theta),
+        lo=jnp.asarray(lo),
+        hi=jnp.asarray(hi),
+        scale=jnp.asarray(scale),
+        y0=jnp.asarray(np.stack([x[5] for x in runs])),
+        seg_t0=jnp.asarray(seg_ts[:, :, 0]),
+        seg_t1=jnp.asarray(seg_ts[:, :, -1]),
+        seg_ts=jnp.asarray(seg_ts),
+        gidx=jnp.asarray(gidx),
+        mask=jnp.asarray(mask),
+        data=jnp.asarray(d_all),
+        sigma=jnp.asarray(sig_all),
+        s_ref=jnp.asarray(s_ref),
+        s_scale=jnp.asarray(s_scale),
+        cont_w=jnp.asarray(float(continuity_weight)),
+    )
+    return _Prepared(problem, names, start, np.asarray(z0_theta), models,
+                     [x[5] for x in runs], [x[0].shape[0] for x in runs], chans, sig_all,
+                     sigma_given, method, S, float(continuity_weight))  # fmt: skip
+
+
+def _finish(prep: _Prepared, problem: _Problem, z, result, steps, r_all, jac_z, r0) -> DynamicsFit:
+    """The :class:`DynamicsFit` of the elements ``problem`` frees."""
+    z, r0, r_all, jac_z = (np.asarray(x) for x in (z, r0, r_all, jac_z))
+    free_idx = np.asarray(problem.free_idx)
+    P = np.asarray(problem.z_fixed).shape[0]
+    real = free_idx < P
+    F = free_idx.shape[0]
+    if prep.n_seg == 1 and np.any(r0 == _FAILED_RESIDUAL):
+        # A failed start gives constant residuals with a zero Jacobian: Levenberg-Marquardt
+        # cannot move and would report success at the start. (Multiple shooting checks its
+        # reference simulation; a failing segment there can still recover.)
+        raise ValueError(
+            "the start model's simulation failed (non-finite states, or the solve's "
+            "max_steps ran out); start closer or change the solve (config)"
+        )
+    cost0 = float(0.5 * np.sum(r0**2))
+    theta_full = np.asarray(problem.theta(jnp.asarray(z)))
+    # Jacobian w.r.t. the physical parameters: the transforms act element by element, so
+    # d r / d theta = (d r / d z) / (d theta / d z) column by column (one JVP, no solve).
+    zf = problem.z_full(jnp.asarray(z))
+    lo, hi, sc = problem.lo, problem.hi, problem.scale
+    dtheta = np.asarray(
+        jax.jvp(lambda u: _theta_of(u, problem.kinds, lo, hi, sc), (zf,), (jnp.ones(P),))[1]
+    )
+    cols = free_idx[real]
+    with np.errstate(divide="ignore", invalid="ignore"):  # a sigmoid saturated at a bound
+        jac_all = np.concatenate([jac_z[:, :F][:, real] / dtheta[cols], jac_z[:, F:]], axis=1)
+    p = int(real.sum())
+    gidx, mask = np.asarray(problem.gidx), np.asarray(problem.mask)
+    C = len(prep.chans)
+    n_data = int(mask.sum()) * C
+    n_res_data = gidx.size * C
+    dof = n_data - p
+    if prep.sigma_given:
+        sigma2 = 1.0
+    else:
+        sigma2 = float(np.sum(r_all[:n_res_data] ** 2) / dof) if dof > 0 else np.nan
+
+    # Gauss-Newton covariance over all unknowns (segment states in scaled units), then the
+    # parameters' block (marginal covariance).
+    S, ns = prep.n_seg, problem.y0.shape[1]
+    x_all = np.concatenate([theta_full[cols], np.ones((S - 1) * ns)])
+    all_names = tuple(f"e{i}" for i in range(x_all.shape[0]))
+    cov_all, _, _, cond, _, _ = _fitting._uncertainty(all_names, x_all, jac_all, sigma2)
+    cov = cov_all[:p, :p]
+    se_el = np.sqrt(np.diag(cov))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(se_el, se_el)
+    se_full = np.full(P, np.nan)
+    se_full[cols] = se_el
+
+    shape_of = dict(zip(prep.names, problem.shapes, strict=True))
+    vals = [np.asarray(v) for v in _unflatten(prep.names, shape_of, jnp.asarray(theta_full))]
+    ses = [np.asarray(v) for v in _unflatten(prep.names, shape_of, jnp.asarray(se_full))]
+    fitted = [_place(m, prep.names, [np.asarray(v, np.float64) for v in vals]) for m in prep.models]
+
+    # Normalised and raw model - data per run and sample, from the residuals' definitions.
+    R, n_max = prep.sig.shape[:2]
+    rn = r_all[:n_res_data].reshape(gidx.shape + (C,))
+    res = np.full((R, n_max, C), np.nan)
+    for r in range(R):
+        g, mk = gidx[r][mask[r]], mask[r]
+        res[r, g] = rn[r][mk]
+    raw = res * prep.sig
+    rmse = {c: float(np.sqrt(np.nanmean(raw[..., j] ** 2))) for j, c in enumerate(prep.chans)}
+    s0 = np.asarray(problem.seg_states(jnp.asarray(z)))
+    cont = r_all[n_res_data:] / prep.continuity_weight
+    defect = float(np.max(np.abs(cont))) if S > 1 else 0.0
+    all_elems = _element_names(prep.names, prep.start)
+    free_elems = tuple(all_elems[i] for i in cols)
+    sub = [k for k, nm in enumerate(prep.names) if any(e.split("[")[0] == nm for e in free_elems)]
+
+    def scalar_or_array(a):
+        return float(a) if a.ndim == 0 else a
+
+    return DynamicsFit(
+        model=fitted[0],
+        param_names=tuple(prep.names[k] for k in sub),
+        element_names=free_elems,
+        values={prep.names[k]: scalar_or_array(vals[k]) for k in sub},
+        result=result,
+        num_steps=int(steps),
+        method=prep.method,
+        n_segments=S,
+        rmse=rmse,
+        cost=float(0.5 * np.sum(r_all**2)),
+        initial_cost=cost0,
+        continuity_defect=defect,
+        segment_states=s0[0] if R == 1 else s0,
+        num_samples=n_data,
+        dof=dof,
+        sigma2=float(sigma2),
+        jacobian=jac_all[:n_res_data, :p],
+        covariance=cov,
+        standard_errors={prep.names[k]: scalar_or_array(ses[k]) for k in sub},
+        correlation=corr,
+        condition_number=float(cond),
+        y0=prep.y0s[0] if R == 1 else np.stack(prep.y0s),
+        models=tuple(fitted),
+        residuals=res,
+        channels=prep.chans,
+    )
+
+
+def _check_budget(max_steps):
+    if not (isinstance(max_steps, int) and max_steps > 0):
+        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
+
+
 @float64_entry
 def fit_dynamics(
-    model: AbstractVehicleModel,
+    model: AbstractVehicleModel | Sequence[AbstractVehicleModel],
     ts: Any,
-    data: Mapping[str, Any],
+    data: Mapping[str, Any] | Sequence[Mapping[str, Any]],
     *,
     params: Sequence[str],
     bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
-    sigma: float | Mapping[str, float] | None = None,
+    sigma: Any = None,
     y0: Any = None,
     method: str = "single",
     n_segments: int = 8,
@@ -548,10 +934,15 @@ def fit_dynamics(
     """Fit model parameters to measured time series through the ODE solve.
 
     Arguments:
-        model: the start model (its parameter values are the initial guess).
+        model: the start model (its parameter values are the initial guess); or, to fit
+            several runs of one vehicle together, a list with one model per run (the same
+            vehicle under each run's inputs: one structure, e.g. ``Sampled`` inputs of equal
+            length). The parameters are shared by all runs; their start is run 0's.
         ts: sample times, s, shape ``(n,)``, strictly increasing; the run starts at ``ts[0]``.
+            With several runs, a list (one per run; lengths may differ).
         data: ``{channel: (n,) array}``: channels are state names (``model.state_names``) or
-            keys of ``model.outputs``. Any subset; all finite.
+            keys of ``model.outputs``. Any subset; all finite. With several runs, a list
+            (every run with the same channels).
         params: dotted paths of the fitted leaves (``"curve.mu_peak"``,
             ``"plant.wheel_loads"``, ...).
         bounds: ``{path: (lo, hi)}`` (either may be ``None``); the start must lie strictly
@@ -559,10 +950,12 @@ def fit_dynamics(
         sigma: noise standard deviation: a scalar for every channel, or per channel
             ``{channel: sigma}`` with a scalar or an ``(n,)`` array (per sample). Residuals
             are divided by it. A channel without one is normalised by the RMS of its data
-            and the noise variance is then estimated from the residuals (``sigma2``).
+            and the noise variance is then estimated from the residuals (``sigma2``). With
+            several runs, one for all or a list (one per run).
         y0: initial state at ``ts[0]`` (known, not fitted); default
-            ``model.default_initial_state()``.
-        method: ``"single"`` or ``"multiple"`` shooting (see the module docstring).
+            ``model.default_initial_state()``. With several runs, one for all or a list.
+        method: ``"single"`` or ``"multiple"`` shooting (see the module docstring; multiple
+            shooting takes one run).
         n_segments: number of multiple-shooting segments (at most ``n - 1``).
         continuity_weight: weight of the scaled continuity residuals (multiple shooting).
         config: the solve (default :data:`DEFAULT_CONFIG`: Rodas4, rtol 1e-8, atol 1e-10,
@@ -574,165 +967,148 @@ def fit_dynamics(
         A :class:`DynamicsFit`; it does not raise when the optimiser fails: check
         ``fit.success``.
     """
-    if not isinstance(model, AbstractVehicleModel):
-        raise TypeError(f"model must be a vehicle model, got {type(model).__name__}")
-    if method not in ("single", "multiple"):
-        raise ValueError(f"method must be 'single' or 'multiple', got {method!r}")
-    config = DEFAULT_CONFIG if config is None else config
-    if not isinstance(config, SolverConfig):
-        raise TypeError("config must be a jaxslip.SolverConfig")
-    if not (isinstance(max_steps, int) and max_steps > 0):
-        raise ValueError(f"max_steps must be a positive integer, got {max_steps!r}")
-    t = _check_ts(ts)
-    n = t.shape[0]
-    names, start = _resolve_params(model, params)
-    kinds, lo, hi, scale, z0_theta = _transform_spec(names, start, bounds)
-    p = len(kinds)
-
-    y0a = np.asarray(model.default_initial_state() if y0 is None else y0, dtype=np.float64)
-    ns = model.num_states
-    if y0a.shape != (ns,):
-        raise ValueError(
-            f"y0 must have shape ({ns},) for states {model.state_names}, got {y0a.shape}"
-        )
-    if not np.all(np.isfinite(y0a)):
-        raise ValueError("y0 contains a non-finite value")
-    chans, d, sig, sigma_given, states = _resolve_data(model, t, data, sigma, y0a)
-    if n * len(chans) < p:
-        raise ValueError(f"{n * len(chans)} data values cannot determine {p} parameters")
-
-    if method == "single":
-        S, m, starts, gidx, mask = _segments(n, 1)
-    else:
-        if not (isinstance(n_segments, int) and 2 <= n_segments <= n - 1):
-            raise ValueError(
-                f"n_segments must be an integer in [2, n - 1 = {n - 1}], got {n_segments!r}"
-            )
-        if not (np.isfinite(continuity_weight) and continuity_weight > 0):
-            raise ValueError(f"continuity_weight must be finite and > 0, got {continuity_weight!r}")
-        S, m, starts, gidx, mask = _segments(n, n_segments)
-    seg_ts = t[gidx]
-    chan_state = tuple(states.index(c) if c in states else -1 for c in chans)
-    shapes = tuple(start[nm].shape for nm in names)
-
-    # Reference segment states: the start-parameter simulation, measured states from data.
-    from .simulation import simulate
-
-    if S > 1:
-        ref = simulate(model, y0a, t0=t[0], t1=t[-1], ts=t, config=config)
-        if ref.failures():
-            raise ValueError(f"the start model's simulation failed: {ref.failures()}")
-        ref_y = np.array(ref.ys)
-        for j, _c in enumerate(chans):
-            if chan_state[j] >= 0:
-                ref_y[:, chan_state[j]] = d[:, j]
-        s_ref = ref_y[starts[1:]]
-        s_scale = np.maximum(np.sqrt(np.mean(ref_y**2, axis=0)), 1e-6)
-    else:
-        s_ref = np.zeros((0, ns))
-        s_scale = np.ones(ns)
-
-    problem = _Problem(
-        model=model,
-        names=names,
-        shapes=shapes,
-        kinds=kinds,
-        chan_state=chan_state,
-        chan_names=chans,
-        config=config,
-        n_free_seg=S - 1,
-        lo=jnp.asarray(lo),
-        hi=jnp.asarray(hi),
-        scale=jnp.asarray(scale),
-        y0=jnp.asarray(y0a),
-        ts=jnp.asarray(t),
-        seg_t0=jnp.asarray(t[starts]),
-        seg_t1=jnp.asarray(seg_ts[:, -1]),
-        seg_ts=jnp.asarray(seg_ts),
-        gidx=jnp.asarray(gidx),
-        mask=jnp.asarray(mask),
-        data=jnp.asarray(d),
-        sigma=jnp.asarray(sig),
-        s_ref=jnp.asarray(s_ref),
-        s_scale=jnp.asarray(s_scale),
-        cont_w=jnp.asarray(float(continuity_weight)),
-    )
-    z0 = jnp.asarray(np.concatenate([z0_theta, np.zeros((S - 1) * ns)]))
-
+    _check_budget(max_steps)
+    prep = _prepare(model, ts, data, params=params, bounds=bounds, sigma=sigma, y0=y0,
+                    method=method, n_segments=n_segments, continuity_weight=continuity_weight,
+                    config=config)  # fmt: skip
+    problem = prep.problem
+    ns = problem.y0.shape[1]
+    z0 = jnp.asarray(np.concatenate([prep.z0_theta, np.zeros((prep.n_seg - 1) * ns)]))
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
-    z, result, steps, r_all, jac_z, r0 = _lm_solve(problem, z0, solver, max_steps, jac_mode)
+    out = _lm_solve(problem, z0, solver, max_steps, jac_mode)
+    return _finish(prep, problem, *out)
 
-    r0, r_all, jac_z = (np.asarray(x) for x in (r0, r_all, jac_z))
-    if S == 1 and np.any(r0 == _FAILED_RESIDUAL):
-        # A failed start gives constant residuals with a zero Jacobian: Levenberg-Marquardt
-        # cannot move and would report success at the start. (Multiple shooting checks its
-        # reference simulation above; a failing segment there can still recover.)
-        raise ValueError(
-            "the start model's simulation failed (non-finite states, or the solve's "
-            "max_steps ran out); start closer or change the solve (config)"
-        )
-    cost0 = float(0.5 * np.sum(r0**2))
-    theta = np.asarray(problem.theta(z))
-    # Jacobian w.r.t. the physical parameters: the transforms act element by element, so
-    # d r / d theta = (d r / d z) / (d theta / d z) column by column (one JVP, no solve).
-    dtheta_dz = np.asarray(jax.jvp(problem.theta, (z[:p],), (jnp.ones(p),))[1])
-    with np.errstate(divide="ignore", invalid="ignore"):  # a sigmoid saturated at a bound
-        jac_all = np.concatenate([jac_z[:, :p] / dtheta_dz, jac_z[:, p:]], axis=1)
-    n_data = int(mask.sum()) * len(chans)
-    n_res_data = gidx.size * len(chans)
-    dof = n_data - p
-    if sigma_given:
-        sigma2 = 1.0
-    else:
-        sigma2 = float(np.sum(r_all[:n_res_data] ** 2) / dof) if dof > 0 else np.nan
 
-    # Gauss-Newton covariance over all unknowns (segment states in scaled units), then the
-    # parameters' block (marginal covariance).
-    x_all = np.concatenate([theta, np.ones((S - 1) * ns)])
-    all_names = tuple(f"e{i}" for i in range(x_all.shape[0]))
-    cov_all, _, _, cond, _, _ = _fitting._uncertainty(all_names, x_all, jac_all, sigma2)
-    cov = cov_all[:p, :p]
-    se = np.sqrt(np.diag(cov))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(se, se)
+@float64_entry
+def fit_nested(
+    model: AbstractVehicleModel | Sequence[AbstractVehicleModel],
+    ts: Any,
+    data: Mapping[str, Any] | Sequence[Mapping[str, Any]],
+    *,
+    params: Sequence[str],
+    subsets: Sequence[Sequence[str]],
+    values: Sequence[Mapping[str, Any]] | None = None,
+    typical: Mapping[str, float] | None = None,
+    bounds: Mapping[str, tuple[float | None, float | None]] | None = None,
+    sigma: Any = None,
+    y0: Any = None,
+    config: SolverConfig | None = None,
+    max_steps: int = 100,
+    rtol: float = 1e-8,
+    atol: float = 1e-8,
+    num_free: int | None = None,
+    linearise_only: bool = False,
+) -> list[DynamicsFit | None]:
+    """Fit several nested sub-models of one model, vmapped in one compiled program.
 
-    shape_of = dict(zip(names, shapes, strict=True))
-    vals = [np.asarray(v) for v in _unflatten(names, shape_of, jnp.asarray(theta))]
-    ses = [np.asarray(v) for v in _unflatten(names, shape_of, jnp.asarray(se))]
-    fitted = _place(model, names, [np.asarray(v, np.float64) for v in vals])
+    Each sub-model frees a subset of ``params`` and holds the others at given values: the
+    candidate models of a discrepancy diagnosis (a superset model with every candidate
+    effect, each sub-model freeing one effect's parameters besides the baseline's and
+    holding the others where they are absent). Every fit is single shooting (as
+    :func:`fit_dynamics`, which is the case of one subset freeing everything); the
+    programme is compiled once for a given number of sub-models and free slots, so
+    later calls with other subsets, values and starts reuse it.
 
-    # model - data and the continuity defects, from the residuals' definitions.
-    raw = r_all[:n_res_data].reshape(gidx.shape + (len(chans),)) * sig[gidx] * mask[..., None]
-    rmse = {c: float(np.sqrt(np.sum(raw[..., j] ** 2) / mask.sum())) for j, c in enumerate(chans)}
-    s0 = np.asarray(problem.seg_states(z))
-    cont = r_all[n_res_data:] / float(continuity_weight)
-    defect = float(np.max(np.abs(cont))) if S > 1 else 0.0
+    Arguments:
+        model, ts, data, sigma, y0, config, max_steps, rtol, atol, bounds: as for
+            :func:`fit_dynamics` (one run or several).
+        params: every parameter any sub-model frees (dotted paths); the transforms are
+            built from the values in ``model``.
+        subsets: per sub-model, the paths it frees (a subset of ``params``).
+        values: per sub-model, ``{path: value}``: the start of a freed parameter or the
+            held value of another (default: the value in ``model``).
+        typical: ``{path: scale}`` for parameters started at 0 (their unknown is
+            ``value / scale``).
+        num_free: free slots per sub-model (default the largest subset); give a fixed
+            number to reuse one compiled programme across calls with different subsets.
+        linearise_only: instead of fitting, return ``(r, J)``: the normalised data
+            residuals at the first sub-model's values (padded samples 0) and their Jacobian
+            w.r.t. every element of ``params`` (columns in the order of the elements), from
+            one forward-mode solve (for score tests of candidates).
 
-    def scalar_or_array(a):
-        return float(a) if a.ndim == 0 else a
-
-    return DynamicsFit(
-        model=fitted,
-        param_names=names,
-        element_names=_element_names(names, start),
-        values={nm: scalar_or_array(v) for nm, v in zip(names, vals, strict=True)},
-        result=result,
-        num_steps=int(steps),
-        method=method,
-        n_segments=S,
-        rmse=rmse,
-        cost=float(0.5 * np.sum(r_all**2)),
-        initial_cost=cost0,
-        continuity_defect=defect,
-        segment_states=s0,
-        num_samples=n_data,
-        dof=dof,
-        sigma2=float(sigma2),
-        jacobian=jac_all[:n_res_data, :p],
-        covariance=cov,
-        standard_errors={nm: scalar_or_array(v) for nm, v in zip(names, ses, strict=True)},
-        correlation=corr,
-        condition_number=float(cond),
-        y0=y0a,
+    Returns:
+        One :class:`DynamicsFit` per sub-model (its ``param_names`` the subset), or ``None``
+        for a sub-model whose start does not solve.
+    """
+    _check_budget(max_steps)
+    prep = _prepare(model, ts, data, params=params, bounds=bounds, sigma=sigma, y0=y0,
+                    method="single", n_segments=1, continuity_weight=1.0, config=config,
+                    typical=typical)  # fmt: skip
+    names, start, problem = prep.names, prep.start, prep.problem
+    kinds, lo, hi, scale = (
+        problem.kinds, np.asarray(problem.lo), np.asarray(problem.hi), np.asarray(problem.scale)
+    )  # fmt: skip
+    offsets, k = {}, 0
+    for nm in names:
+        size = int(np.size(start[nm]))
+        offsets[nm] = np.arange(k, k + size)
+        k += size
+    P = k
+    # A subset may free a whole parameter or single elements of one ("coef[2]").
+    offsets.update({e: np.asarray([i]) for i, e in enumerate(_element_names(names, start))})
+    subsets = [list(s) for s in subsets]
+    if not subsets:
+        raise ValueError("subsets: give at least one sub-model")
+    values = [dict(v) for v in values] if values is not None else [{} for _ in subsets]
+    if len(values) != len(subsets):
+        raise ValueError(f"values: {len(values)} entries for {len(subsets)} subsets")
+    idx_rows = []
+    for j, sub in enumerate(subsets):
+        unknown = [s for s in sub if s not in offsets]
+        if unknown:
+            raise ValueError(f"subsets[{j}] frees {unknown}, which are not in params")
+        idx_rows.append(np.concatenate([offsets[s] for s in sub]) if sub else np.zeros(0, int))
+    F = max(max(len(r) for r in idx_rows), 1) if num_free is None else int(num_free)
+    if any(len(r) > F for r in idx_rows):
+        raise ValueError(f"num_free={F} is smaller than the largest subset")
+    free_idx = np.stack([np.pad(r, (0, F - len(r)), constant_values=P) for r in idx_rows])
+    z_fixed = np.tile(prep.z0_theta, (len(subsets), 1))
+    for j, v in enumerate(values):
+        for nm, x in v.items():
+            if nm not in offsets:
+                raise ValueError(f"values[{j}] names {nm!r}, which is not in params")
+            a = np.broadcast_to(np.asarray(x, np.float64), start[nm].shape).ravel()
+            o = offsets[nm]
+            z_fixed[j, o] = _z_of(f"values[{j}][{nm!r}]", a, [kinds[i] for i in o], lo[o],
+                                  hi[o], scale[o])  # fmt: skip
+    for j in range(len(subsets)):
+        bad = [e for e, i in zip(range(F), free_idx[j], strict=True)
+               if i < P and not np.isfinite(z_fixed[j, i])]  # fmt: skip
+        if bad:
+            raise ValueError(f"subsets[{j}] frees an element started at 0 on a log scale")
+    z0s = np.stack(
+        [
+            np.where(free_idx[j] < P, z_fixed[j, np.minimum(free_idx[j], P - 1)], 0.0)
+            for j in range(len(subsets))
+        ]  # fmt: skip
     )
+    problem = eqx.tree_at(
+        lambda p: (p.free_idx, p.z_fixed), problem, (jnp.asarray(free_idx), jnp.asarray(z_fixed))
+    )
+    if linearise_only:
+        # The normalised data residuals and their Jacobian w.r.t. the physical elements
+        # (every listed element, subset 0's values): one forward-mode solve.
+        r, jac = _residuals_and_jac(problem, jnp.asarray(z_fixed[0]))
+        zf = jnp.asarray(z_fixed[0])
+        dth = jax.jvp(lambda u: _theta_of(u, kinds, problem.lo, problem.hi, problem.scale),
+                      (zf,), (jnp.ones(P),))[1]  # fmt: skip
+        n_data = int(np.asarray(problem.mask).size) * len(prep.chans)
+        return np.asarray(r)[:n_data], np.asarray(jac)[:n_data] / np.asarray(dth)
+    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+    jac_mode = "fwd" if problem.forward_jac() else "bwd"
+    outs = _lm_solve_nested(problem, jnp.asarray(z0s), solver, max_steps, jac_mode)
+    fits = []
+    for j in range(len(subsets)):
+        pj = eqx.tree_at(
+            lambda p: (p.free_idx, p.z_fixed),
+            problem,
+            (jnp.asarray(free_idx[j]), jnp.asarray(z_fixed[j])),
+        )
+        oj = [np.asarray(x)[j] for x in outs[2:]]
+        oj = [outs[0][j], jax.tree.map(lambda x, j=j: x[j], outs[1]), *oj]
+        try:
+            fits.append(_finish(prep, pj, *oj))
+        except ValueError:
+            fits.append(None)
+    return fits

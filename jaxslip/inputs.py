@@ -13,6 +13,7 @@ import abc
 
 import diffrax
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
@@ -120,8 +121,9 @@ class Sampled(AbstractSignal):
     Fields:
         times: sample times, s, shape ``(n,)``, strictly increasing.
         values: samples, shape ``(n,)``.
-        method: ``"linear"`` (breakpoints at every sample) or ``"cubic"`` (C1 Hermite
-            interpolation through the samples, diffrax's backward-Hermite coefficients).
+        method: ``"linear"`` (breakpoints at the samples where the slope changes) or
+            ``"cubic"`` (C1 Hermite interpolation through the samples, diffrax's
+            backward-Hermite coefficients).
             Held constant outside ``[times[0], times[-1]]``, so even the cubic's derivative
             jumps at the two end samples, which :meth:`breakpoints` reports.
     """
@@ -157,9 +159,33 @@ class Sampled(AbstractSignal):
         interp = diffrax.CubicInterpolation(ts, coeffs)
         return jnp.vectorize(lambda s: interp.evaluate(s)[0])(t)
 
+    def padded(self, n: int) -> Sampled:
+        """The same signal with ``n`` samples: the last value repeated at later times (the
+        last interval's spacing), so runs of different lengths share one shape (one
+        compiled solve for all of them). Unchanged on ``[times[0], times[-1]]``."""
+        ts, vs = np.asarray(self.times, np.float64), np.asarray(self.values, np.float64)
+        k = n - ts.shape[0]
+        if k < 0:
+            raise ValueError(f"cannot pad {ts.shape[0]} samples to {n}")
+        if k == 0:
+            return self
+        dt = ts[-1] - ts[-2]
+        ts = np.concatenate([ts, ts[-1] + dt * np.arange(1, k + 1)])
+        vs = np.concatenate([vs, np.full(k, vs[-1])])
+        return Sampled(times=ts, values=vs, method=self.method)
+
     def breakpoints(self):
         if self.method == "linear":
-            return jnp.asarray(self.times)
+            # Only the samples where the slope changes are kinks: a piecewise-linear input
+            # logged at a fine rate (a trapezoid) then costs steps at its corners only. The
+            # array keeps its static shape: a sample that is no kink repeats the kink before
+            # it (the step-size controller clips to the next time past the current one).
+            ts, vs = jnp.asarray(self.times), jnp.asarray(self.values)
+            slope = jnp.diff(vs) / jnp.diff(ts)
+            bend = jnp.abs(jnp.diff(slope))
+            tol = 1e-9 * (jnp.max(jnp.abs(slope)) + 1e-300)
+            kink = jnp.concatenate([jnp.ones(1, bool), bend > tol, jnp.ones(1, bool)])
+            return jax.lax.cummax(jnp.where(kink, ts, ts[0]))
         # C1 inside; the slope drops to zero where the signal is held beyond the ends.
         ts = jnp.asarray(self.times)
         return jnp.stack([ts[0], ts[-1]])

@@ -56,7 +56,8 @@ def test_hidden_rolling_resistance_is_named_and_the_gap_closes():
     assert not s.baseline.at_noise_floor
     assert s.best is not None and s.best.effect == "rolling_resistance"
     assert s.best.at_noise_floor
-    assert s.best.values["effects.0.c_rr"] == pytest.approx(0.03, rel=0.05)
+    (c_rr,) = [v for p, v in s.best.values.items() if p.endswith(".c_rr")]
+    assert c_rr == pytest.approx(0.03, rel=0.05)
     assert "rolling_resistance" in s.verdict
 
 
@@ -92,3 +93,102 @@ def test_errors():
         screen_effects(js.IdealRollingWheel(), run.ts, run.data, sigma=run.sigma, params=PARAMS)
     with pytest.raises(ValueError, match="sigma"):
         screen_effects(start(), run.ts, run.data, sigma=None, params=PARAMS)
+
+
+# --------------------------------------------------------------------------------------
+# The workflow: several runs, greedy addition, held-out gap, windows, whiteness
+
+from jaxslip import diagnose as dg  # noqa: E402
+
+
+def test_residual_windows_find_a_planted_window_and_its_condition():
+    rng = np.random.default_rng(0)
+    ts = np.linspace(0.0, 10.0, 501)
+    speed = np.where((ts > 4) & (ts < 6), 3.0, 0.5) + 0.01 * rng.standard_normal(ts.shape)
+    res = rng.standard_normal((1, 501, 2))
+    res[0, (ts > 4) & (ts < 6), 0] += 4.0  # the model misses something at high speed
+    w = dg.residual_windows([ts], res, ["v", "w"], [{"speed": speed, "torque": 0 * ts + 1}],
+                            ["run"])  # fmt: skip
+    top = w["windows"][0]
+    assert top["t_start"] == pytest.approx(4.0, abs=0.3) and top["t_end"] == pytest.approx(
+        6.0, abs=0.3
+    )
+    assert top["channel"] == "v" and top["conditions"]["speed"] > 2.5
+    assert list(w["correlations"])[0] == "speed" and w["correlations"]["speed"] > 0.3
+    quiet = dg.residual_windows([ts], rng.standard_normal((1, 501, 2)), ["v", "w"],
+                                [{"speed": speed}], ["run"])  # fmt: skip
+    assert all(x["excess"] < 2.0 for x in quiet["windows"])
+
+
+def test_whiteness_test_tells_white_from_correlated():
+    rng = np.random.default_rng(1)
+    white = rng.standard_normal((2, 400, 3))
+    assert dg._ljung_box_p(white) > 1e-3
+    ar = np.zeros((1, 400, 1))
+    e = rng.standard_normal(400)
+    for i in range(1, 400):
+        ar[0, i, 0] = 0.6 * ar[0, i - 1, 0] + e[i]
+    assert dg._ljung_box_p(ar) < 1e-6
+
+
+def _runs(effects, seed=0, n=2):
+    """Spin (train) and a 2 s cruise (held out) of the wheel with ``effects`` hidden."""
+    out = []
+    progs = [("spin", TORQUE, 2.5), ("cruise", js.Trapezoid(peak=1.5, t_start=0.1, t_rise=0.5,
+             t_hold=1.5, t_fall=0.2), 2.0)][:n]  # fmt: skip
+    for k, (name, tq, dur) in enumerate(progs):
+        ts = np.linspace(0.0, dur, int(dur * 40) + 1)
+        sig = js.Sampled(times=ts, values=np.asarray(tq(ts)), method="linear")
+        truth = js.AugmentedWheel(js.SingleWheel(curve=TRUE_CURVE, torque=sig), tuple(effects))
+        run = synthetic_run(truth, ts, ["v", "thetadot"], seed=10 * seed + k)
+        base = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=1.0, lambda_peak=0.2),
+                              torque=sig)  # fmt: skip
+        role = "train" if k == 0 else "validate"
+        out.append(dg.MeasuredRun(name, base, ts, run.data, run.sigma, role=role))
+    return out
+
+
+def _cands(*ids):
+    return pick(start(), *ids)
+
+
+@pytest.mark.slow
+def test_diagnose_names_a_hidden_lag_and_closes_the_heldout_gap():
+    runs = _runs([fx.ActuatorLag(T=0.15)])
+    d = dg.diagnose(runs, params=PARAMS, candidates=_cands("actuator_lag", "rolling_resistance",
+                    "quadratic_drag"), max_effects=1, sparse_fallback=False)  # fmt: skip
+    print(d.rounds[0].table())
+    assert [n["id"] for n in d.named_effects] == ["actuator_lag"]
+    assert d.named_effects[0]["parameters"]["T"]["value"] == pytest.approx(0.15, rel=0.05)
+    assert d.heldout and max(d.gap_after.values()) < 1.5 < min(d.gap_before.values())
+    assert d.status == "explained" and "actuator_lag" in d.verdict
+    assert d.windows_before["windows"], "the baseline's misfit is located"
+
+
+@pytest.mark.slow
+def test_diagnose_names_two_hidden_effects_one_after_the_other():
+    runs = _runs([fx.RollingResistance(c_rr=0.03), fx.SensorBias(bias=0.05, channel="v")])
+    d = dg.diagnose(runs, params=PARAMS, max_effects=2)
+    for r in d.rounds:
+        print(r.table())
+    assert sorted(n["label"] for n in d.named_effects) == ["rolling_resistance", "sensor_bias:v"]
+    assert max(d.gap_after.values()) < 1.5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_diagnose_no_false_positive(seed):
+    d = dg.diagnose(_runs([], seed=seed), params=PARAMS, max_effects=2)
+    assert d.named_effects == [] and d.status == "no_missing_effect", d.rounds[0].table()
+
+
+@pytest.mark.slow
+def test_unnamed_effect_is_found_by_sparse_regression():
+    """A linear body damping F = -0.3 v is in no named effect: the diagnosis reports it as
+    an unnamed term instead of a wrong name."""
+    terms = fx.DiscoveredTerms(terms=("F: v",), coefficients=np.asarray([-0.3]))
+    d = dg.diagnose(_runs([terms]), params=PARAMS, max_effects=1)
+    print(d.verdict)
+    assert d.status == "unnamed_effect" and not d.named_effects, d.verdict
+    terms = {t["term"]: t["coefficient"] for t in d.unnamed["terms"]}
+    assert terms.get("F: v") == pytest.approx(-0.3, rel=0.1)

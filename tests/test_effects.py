@@ -150,8 +150,8 @@ def test_gradients_are_finite_at_standstill():
 def test_bad_parameters_are_rejected():
     with pytest.raises(ValueError, match="c_rr must be >= 0"):
         fx.RollingResistance(c_rr=-0.1)
-    with pytest.raises(ValueError, match="T must be > 0"):
-        fx.ActuatorLag(T=0.0)
+    with pytest.raises(ValueError, match="T must be >= 0"):
+        fx.ActuatorLag(T=-0.1)
     with pytest.raises(ValueError, match="delta must be in"):
         fx.RadiusError(delta=0.7)
     with pytest.raises(TypeError, match="effects\\[0\\]"):
@@ -243,3 +243,42 @@ def test_robot_actuator_lag_adds_one_state_per_wheel_and_works_in_closed_loop():
 def test_robot_refuses_load_transfer():
     with pytest.raises(ValueError, match="not modelled for the robot"):
         js.AugmentedOmniRobot(robot(), (fx.LoadTransfer(),))
+
+
+def test_actuator_lag_at_zero_is_exactly_absent_with_finite_gradients():
+    """T = 0 is no lag: the wheel's own solution, and d/dT stays finite there."""
+    import jax
+
+    base = wheel()
+    cfg = js.SolverConfig(solver="Rodas4", rtol=1e-9, atol=1e-11)
+    ts = np.linspace(0.0, 1.0, 11)
+    ref = js.simulate(base, ts=ts, t1=1.0, config=cfg)
+    lagged = js.AugmentedWheel(base, (fx.ActuatorLag(T=0.0),))
+    sol = js.simulate(lagged, ts=ts, t1=1.0, config=cfg)
+    np.testing.assert_allclose(np.asarray(sol.ys)[:, :4], np.asarray(ref.ys), rtol=1e-7,
+                               atol=1e-9)  # fmt: skip
+
+    def f(T):
+        m = js.AugmentedWheel(base, (fx.ActuatorLag(T=T),))
+        y = m.vector_field(0.5, m.default_initial_state() + 0.1, None)
+        return jnp.sum(y)
+
+    g = jax.grad(f)(0.0)
+    assert np.isfinite(float(g))
+
+
+def test_discovered_terms_are_absent_at_zero_and_act_as_written():
+    base = wheel()
+    terms = fx.DiscoveredTerms.library(robot=False)
+    zero = js.AugmentedWheel(
+        base, (fx.DiscoveredTerms(terms=terms, coefficients=np.zeros(len(terms))),)
+    )
+    y = jnp.asarray([0.0, 2.0, 0.0, 5.0])
+    np.testing.assert_allclose(zero.vector_field(0.3, y, None), base.vector_field(0.3, y, None))
+    c = np.zeros(len(terms))
+    c[terms.index("F: v")] = -0.5  # a linear body damping, -0.5 v N
+    m = js.AugmentedWheel(base, (fx.DiscoveredTerms(terms=terms, coefficients=c),))
+    dv = m.vector_field(0.3, y, None)[1] - base.vector_field(0.3, y, None)[1]
+    assert float(dv) == pytest.approx(-0.5 * 2.0 / float(base.mass))
+    formula = fx.DiscoveredTerms.formula([{"term": "F: v", "coefficient": -0.5}])
+    assert formula == "F += -0.5 v"

@@ -342,3 +342,78 @@ def test_errors(wheel_data):
         fit_dynamics(m, ts, data, params=["inertia"], bounds={"mass": (0, 1)})
     with pytest.raises(ValueError, match="outside its bounds"):
         fit_dynamics(m, ts, data, params=["inertia"], bounds={"inertia": (1.0, 2.0)})
+
+
+# --------------------------------------------------------------------------------------
+# Several runs, and nested sub-models in one vmapped fit
+
+
+def _short_runs():
+    """Two short runs of the wheel under different torques (Sampled, unequal lengths)."""
+    out = []
+    for k, (peak, dur) in enumerate(((9.0, 2.0), (6.0, 1.5))):
+        ts = np.linspace(0.0, dur, int(dur * 40) + 1)
+        tq = js.Trapezoid(peak=peak, t_start=0.1, t_rise=0.8, t_hold=0.2, t_fall=0.4)
+        sig = js.Sampled(times=ts, values=np.asarray(tq(ts)), method="linear")
+        true = SingleWheel(curve=js.SmoothPiecewiseLinear(**TRUE), torque=sig)
+        sol = js.simulate(true, ts=ts, t1=ts[-1], config=CFG)
+        data, sigma = _measure(sol, ("v", "thetadot"), np.random.default_rng(k))
+        out.append((sig, ts, data, sigma))
+    return out
+
+
+def test_several_runs_share_the_parameters():
+    runs = _short_runs()
+    n = max(len(ts) for _, ts, _, _ in runs)
+    models = [
+        SingleWheel(
+            curve=js.SmoothPiecewiseLinear(mu_peak=1.0, lambda_peak=0.2), torque=sig.padded(n)
+        )  # fmt: skip
+        for sig, *_ in runs
+    ]
+    fit = fit_dynamics(models, [r[1] for r in runs], [r[2] for r in runs], params=PARAMS,
+                       sigma=[r[3] for r in runs], config=CFG)  # fmt: skip
+    _check(fit, TRUE)
+    assert fit.residuals.shape == (2, n, 2)
+    assert np.isnan(fit.residuals[1, len(runs[1][1]) :]).all()  # past the shorter run's end
+    assert len(fit.models) == 2 and fit.num_samples == 2 * sum(len(r[1]) for r in runs)
+    # One run alone is fitted less precisely than both together.
+    one = fit_dynamics(models[0], runs[0][1], runs[0][2], params=PARAMS, sigma=runs[0][3],
+                       config=CFG)  # fmt: skip
+    assert fit.standard_errors["curve.mu_peak"] < one.standard_errors["curve.mu_peak"]
+    with pytest.raises(ValueError, match="one structure"):
+        fit_dynamics([models[0], wheel(1.0, 0.2)], [r[1] for r in runs],
+                     [r[2] for r in runs], params=PARAMS, config=CFG)  # fmt: skip
+    with pytest.raises(ValueError, match="list of 2"):
+        fit_dynamics(models, runs[0][1], [r[2] for r in runs], params=PARAMS, config=CFG)
+
+
+def test_fit_nested_matches_separate_fits_and_compiles_once():
+    from jaxslip import identify
+
+    sig, ts, data, sigma = _short_runs()[0]
+    start = SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=1.0, lambda_peak=0.2), torque=sig)
+    fits = identify.fit_nested(start, ts, data, params=PARAMS, sigma=sigma, config=CFG,
+                               subsets=[PARAMS, ["curve.mu_peak"]],
+                               values=[{}, {"curve.lambda_peak": 0.15}])  # fmt: skip
+    full = fit_dynamics(start, ts, data, params=PARAMS, sigma=sigma, config=CFG)
+    for p in PARAMS:
+        assert fits[0].values[p] == pytest.approx(full.values[p], rel=1e-6)
+        assert fits[0].standard_errors[p] == pytest.approx(full.standard_errors[p], rel=1e-4)
+    held = eqx_replace_lambda(start, 0.15)
+    one = fit_dynamics(held, ts, data, params=["curve.mu_peak"], sigma=sigma, config=CFG)
+    assert fits[1].param_names == ("curve.mu_peak",)
+    assert fits[1].values["curve.mu_peak"] == pytest.approx(one.values["curve.mu_peak"], rel=1e-6)
+    assert float(fits[1].model.curve.lambda_peak) == 0.15
+    n = identify.TRACE_COUNTS["fit_nested"]
+    identify.fit_nested(start, ts, data, params=PARAMS, sigma=sigma, config=CFG,
+                        subsets=[["curve.lambda_peak"], PARAMS], num_free=2)  # fmt: skip
+    assert identify.TRACE_COUNTS["fit_nested"] == n  # other subsets, same program
+    with pytest.raises(ValueError, match="not in params"):
+        identify.fit_nested(start, ts, data, params=PARAMS, sigma=sigma, subsets=[["mass"]])
+
+
+def eqx_replace_lambda(model, lam):
+    import equinox as eqx
+
+    return eqx.tree_at(lambda m: m.curve.lambda_peak, model, np.asarray(lam))

@@ -348,6 +348,8 @@ class _NoRun(AbstractExecutor):
 # ------------------------------------------------------------------------- CLI
 
 
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
 _ROBOT = """\
 name: executor_test
 experiment: robot
@@ -394,6 +396,41 @@ def test_cli_executor_section_makes_executors():
     assert isinstance(d, DaskExecutor) and (d.address, d.n_workers) == ("local", 4)
     d = ExecutorConfig.model_validate({"kind": "dask", "address": "tcp://h:8786"}).make()
     assert d.address == "tcp://h:8786"
+
+
+@pytest.mark.parametrize(
+    "spec, section",
+    [
+        ("in_process", {"kind": "in_process"}),
+        ("processes:3", {"kind": "processes", "workers": 3}),
+        ("dask", {"kind": "dask"}),
+        ("dask:local:4", {"kind": "dask", "address": "local", "workers": 4}),
+        ("dask:tcp://10.0.0.5:8786", {"kind": "dask", "address": "tcp://10.0.0.5:8786"}),
+    ],
+)
+def test_executor_flag_specs(spec, section):
+    from jaxslip.cli.runner import parse_executor
+
+    assert parse_executor(spec) == section
+
+
+def test_executor_flag_replaces_the_section_and_is_checked(tmp_path, capsys):
+    from jaxslip.cli.errors import UsageError
+    from jaxslip.cli.runner import load_plan, parse_executor
+
+    config = tmp_path / "c.yaml"
+    config.write_text(textwrap.dedent(_ROBOT.format(executor="executor: {kind: in_process}")))
+    plan, _ = load_plan(config, executor="processes:2")
+    assert plan.config.executor.kind == "processes" and plan.config.executor.workers == 2
+    assert plan.resolved()["executor"]["workers"] == 2  # recorded in config.resolved.yaml
+    for bad in ("cluster", "processes:zero", "in_process:4"):
+        with pytest.raises(UsageError, match="--executor"):
+            parse_executor(bad)
+    from jaxslip.cli import main
+
+    code = main(["run", str(CONFIGS / "fit_curve.yaml"), "--out", str(tmp_path / "o"),
+                 "--executor", "dask"])  # fmt: skip
+    assert code == 2 and "does not fan out" in capsys.readouterr().err
 
 
 @pytest.mark.slow

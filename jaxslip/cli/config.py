@@ -851,6 +851,9 @@ class ExperimentConfig(StrictModel):
 
     plot_names: ClassVar[tuple[str, ...]] = ()
     default_plots: ClassVar[tuple[str, ...]] = ()
+    unused_keys: ClassVar[dict[str, str]] = {}
+    """Common keys a kind does not use, with why: given, they are refused (null is the same
+    as leaving them out)."""
 
     name: Text()
     description: Text() = ""
@@ -859,6 +862,21 @@ class ExperimentConfig(StrictModel):
     solver: SolverSection = Field(default_factory=SolverSection)
     sweep: SweepConfig | None = None
     output: OutputConfig = Field(default_factory=OutputConfig, validate_default=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _refuse_unused(cls, data: Any) -> Any:
+        if isinstance(data, Mapping) and cls.unused_keys:
+            kind = data.get("experiment")
+            bad = [
+                ((k,), f"not used by experiment {kind}: {why}; remove it", data[k])
+                for k, why in cls.unused_keys.items()
+                if data.get(k) is not None
+            ]
+            if bad:
+                raise _fail_at(cls.__name__, bad)
+            data = {k: v for k, v in data.items() if not (k in cls.unused_keys and v is None)}
+        return data
 
     @field_validator("output", mode="after")
     @classmethod

@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     parser.add_argument("--version", action="version", version=f"jaxslip {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="{run,validate,effects}")
+    sub = parser.add_subparsers(dest="command", metavar="{run,validate,diagnose,effects}")
 
     run = sub.add_parser(
         "run",
@@ -130,6 +130,12 @@ def build_parser() -> argparse.ArgumentParser:
         "the config's own data.file is relative to the config's folder)",
     )
     run.add_argument(
+        "--executor",
+        metavar="SPEC",
+        help="replace the config's executor section: in_process, processes[:N], dask "
+        "(a local cluster), dask:local[:N] or dask:ADDRESS (tcp://host:8786)",
+    )
+    run.add_argument(
         "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
     )
     run.set_defaults(handler=_run)
@@ -156,6 +162,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     validate.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
     validate.set_defaults(handler=_validate)
+
+    diag = sub.add_parser(
+        "diagnose",
+        help="find the physical effects a model misses in measured runs",
+        description=(
+            "Run a `diagnose` config (experiment: diagnose; the same as `jaxslip run` on it):\n"
+            "calibrate the baseline on the training runs, locate where it disagrees with\n"
+            "the data, screen the effect library (jaxslip effects), add the effects that\n"
+            "explain the gap and stop at the noise floor. Writes into DIR, besides the\n"
+            "files of `jaxslip run`:\n"
+            "  report.md     verdict, gaps before/after, rounds, windows, identifiability\n"
+            "  rounds.jsonl  one line per finished screening round (kept if interrupted)\n"
+            "  summary.json  named_effects, gap_before, gap_after, verdict, ..."
+        ),
+        epilog=_EXIT_STATUS,
+        formatter_class=fmt,
+    )
+    diag.add_argument("config", metavar="CONFIG.yaml", help="a config with experiment: diagnose")
+    diag.add_argument(
+        "--out", "-o", required=True, metavar="DIR", help="output directory (created if missing)"
+    )
+    diag.add_argument(
+        "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
+    )
+    diag.set_defaults(handler=_diagnose)
 
     effects = sub.add_parser(
         "effects",
@@ -186,13 +217,32 @@ def _effects(args: argparse.Namespace) -> int:
             print(f"    {name}: {what}")
         if info["states"]:
             print(f"    adds states: {', '.join(info['states'])}")
+        if info["excitation"]:
+            print(f"    excited by: {info['excitation']}")
     return 0
 
 
 def _run(args: argparse.Namespace) -> int:
     from .runner import Reporter, run_config
 
-    return run_config(args.config, args.out, Reporter(quiet=args.quiet), data=args.data)
+    return run_config(
+        args.config, args.out, Reporter(quiet=args.quiet), data=args.data, executor=args.executor
+    )
+
+
+def _diagnose(args: argparse.Namespace) -> int:
+    from .errors import UsageError
+    from .runner import Reporter, run_config
+    from .yaml_loader import load_yaml
+
+    data = load_yaml(args.config)[0]
+    kind = data.get("experiment") if isinstance(data, dict) else None
+    if kind != "diagnose":
+        raise UsageError(
+            f"{args.config}: experiment is {kind!r}; `jaxslip diagnose` runs configs with "
+            "experiment: diagnose (use `jaxslip run` for the others)"
+        )
+    return run_config(args.config, args.out, Reporter(quiet=args.quiet))
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -226,7 +276,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else (0 if e.code is None else EXIT_USAGE)
     if args.command is None:
         parser.print_usage(sys.stderr)
-        print("jaxslip: error: a command is required: run, validate or effects", file=sys.stderr)
+        print(
+            "jaxslip: error: a command is required: run, validate, diagnose or effects",
+            file=sys.stderr,
+        )
         return EXIT_USAGE
     try:
         return args.handler(args)

@@ -96,7 +96,10 @@ class Reporter:
 
 
 def load_plan(
-    path: str | Path, reporter: Reporter | None = None, data: str | Path | None = None
+    path: str | Path,
+    reporter: Reporter | None = None,
+    data: str | Path | None = None,
+    executor: str | None = None,
 ) -> tuple[Plan, Any]:
     """Read and validate a config file and prepare its run (nothing is solved).
 
@@ -121,6 +124,8 @@ def load_plan(
         raise UsageError(f"--data {data}: {why}")
     with reporter.stage("validate", f"validating {path}"):
         raw, lines = load_yaml(path)
+        if executor is not None:
+            raw = _with_executor(raw, executor, path)
         plan = validate_config(
             raw,
             source=path,
@@ -168,16 +173,59 @@ def _backend() -> dict[str, Any]:
     return {"backend": jax.default_backend(), "devices": [str(d) for d in jax.devices()]}
 
 
+def parse_executor(spec: str) -> dict[str, Any]:
+    """The ``executor`` section of ``--executor SPEC``: ``in_process``, ``processes[:N]``,
+    ``dask`` (a local cluster), ``dask:local[:N]`` or ``dask:ADDRESS`` (a scheduler, e.g.
+    ``dask:tcp://10.0.0.5:8786``); ``N`` is the number of worker processes."""
+    kind, _, rest = spec.partition(":")
+    if kind not in ("in_process", "processes", "dask"):
+        raise UsageError(
+            f"--executor {spec}: the kind must be in_process, processes or dask (e.g. "
+            "processes:4, dask:local:2, dask:tcp://host:8786)"
+        )
+    out: dict[str, Any] = {"kind": kind}
+    workers = None
+    if kind == "processes" and rest:
+        workers = rest
+    elif kind == "dask" and rest:
+        if rest.startswith("local"):
+            out["address"] = "local"
+            workers = rest.partition(":")[2] or None
+        else:
+            out["address"] = rest
+    elif rest:
+        raise UsageError(f"--executor {spec}: in_process takes no options")
+    if workers is not None:
+        if not workers.isdigit() or int(workers) < 1:
+            raise UsageError(f"--executor {spec}: the number of workers must be an integer >= 1")
+        out["workers"] = int(workers)
+    return out
+
+
+def _with_executor(raw: Any, spec: str, path: Path) -> Any:
+    from .experiments import EXPERIMENTS
+
+    kind = raw.get("experiment") if isinstance(raw, dict) else None
+    if kind in EXPERIMENTS and "executor" not in EXPERIMENTS[kind].Config.model_fields:
+        raise UsageError(
+            f"--executor: experiment {kind} ({path}) does not fan out through an executor "
+            "(the robot kind's sweeps do)"
+        )
+    return {**raw, "executor": parse_executor(spec)}
+
+
 def run_config(
     config_path: str | Path,
     out_dir: str | Path,
     reporter: Reporter | None = None,
     data: str | Path | None = None,
+    executor: str | None = None,
 ) -> int:
     """Run a config file and write its outputs into ``out_dir``.
 
     ``data`` (``--data``) replaces the config's data file; the resolved config records the
-    file actually read (absolute path and sha256).
+    file actually read (absolute path and sha256). ``executor`` (``--executor SPEC``, see
+    :func:`parse_executor`) replaces the config's ``executor`` section.
 
     Returns:
         The exit status: 0 when every member solved and every plot was drawn, 1 when some
@@ -190,7 +238,7 @@ def run_config(
     reporter = reporter or Reporter()
     started = _now()
     t_start = time.perf_counter()
-    plan, prepared = load_plan(config_path, reporter, data)
+    plan, prepared = load_plan(config_path, reporter, data, executor)
     out = prepare_out_dir(out_dir)
     # A kind may look at the folder before anything is written there (e.g. to resume a
     # sweep store, or to refuse one that a different config made): `open_out_dir`.

@@ -3,6 +3,7 @@
 from .augmented import AugmentedOmniRobot, AugmentedWheel
 from .base import VEHICLE_MODELS, AbstractVehicleModel
 from .closed_loop import ClosedLoop
+from .loader import BackhoeLoader
 from .omni_robot import AbstractOmniPlant, IdealOmniRobot, OmniRobot, omni_jacobian
 from .single_wheel import STANDARD_GRAVITY, IdealRollingWheel, SingleWheel
 
@@ -11,6 +12,7 @@ __all__ = [
     "AbstractVehicleModel",
     "AugmentedOmniRobot",
     "AugmentedWheel",
+    "BackhoeLoader",
     "ClosedLoop",
     "IdealOmniRobot",
     "IdealRollingWheel",

@@ -288,27 +288,9 @@ def _placeholder_time() -> TimeConfig:
 
 
 class _FitConfig(ExperimentConfig):
-    """Base of the fitting kinds' configs: refuses the common keys a kind does not use."""
-
-    unused_keys: ClassVar[dict[str, str]] = {}
+    """Base of the fitting kinds' configs: no time section (the data give the time)."""
 
     time: TimeConfig = Field(default_factory=_placeholder_time, exclude=True)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _refuse_unused(cls, data: Any) -> Any:
-        if isinstance(data, Mapping):
-            kind = data.get("experiment")
-            bad = [
-                ((k,), f"not used by experiment {kind}: {why}; remove it", data[k])
-                for k, why in cls.unused_keys.items()
-                if data.get(k) is not None
-            ]
-            if bad:
-                raise _fail_at(cls.__name__, bad)
-            # `key: null` says the same as leaving it out
-            data = {k: v for k, v in data.items() if not (k in cls.unused_keys and v is None)}
-        return data
 
 
 def _summary_solver(cfg: Any, keys: Sequence[str]) -> dict[str, Any]:

@@ -1,0 +1,132 @@
+"""Timing of the backhoe loader: one 20 s ride and a speed sweep, jaxslip against SciPy.
+
+    python experiments/bench_loader.py [--t1 20] [--sweep-t1 6] [--seeds 1] [--payloads 0]
+
+Both integrate the same right-hand side, ``BackhoeLoader.vector_field``: jaxslip with its
+Rodas5 (``jaxslip.simulate`` / ``simulate_batch``, the sweep vmapped into one solve), SciPy's
+``solve_ivp`` (Radau and LSODA) on the RHS and its Jacobian compiled with ``jax.jit``
+(``jax.jacfwd``), one ride after another. Same tolerances (rtol 1e-5, atol 1e-7). All
+numbers come from one run of this script, printed as a table and written to
+``experiments/results/loader/bench.json``. jaxslip's times are shown with and without the
+first call's compilation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import jaxslip
+from jaxslip.loader_opt import ride_models
+
+OUT = Path(__file__).parent / "results" / "loader"
+RTOL, ATOL = 1e-5, 1e-7
+CONFIG = jaxslip.SolverConfig(
+    solver="Rodas5", rtol=RTOL, atol=ATOL, max_steps=400_000, adjoint="forward"
+)
+
+
+def timed(fn):
+    t = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t
+
+
+def scipy_ride(model, t1, ts, method):
+    with jaxslip.float64_mode():
+        f = eqx.filter_jit(lambda m, t, y: m.vector_field(t, y, None))
+        jac = eqx.filter_jit(lambda m, t, y: jax.jacfwd(lambda yy: m.vector_field(t, yy, None))(y))
+        y0 = np.asarray(eqx.filter_jit(lambda m: m.default_initial_state())(model))
+        f(model, 0.0, jnp.asarray(y0)).block_until_ready()  # compile outside the timing
+        jac(model, 0.0, jnp.asarray(y0)).block_until_ready()
+
+        def rhs(t, y):
+            return np.asarray(f(model, t, jnp.asarray(y)))
+
+        def jj(t, y):
+            return np.asarray(jac(model, t, jnp.asarray(y)))
+
+        sol, wall = timed(
+            lambda: solve_ivp(
+                rhs, (0.0, t1), y0, method=method, t_eval=ts, rtol=RTOL, atol=ATOL, jac=jj
+            )  # fmt: skip
+        )
+    return sol, wall
+
+
+def member(models, i):
+    return jax.tree.map(lambda x: x[i] if eqx.is_array(x) else x, models)
+
+
+def main(args):
+    OUT.mkdir(parents=True, exist_ok=True)
+    rows = []
+    ride = ride_models([20.0], [0.0], "D", [0], smooth=False)
+    m = member(ride.models, 0)
+    ts = np.linspace(0.0, args.t1, int(args.t1 * 50) + 1)
+    first, t_first = timed(
+        lambda: jaxslip.simulate(m, t1=args.t1, ts=ts, config=CONFIG).ys.block_until_ready()
+    )
+    sol, t_warm = timed(lambda: jaxslip.simulate(m, t1=args.t1, ts=ts, config=CONFIG))
+    sol.ys.block_until_ready()
+    y_ref = np.asarray(sol.ys[-1])
+    rows.append({"case": f"ride {args.t1:g} s", "method": "jaxslip Rodas5", "wall_s": t_warm,
+                 "wall_first_call_s": t_first, "steps": int(sol.num_steps)})  # fmt: skip
+    for method in ("Radau", "LSODA"):
+        s, wall = scipy_ride(m, args.t1, ts, method)
+        diff = float(np.max(np.abs(s.y[:, -1] - y_ref)[:9])) if s.success else None
+        rows.append({"case": f"ride {args.t1:g} s", "method": f"SciPy {method} (jitted RHS+jac)",
+                     "wall_s": wall, "nfev": int(s.nfev), "ok": bool(s.success),
+                     "max_abs_diff_q_final": diff})  # fmt: skip
+    # ---------------------------------------------------------------- sweep
+    speeds = [5.0, 10.0, 15.0, 20.0, 25.0, 30.0]
+    sweep = ride_models(speeds, args.payloads, "D", list(range(args.seeds)), smooth=True)
+    n = len(sweep.index)
+    tss = np.linspace(0.0, args.sweep_t1, int(args.sweep_t1 * 50) + 1)
+
+    def run_batch():
+        s = jaxslip.simulate_batch(sweep.models, t1=args.sweep_t1, ts=tss, config=CONFIG)
+        s.ys.block_until_ready()
+        return s
+
+    _, t_first = timed(run_batch)
+    sb, t_warm = timed(run_batch)
+    rows.append({"case": f"sweep {n} rides x {args.sweep_t1:g} s", "method": "jaxslip Rodas5 (vmap)",
+                 "wall_s": t_warm, "wall_first_call_s": t_first, "ok": bool(np.all(sb.ok))})  # fmt: skip
+    for method in ("Radau", "LSODA"):
+        wall, ok = 0.0, True
+        for i in range(n):
+            s, w = scipy_ride(member(sweep.models, i), args.sweep_t1, tss, method)
+            wall += w
+            ok &= bool(s.success)
+        rows.append({"case": f"sweep {n} rides x {args.sweep_t1:g} s",
+                     "method": f"SciPy {method} (loop)", "wall_s": wall, "ok": ok})  # fmt: skip
+    info = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
+            "backend": jax.default_backend(), "cpus": jax.local_device_count()}  # fmt: skip
+    (OUT / "bench.json").write_text(json.dumps({"info": info, "rows": rows}, indent=1))
+    print(f"{'case':28s} {'method':34s} {'wall s':>9s} {'1st call s':>10s}  notes")
+    for r in rows:
+        notes = {
+            k: v for k, v in r.items() if k not in ("case", "method", "wall_s", "wall_first_call_s")
+        }
+        first = r.get("wall_first_call_s")
+        print(f"{r['case']:28s} {r['method']:34s} {r['wall_s']:9.2f} "
+              f"{'' if first is None else f'{first:10.2f}':>10s}  {notes}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--t1", type=float, default=20.0)
+    ap.add_argument("--sweep-t1", type=float, default=6.0)
+    ap.add_argument("--seeds", type=int, default=1)
+    ap.add_argument("--payloads", type=float, nargs="+", default=[0.0])
+    main(ap.parse_args())

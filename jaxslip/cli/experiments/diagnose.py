@@ -1,0 +1,517 @@
+"""The ``diagnose`` experiment kind: which physical effect is the model missing?
+
+A config names the vehicle (the ``fit_dynamics`` model keys), its free parameters, the
+column layout shared by every run (``data``: time column, input columns, measured channels,
+noise columns), and the runs: CSV files, each for training (``role: train``, calibrates the
+models) or held out (``role: validate``, scores them). :func:`jaxslip.diagnose.diagnose`
+then calibrates the baseline, locates the disagreement, screens the effect library, adds the
+effects that explain it (greedy, BIC + held-out gap, stopping at the noise floor) and, when
+no named effect does, regresses the residual dynamics on a library of terms.
+
+Outputs besides the runner's: ``report.md`` (verdict, gaps, rounds, windows,
+identifiability), ``rounds.jsonl`` (one line per finished screening round: a crash keeps
+what was done) and the plots ``fit``, ``residuals``, ``ranking``, ``conditions``.
+``summary.json`` carries ``named_effects`` (ids in the order added, fitted parameters and
+standard errors), ``gap_before``, ``gap_after`` (held-out RMS of ``(model - data) /
+sigma`` per channel; 1 is the noise floor), ``verdict`` and the rest of the diagnosis.
+
+    jaxslip diagnose configs/diagnose_wheel.yaml --out DIR
+    jaxslip run configs/diagnose_wheel.yaml --out DIR      # the same
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, model_validator
+
+from jaxslip import diagnose as dg
+from jaxslip import effects as fx
+
+from ..config import Flag, Integer, Plan, StrictModel, Text, TimeConfig, _fail_at
+from ..data import DATA_OVERRIDE
+from ..output import atomic_write_text
+from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from .fitting import (
+    FitDynamicsConfig,
+    FitDynamicsSolverSection,
+    FitInitialState,
+    FitModel,
+    Names,
+    Sigma,
+    _FitConfig,
+    _plain,
+)
+
+__all__ = ["DiagnoseConfig", "DiagnoseExperiment", "DiagnoseRun"]
+
+REPORT = "report.md"
+ROUNDS = "rounds.jsonl"
+
+
+class DiagnoseRun(StrictModel):
+    """One measured run of a diagnosis.
+
+    Attributes:
+        file: the CSV file (relative to the config's folder), in the layout of ``data``.
+        role: ``train`` (calibrates the models) or ``validate`` (held out: scores them).
+        name: the run's name in reports (default: the file's stem).
+        sha256: if given, the file must match it.
+    """
+
+    file: Text()
+    role: Text(choices=("train", "validate")) = "train"
+    name: Text(optional=True) = None
+    sha256: Text(optional=True) = None
+
+
+class DiagnoseConfig(_FitConfig):
+    """Config of the ``diagnose`` experiment kind (see the module docstring).
+
+    Attributes:
+        model: the baseline vehicle (``fit_dynamics``'s model keys: ``vehicle:
+            single_wheel`` or ``omni_robot``); its values start every fit.
+        initial_state: the known initial state of every run (``from_data`` takes each
+            run's first samples).
+        data: the column layout shared by the runs: ``time_column``, ``channels``,
+            ``sigma_columns``, ``inputs``, ``input_interpolation`` (as ``fit_dynamics``'s
+            ``data`` section, without ``file``).
+        runs: the runs (:class:`DiagnoseRun`); at least one with ``role: train``.
+        params: the baseline's free parameters (dotted paths, e.g. ``curve.mu_peak``).
+        sigma: noise standard deviation for channels without a sigma column (a number or
+            ``{channel: number}``); every channel needs one (the tests need the noise).
+        candidates: effect ids to test (``jaxslip effects`` lists them), or ``all``.
+        max_effects: at most this many effects are added.
+        prescreen: candidates fitted in full per round, the best by the score test (plus
+            torque saturation and actuator lag); null fits every candidate.
+        sparse_fallback: regress an unexplained structured residual on library terms.
+        max_steps: Levenberg-Marquardt steps per candidate fit.
+        solver: the ODE solve (default Rodas4, rtol 1e-8, forward mode).
+    """
+
+    unused_keys: ClassVar = {"time": "each run's time span is its data's time column"}
+    plot_names: ClassVar[tuple[str, ...]] = ("fit", "residuals", "ranking", "conditions")
+    default_plots: ClassVar[tuple[str, ...]] = ("fit", "residuals", "ranking", "conditions")
+
+    experiment: Literal["diagnose"]
+    model: FitModel = Field(description="the baseline model: {vehicle: NAME, KEY: VALUE, ...}")
+    initial_state: FitInitialState = Field(default_factory=FitInitialState)
+    data: dict[str, Any] = Field(description="column layout: time_column, channels, inputs, ...")
+    runs: list[DiagnoseRun] = Field(min_length=1, description="the runs: [{file, role}, ...]")
+    params: Names = Field(description="dotted paths into the model, e.g. curve.mu_peak")
+    sigma: Sigma = Field(None, description="noise sd: a number or {channel: number}")
+    candidates: list[str] | Literal["all"] = "all"
+    max_effects: Integer(ge=0, le=5) = 2
+    prescreen: Integer(ge=1, le=100) | None = 5
+    sparse_fallback: Flag() = True
+    max_steps: Integer(ge=1, le=10_000) = 60
+    solver: FitDynamicsSolverSection = Field(
+        default_factory=lambda: FitDynamicsSolverSection.model_validate({})
+    )
+    _runs: list[Any] = PrivateAttr(default_factory=list)
+
+    @model_validator(mode="after")
+    def _read_runs(self, info: ValidationInfo) -> DiagnoseConfig:
+        if "file" in self.data:
+            raise _fail_at(
+                "diagnose",
+                [
+                    (
+                        ("data", "file"),
+                        "name the files in runs: [{file: ...}], not in data",
+                        self.data["file"],
+                    )
+                ],
+            )
+        if not any(r.role == "train" for r in self.runs):
+            raise _fail_at("diagnose", [(("runs",), "at least one run needs role: train", None)])
+        bad = [
+            c
+            for c in ([] if self.candidates == "all" else self.candidates)
+            if c.split(":")[0] not in fx.EFFECTS
+        ]
+        if bad:
+            allowed = ", ".join(fx.EFFECTS.names())
+            raise _fail_at(
+                "diagnose",
+                [(("candidates",), f"unknown effects {bad}; allowed: {allowed} or all", bad)],
+            )
+        ctx = {k: v for k, v in (info.context or {}).items() if k != DATA_OVERRIDE}
+        runs, problems = [], []
+        for i, r in enumerate(self.runs):
+            raw = {
+                "experiment": "fit_dynamics",
+                "name": self.name,
+                "model": self.model.model_dump(mode="python"),
+                "initial_state": self.initial_state.model_dump(mode="python"),
+                "data": {
+                    "file": r.file,
+                    **({"sha256": r.sha256} if r.sha256 else {}),
+                    **self.data,
+                },
+                "params": list(self.params),
+                "sigma": self.sigma,
+                "solver": self.solver.model_dump(mode="python"),
+            }
+            try:
+                cfg = FitDynamicsConfig.model_validate(raw, context=ctx)
+            except ValidationError as e:
+                for err in e.errors():
+                    loc = tuple(err["loc"])
+                    if loc[:2] in (("data", "file"), ("data", "sha256")):
+                        loc = ("runs", i, loc[1], *loc[2:])
+                    msg = err["msg"].removeprefix("Value error, ")
+                    problems.append((loc, f"run {i} ({r.file}): {msg}", err.get("input")))
+                continue
+            missing = [
+                c
+                for c in cfg.data.channels or {}
+                if c not in cfg.data.sigma_columns
+                and not (
+                    isinstance(self.sigma, float)
+                    or (isinstance(self.sigma, dict) and c in self.sigma)
+                )
+            ]
+            if missing:
+                problems.append(
+                    (
+                        ("sigma",),
+                        f"run {i} ({r.file}): no noise level for channels "
+                        f"{missing}: give sigma_columns or sigma",
+                        None,
+                    )
+                )
+            runs.append(cfg)
+        if problems:
+            raise _fail_at("diagnose", problems)
+        chans = [list(c.data.channels or {}) for c in runs]
+        for i, c in enumerate(chans[1:], 1):
+            if c != chans[0]:
+                raise _fail_at(
+                    "diagnose",
+                    [
+                        (
+                            ("runs", i, "file"),
+                            f"run {i} has channels {c}; run 0 has {chans[0]}",
+                            None,
+                        )
+                    ],
+                )
+        self._runs = runs
+        t = runs[0].data.times
+        self.time = TimeConfig.model_construct(t0=float(t[0]), t1=float(t[-1]), n_save=len(t))
+        return self
+
+    @property
+    def run_configs(self) -> list[FitDynamicsConfig]:
+        return self._runs
+
+    def run_name(self, i: int) -> str:
+        r = self.runs[i]
+        return r.name or Path(r.file).stem
+
+    def measured_runs(self) -> list[dg.MeasuredRun]:
+        out = []
+        for i, (spec, cfg) in enumerate(zip(self.runs, self._runs, strict=True)):
+            sig = cfg.sigma_argument()
+            if not isinstance(sig, dict):
+                sig = {c: sig for c in cfg.data.channels or {}}
+            out.append(
+                dg.MeasuredRun(
+                    self.run_name(i),
+                    cfg.plant,
+                    cfg.data.times,
+                    cfg.data.series(),
+                    sig,
+                    cfg.y0,
+                    spec.role,
+                )
+            )
+        return out
+
+    def candidate_effects(self, model) -> list[fx.AbstractEffect] | None:
+        if self.candidates == "all":
+            return None
+        chans = list(self._runs[0].data.channels or {})
+        allc = dg.candidate_effects(model, chans)
+        want = set(self.candidates)
+        return [e for e in allc if fx.effect_id(e) in want or dg.candidate_label(e) in want]
+
+
+@dataclasses.dataclass
+class _Prepared:
+    runs: list[dg.MeasuredRun]
+    out: Path | None = None
+
+
+@EXPERIMENTS.register("diagnose")
+class DiagnoseExperiment(Experiment):
+    """The discrepancy workflow on measured runs (jaxslip.diagnose.diagnose)."""
+
+    name: ClassVar[str] = "diagnose"
+    Config: ClassVar = DiagnoseConfig
+    sweepable: ClassVar[tuple[str, ...]] = ()
+    plots: ClassVar[dict[str, str]] = {
+        "fit": "per run and channel: measured, the calibrated baseline and the augmented model",
+        "residuals": "normalised residuals before and after, the windows above the noise shaded",
+        "ranking": "delta BIC of every candidate in each round (lower is better)",
+        "conditions": "the baseline's residual energy against the condition it goes with most",
+    }
+
+    def prepare(self, plan: Plan) -> _Prepared:
+        return _Prepared(plan.config.measured_runs())
+
+    def open_out_dir(self, plan: Plan, prepared: _Prepared, out: Path) -> None:
+        prepared.out = out
+        (out / ROUNDS).unlink(missing_ok=True)
+
+    def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
+        import xarray as xr
+
+        cfg: DiagnoseConfig = plan.config  # type: ignore[assignment]
+        rounds_path = None if prepared.out is None else prepared.out / ROUNDS
+
+        def on_round(k: int, s: dg.Screening) -> None:
+            reporter.info(f"round {k}: {s.verdict}")
+            if rounds_path is not None:
+                # Appended and synced per round: an interrupted diagnosis keeps its rounds.
+                with open(rounds_path, "a", encoding="utf-8") as f:
+                    f.write(json.dumps(_round_record(k, s)) + "\n")
+                    f.flush()
+                    os.fsync(f.fileno())
+
+        model0 = prepared.runs[0].model
+        with reporter.stage(
+            "diagnose",
+            f"diagnosing {len(prepared.runs)} runs ({sum(r.role == 'train' for r in prepared.runs)}"
+            " for training; the first round compiles)",
+        ):
+            d = dg.diagnose(
+                prepared.runs,
+                params=list(cfg.params),
+                candidates=cfg.candidate_effects(model0),
+                max_effects=cfg.max_effects,
+                sparse_fallback=cfg.sparse_fallback,
+                prescreen=cfg.prescreen,
+                config=cfg.solver.config,
+                max_steps=cfg.max_steps,
+                on_round=on_round,
+            )
+        data_vars, coords = {}, {"member": ("member", [0])}
+        for run in prepared.runs:
+            tdim = f"time_{run.name}"
+            coords[tdim] = (tdim, np.asarray(run.ts))
+            for c, x in run.data.items():
+                data_vars[f"{run.name}_{c}_data"] = (("member", tdim), np.asarray(x)[None])
+                for which, tr in (("baseline", d.baseline_models), ("final", d.final_models)):
+                    y = tr[run.name]["measured"][c]
+                    data_vars[f"{run.name}_{c}_{which}"] = (("member", tdim), np.asarray(y)[None])
+        ok = d.status in ("explained", "no_missing_effect", "unnamed_effect")
+        data_vars["status"] = (("member",), np.asarray([0 if ok else 1]))
+        ds = xr.Dataset(data_vars, coords=coords)
+        ds.attrs.update(name=cfg.name, experiment=self.name)
+        summary = diagnosis_summary(d)
+        report = render_report(cfg.name, d, prepared.runs)
+        if prepared.out is not None:
+            atomic_write_text(prepared.out / REPORT, report)
+        metrics = {
+            "gap_before": d.baseline.gap_rms,
+            "gap_after": float(np.sqrt(np.mean(np.square(list(d.gap_after.values()))))),
+            "num_named_effects": float(len(d.named_effects)),
+            "diagnosis_time_s": d.timings["total"],
+        }
+        defs = {
+            "gap_before": "held-out RMS of (model - data) / sigma over channels, baseline "
+            "(1 = noise)",
+            "gap_after": "the same for the final model",
+            "num_named_effects": "named effects added",
+            "diagnosis_time_s": "wall time of the diagnosis, s (compile included)",
+        }
+        status = MemberStatus(ok=ok, result=d.status, message="" if ok else d.verdict)
+        return RunResult(
+            dataset=ds,
+            members=[status],
+            metrics=[metrics],
+            metric_definitions=defs,
+            extra={"time": None, **summary, "report": REPORT, "rounds_file": ROUNDS},
+            context={"diagnosis": d, "runs": prepared.runs},
+        )
+
+    def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
+        from . import _diagnose_plots as P
+
+        d = result.context["diagnosis"]
+        runs = result.context["runs"]
+        {
+            "fit": P.plot_fit,
+            "residuals": P.plot_residuals,
+            "ranking": P.plot_ranking,
+            "conditions": P.plot_conditions,
+        }[name](d, runs, path, dpi)
+
+
+# --------------------------------------------------------------------------------------
+# Summary and report
+# --------------------------------------------------------------------------------------
+
+
+def _round_record(k: int, s: dg.Screening) -> dict[str, Any]:
+    def row(c: dg.CandidateFit) -> dict[str, Any]:
+        return {
+            "model": c.effect,
+            "chi2_per_dof": c.chi2 / max(c.dof, 1),
+            "delta_bic": c.delta_bic,
+            "noise_floor_z": c.noise_floor_z,
+            "whiteness_p": c.whiteness_p,
+            "gap": c.gap,
+            "fitted": {p: _plain(v) for p, v in c.effect_values().items()},
+            "standard_errors": {
+                p: _plain(v) for p, v in c.standard_errors.items() if p.startswith("effects.")
+            },
+            "detectable": c.detectable,
+            "status": c.status,
+        }
+
+    return _jsonable(
+        {
+            "round": k,
+            "current": row(s.baseline),
+            "candidates": [row(c) for c in s.candidates],
+            "scores": s.scores,
+            "alike": [list(a) for a in s.alike],
+            "verdict": s.verdict,
+        }
+    )
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        v = float(x)
+        return v if np.isfinite(v) else None
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def diagnosis_summary(d: dg.Diagnosis) -> dict[str, Any]:
+    """The ``summary.json`` entries of a diagnosis."""
+    win = {
+        k: {kk: vv for kk, vv in w.items() if kk != "moving"}
+        for k, w in (("before", d.windows_before), ("after", d.windows_after))
+    }
+    for w in win.values():
+        w["windows"] = w["windows"][:20]
+    return _jsonable(
+        {
+            "verdict": d.verdict,
+            "diagnosis_status": d.status,
+            "named_effects": d.named_effects,
+            "unnamed_effect": d.unnamed,
+            "gap_before": d.gap_before,
+            "gap_after": d.gap_after,
+            "gap_on": "held-out runs" if d.heldout else "training runs (no run has role validate)",
+            "noise_floor": {
+                "chi2_z": d.final.noise_floor_z,
+                "whiteness_p": d.final.whiteness_p,
+                "at_noise_floor": d.final.at_noise_floor,
+            },
+            "rounds": [_round_record(k + 1, s) for k, s in enumerate(d.rounds)],
+            "residual_windows": win,
+            "identifiability": d.suggestions,
+            "timings_s": d.timings,
+        }
+    )
+
+
+def render_report(name: str, d: dg.Diagnosis, runs: list[dg.MeasuredRun]) -> str:
+    """``report.md``: verdict, gaps, rounds, where the disagreement was, identifiability."""
+    held = "held-out" if d.heldout else "training (no held-out run)"
+    lines = [
+        f"# Diagnosis: {name}",
+        "",
+        f"**Verdict:** {d.verdict}.",
+        "",
+        "Runs: " + ", ".join(f"{r.name} ({r.role}, {np.size(r.ts)} samples)" for r in runs),
+        "",
+        f"## Gap ({held} RMS of (model - data) / sigma; 1 = noise floor)",
+        "",
+        "| channel | before | after |",
+        "|---|---|---|",
+        *[
+            f"| {c} | {d.gap_before[c]:.3f} | {d.gap_after.get(c, float('nan')):.3f} |"
+            for c in d.gap_before
+        ],
+        "",
+        f"Final model: chi-square z = {d.final.noise_floor_z:.2f} (< {dg.NOISE_FLOOR_Z:g} at the "
+        f"noise floor), whiteness p = {d.final.whiteness_p:.3g} (Ljung-Box, Bonferroni; > "
+        f"{dg.WHITENESS_ALPHA:g} white).",
+        "",
+        "## Named effects added",
+        "",
+    ]
+    if d.named_effects:
+        for n in d.named_effects:
+            pars = ", ".join(
+                f"{p} = {v['value']:.5g} +- {v['standard_error']:.2g}"
+                for p, v in n["parameters"].items()
+            )
+            lines.append(f"- **{n['label']}** ({n['description']}): {pars}")
+    else:
+        lines.append("- none")
+    if d.unnamed is not None:
+        lines += ["", "## Unnamed effect (sparse regression of the residual dynamics)", ""]
+        lines.append(f"- terms: `{d.unnamed['formula']}`; accepted: {d.unnamed['accepted']}")
+    lines += ["", "## Where the baseline disagrees", ""]
+    wb = d.windows_before
+    lines.append(
+        f"Windows where the moving mean square of the normalised residuals exceeds "
+        f"{wb['threshold']:.3f}:"
+    )
+    lines.append("")
+    lines.append("| run | from (s) | to (s) | peak excess | channel | speed | slip | torque |")
+    lines.append("|---|---|---|---|---|---|---|---|")
+    for w in wb["windows"][:10]:
+        c = w["conditions"]
+        lines.append(
+            f"| {w['run']} | {w['t_start']:.2f} | {w['t_end']:.2f} | {w['excess']:.3g} "
+            f"| {w['channel']} | {c['speed']:.3g} | {c['slip']:.3g} | {c['torque']:.3g} |"
+        )
+    lines.append("")
+    lines.append(
+        "Rank correlation of the residual energy with the conditions: "
+        + ", ".join(f"{k} {v:+.2f}" for k, v in wb["correlations"].items())
+    )
+    for k, s in enumerate(d.rounds, 1):
+        lines += ["", f"## Round {k}: {s.verdict}", "", s.table()]
+    lines += ["", "## Identifiability and excitation", ""]
+    if d.suggestions:
+        lines += [f"- {s}" for s in d.suggestions]
+    else:
+        lines.append("- no two leading candidates explain the runs equally well.")
+    last = d.rounds[0]
+    weak = [c for c in last.candidates if c.detectable]
+    if weak:
+        lines += [
+            "",
+            "Smallest strength each candidate would show in these runs (3 standard "
+            "errors at its fit):",
+            "",
+        ]
+        for c in weak:
+            lines.append(
+                f"- {c.effect}: "
+                + ", ".join(f"{p.split('.')[-1]} {v:.3g}" for p, v in c.detectable.items())
+            )
+    lines += ["", f"Wall time: {d.timings['total']:.1f} s."]
+    return "\n".join(lines) + "\n"

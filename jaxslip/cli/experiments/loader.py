@@ -1,0 +1,639 @@
+"""Experiment kinds of the unsprung backhoe loader (:mod:`jaxslip.models.loader`).
+
+* ``loader_ride``: a ride at one speed with the bucket loads of ``ride.payloads_kg`` over
+  the ISO 8608 road realisations of ``road.seeds``, each beside its smooth-road twin; plots
+  ``fig5`` (rear wheels' normalised dynamic pressure), ``fig6`` (front wheels), ``fig7``
+  (speed over the smooth-road speed), after the loader paper.
+* ``loader_speed_sweep``: the same for every speed of ``ride.speeds_kmh``, all rides in one
+  vmapped solve; per speed and load: the time fraction with a wheel off the ground per
+  axle and the mean speed loss; plots ``liftoff`` and ``speed_loss``.
+* ``loader_optimise``: :func:`jaxslip.loader_opt.optimise_loader` over the parameters of
+  ``optimise.parameters`` (with bounds); plots ``history`` and ``before_after``.
+
+Common sections (besides ``name``, ``time``, ``solver``, ``output``)::
+
+    machine: {c1: 7.676e5, c2: 1.383e6, delta: 0.2, f1: 0.03, f2: 0.03, mu_max: 0.7,
+              s_kr: 0.15, mu_max_lateral: 0.6, s_kr_lateral: 0.3, ballast_mass: 0,
+              ballast_x: -1.9491, wheel_inertia: 40, beta: 20}
+    road: {road_class: D, seeds: [0], num_waves: 96, fade_in: 5.0}
+
+The members of these kinds are the rides themselves (no ``sweep`` section).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field
+
+import jaxslip
+
+from ...loader_opt import OPT_PARAMETERS, optimise_loader, ride_metrics, ride_models
+from ...roads import ISO8608_GD0
+from ..config import (
+    ExperimentConfig,
+    Finite,
+    Integer,
+    KindSolverSection,
+    Plan,
+    StrictModel,
+    Text,
+)
+from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+
+__all__ = [
+    "LoaderMachineConfig",
+    "LoaderRoadConfig",
+    "LoaderRideConfig",
+    "LoaderSweepConfig",
+    "LoaderOptimiseConfig",
+    "LoaderRideExperiment",
+    "LoaderSpeedSweepExperiment",
+    "LoaderOptimiseExperiment",
+]
+
+
+class LoaderMachineConfig(StrictModel):
+    """The machine's parameters that differ from the paper's (see ``jaxslip.BackhoeLoader``).
+
+    Attributes:
+        c1, c2: radial tire stiffness per wheel, front and rear, N/m (paper 7.676e5, 1.383e6).
+        delta: dissipation coefficient of eq. (14) (paper 0.2).
+        f1, f2: rolling-resistance factors of eq. (13) (paper 0.03).
+        mu_max, s_kr: bi-parametric longitudinal adhesion curve, eq. (17)-(18).
+        mu_max_lateral, s_kr_lateral: the same curve for the lateral slip, eq. (20).
+        ballast_mass: kg; ballast_x: its body-frame x, m.
+        wheel_inertia: ``J_a``, kg m^2; beta: ``J_theta / J_a`` (eq. (11)).
+    """
+
+    c1: Finite(gt=0, unit="N/m") = 7.676e5
+    c2: Finite(gt=0, unit="N/m") = 1.383e6
+    delta: Finite(ge=0, le=1) = 0.2
+    f1: Finite(ge=0, le=0.5) = 0.03
+    f2: Finite(ge=0, le=0.5) = 0.03
+    mu_max: Finite(gt=0, le=2) = 0.7
+    s_kr: Finite(gt=0, le=1) = 0.15
+    mu_max_lateral: Finite(gt=0, le=2) = 0.6
+    s_kr_lateral: Finite(gt=0, le=1) = 0.3
+    ballast_mass: Finite(ge=0, le=5000, unit="kg") = 0.0
+    ballast_x: Finite(ge=-5, le=5, unit="m") = -1.9491
+    wheel_inertia: Finite(gt=0, unit="kg m^2") = 40.0
+    beta: Finite(ge=2) = 20.0
+
+    def params(self) -> dict[str, Any]:
+        """Keyword arguments of ``jaxslip.BackhoeLoader``."""
+        from ...traction import BiParametric
+
+        return {
+            "c1": self.c1,
+            "c2": self.c2,
+            "delta": self.delta,
+            "f1": self.f1,
+            "f2": self.f2,
+            "traction": BiParametric(mu_max=self.mu_max, s_kr=self.s_kr),
+            "lateral": BiParametric(mu_max=self.mu_max_lateral, s_kr=self.s_kr_lateral),
+            "ballast_mass": self.ballast_mass,
+            "ballast_position": (self.ballast_x, 0.0, 0.0),
+            "wheel_inertia": self.wheel_inertia,
+            "beta": self.beta,
+        }
+
+
+class LoaderRoadConfig(StrictModel):
+    """The road: ISO 8608 realisations (``jaxslip.roads.iso8608_road``).
+
+    Attributes:
+        road_class: ISO 8608 class A..H.
+        seeds: one road realisation per seed (uncorrelated left and right tracks).
+        num_waves: sinusoids per track.
+        fade_in: smooth fade-in length of the roughness, m.
+    """
+
+    road_class: Text(choices=tuple(ISO8608_GD0)) = "D"
+    seeds: list[Integer(ge=0)] = Field(default_factory=lambda: [0], min_length=1)
+    num_waves: Integer(ge=4, le=2000) = 96
+    fade_in: Finite(gt=0, unit="m") = 5.0
+
+
+class LoaderSolver(KindSolverSection):
+    """The solver; defaults for the loader: Rodas5, rtol 1e-5, forward-mode solves."""
+
+    defaults: ClassVar[dict[str, Any]] = {
+        "name": "Rodas5",
+        "rtol": 1e-5,
+        "atol": 1e-7,
+        "max_steps": 200_000,
+        "adjoint": "forward",
+    }
+
+
+Speed = Finite(gt=0, le=40, unit="km/h")
+Payload = Finite(ge=0, le=4000, unit="kg")
+
+
+class RideSection(StrictModel):
+    """The ride: target ``speed_kmh`` (sets the gear ratio), fuel dose ``alpha`` (0.6 .. 1)
+    and the bucket loads ``payloads_kg``."""
+
+    speed_kmh: Speed = 20.0
+    alpha: Finite(ge=0.6, le=1.0) = 1.0
+    payloads_kg: list[Payload] = Field(default_factory=lambda: [0.0, 2000.0], min_length=1)
+
+
+class SweepRideSection(StrictModel):
+    """The sweep: target speeds (km/h), fuel dose, bucket loads (kg)."""
+
+    speeds_kmh: list[Speed] = Field(
+        default_factory=lambda: [5.0, 10.0, 15.0, 20.0, 25.0, 30.0], min_length=1
+    )
+    alpha: Finite(ge=0.6, le=1.0) = 1.0
+    payloads_kg: list[Payload] = Field(default_factory=lambda: [0.0, 2000.0], min_length=1)
+
+
+class _LoaderBase(ExperimentConfig):
+    machine: LoaderMachineConfig = Field(default_factory=LoaderMachineConfig)
+    road: LoaderRoadConfig = Field(default_factory=LoaderRoadConfig)
+    solver: LoaderSolver = Field(default_factory=LoaderSolver)
+
+
+class LoaderRideConfig(_LoaderBase):
+    """Config of ``loader_ride``."""
+
+    plot_names: ClassVar[tuple[str, ...]] = ("fig5", "fig6", "fig7")
+    default_plots: ClassVar[tuple[str, ...]] = ("fig5", "fig6", "fig7")
+    experiment: Literal["loader_ride"]
+    ride: RideSection = Field(default_factory=RideSection)
+
+
+class LoaderSweepConfig(_LoaderBase):
+    """Config of ``loader_speed_sweep``."""
+
+    plot_names: ClassVar[tuple[str, ...]] = ("liftoff", "speed_loss")
+    default_plots: ClassVar[tuple[str, ...]] = ("liftoff", "speed_loss")
+    experiment: Literal["loader_speed_sweep"]
+    ride: SweepRideSection = Field(default_factory=SweepRideSection)
+
+
+class Bound(StrictModel):
+    """Search interval of one parameter, and optionally its start value (default: the
+    machine's value)."""
+
+    lower: Finite()
+    upper: Finite()
+    initial: Finite(optional=True) = None
+
+
+class OptimiseSection(StrictModel):
+    """The optimisation (see ``jaxslip.loader_opt.optimise_loader``).
+
+    Attributes:
+        parameters: name -> ``{lower, upper, initial}``; names: c1, c2, delta,
+            ballast_mass, ballast_x, speed_kmh, alpha.
+        weights: ``{acc, pitch, liftoff, speed}`` of the objective.
+        optimizer: an optax optimiser name; learning_rate; steps (evaluations).
+        gradient: ``reverse`` (adjoint) or ``forward`` (jacfwd).
+        speed_kmh, alpha, payload_kg: the ride's operating point.
+    """
+
+    parameters: dict[Text(choices=tuple(OPT_PARAMETERS)), Bound] = Field(min_length=1)
+    weights: dict[Text(choices=("acc", "pitch", "liftoff", "speed")), Finite(ge=0)] = Field(
+        default_factory=dict
+    )
+    optimizer: Text() = "adam"
+    learning_rate: Finite(gt=0) = 0.1
+    steps: Integer(ge=1, le=1000) = 10
+    gradient: Text(choices=("reverse", "forward")) = "reverse"
+    speed_kmh: Speed = 20.0
+    alpha: Finite(ge=0.6, le=1.0) = 1.0
+    payload_kg: Payload = 0.0
+
+
+class LoaderOptimiseConfig(_LoaderBase):
+    """Config of ``loader_optimise``."""
+
+    plot_names: ClassVar[tuple[str, ...]] = ("history", "before_after")
+    default_plots: ClassVar[tuple[str, ...]] = ("history", "before_after")
+    experiment: Literal["loader_optimise"]
+    optimise: OptimiseSection
+
+
+TABLE = {
+    "liftoff_rear": "time fraction with a rear wheel below 1 % of its static load",
+    "liftoff_front": "time fraction with a front wheel below 1 % of its static load",
+    "speed_loss_pct": "100 (1 - mean speed / smooth-road mean speed), %",
+}
+
+METRICS = {
+    "liftoff_rear": "time fraction (rough part of the ride) with a rear wheel below 1 % of "
+    "its static load, on the save grid",
+    "liftoff_front": "the same for the front wheels",
+    "mean_speed_kmh": "mean forward speed, km/h",
+    "speed_ratio": "mean speed / the smooth-road twin's mean speed",
+    "rms_seat_acc": "RMS vertical acceleration at the seat, m/s^2",
+    "rms_pitch_acc": "RMS body pitch acceleration, rad/s^2",
+    "min_p_rear": "minimum normalised rear-wheel pressure N / N_static",
+    "min_p_front": "minimum normalised front-wheel pressure",
+}
+
+
+@dataclasses.dataclass
+class _Prepared:
+    batch: Any
+
+
+def _dataset(batch, sol, out, rows, name, kind):
+    import xarray as xr
+
+    ts = np.asarray(sol.ts[0])
+    ys = np.asarray(sol.ys)
+    data = {n: (("ride", "time"), ys[..., i]) for i, n in enumerate(sol.state_names)}
+    for k, v in out.items():
+        data[k] = (("ride", "time"), np.asarray(v))
+    data["status"] = (("ride",), np.asarray(sol.result_codes()).astype(np.int16))
+    coords = {
+        "ride": np.arange(len(batch.index)),
+        "time": ("time", ts, {"units": "s"}),
+        "speed_kmh": ("ride", np.asarray([r["speed_kmh"] for r in batch.index])),
+        "payload_kg": ("ride", np.asarray([r["payload_kg"] for r in batch.index])),
+        "realisation": ("ride", np.asarray([r["realisation"] for r in batch.index])),
+    }
+    ds = xr.Dataset(data, coords=coords)
+    ds.attrs.update(name=name, experiment=kind, vehicle_model="backhoe_loader")
+    return ds
+
+
+def _status(sol) -> MemberStatus:
+    """One status for the config's single member: all its rides (the vmapped batch)."""
+    names = np.asarray(sol.status_names())
+    fails = sol.failures()
+    steps = np.asarray(sol.num_steps)
+    ok = not fails
+    message = "; ".join(f"ride {f['member']}: {f['result']} ({f['message']})" for f in fails)
+    result = "successful" if ok else str(names[fails[0]["member"]])
+    return MemberStatus(
+        ok=ok,
+        result=result,
+        message=message,
+        stats={"num_steps_max": int(steps.max()), "num_rides": int(steps.size)},
+    )
+
+
+def _flat_metrics(table) -> tuple[dict[str, float], dict[str, str]]:
+    values, defs = {}, {}
+    for r in table:
+        tag = f"{r['speed_kmh']:g}kmh_{r['payload_kg']:g}kg"
+        for k in ("liftoff_rear", "liftoff_front", "speed_loss_pct"):
+            values[f"{k}_{tag}"] = r[k]
+            defs[f"{k}_{tag}"] = f"{TABLE[k]}; at {tag}, mean over the road realisations"
+    return values, defs
+
+
+class _RideKind(Experiment):
+    sweepable: ClassVar[tuple[str, ...]] = ()
+
+    def _speeds(self, cfg) -> list[float]:
+        raise NotImplementedError
+
+    def prepare(self, plan: Plan) -> _Prepared:
+        cfg = plan.config
+        batch = ride_models(
+            self._speeds(cfg),
+            cfg.ride.payloads_kg,
+            cfg.road.road_class,
+            cfg.road.seeds,
+            alpha=cfg.ride.alpha,
+            num_waves=cfg.road.num_waves,
+            fade_in=cfg.road.fade_in,
+            params=cfg.machine.params(),
+        )
+        return _Prepared(batch)
+
+    def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
+        cfg = plan.config
+        batch = prepared.batch
+        n = len(batch.index)
+        with reporter.stage("solve", f"solving {n} rides in one vmapped call (first compiles)"):
+            sol = jaxslip.simulate_batch(
+                batch.models,
+                t0=cfg.time.t0,
+                t1=cfg.time.t1,
+                n_save=cfg.time.n_save,
+                config=cfg.solver.config,
+            )
+            sol.ys.block_until_ready()
+        with reporter.stage("outputs", "pressures, speeds, lift-off"):
+            rows, out = ride_metrics(batch, sol)
+        ds = _dataset(batch, sol, out, rows, cfg.name, self.name)
+        table = self._table(batch, rows)
+        values, defs = _flat_metrics(table)
+        rides = [dict(r, **m) for r, m in zip(batch.index, rows, strict=True)]
+        return RunResult(
+            dataset=ds,
+            members=[_status(sol)],
+            metrics=[values],
+            metric_definitions=defs,
+            extra={"table": table, "rides": rides, "ride_metric_definitions": dict(METRICS)},
+            context={"batch": batch, "rows": rows},
+        )
+
+    def _table(self, batch, rows) -> list[dict[str, Any]]:
+        """Per speed and load, averaged over the rough-road realisations."""
+        table = []
+        keys = sorted({(r["speed_kmh"], r["payload_kg"]) for r in batch.index})
+        for v, p in keys:
+            idx = [
+                i
+                for i in batch.members(speed_kmh=v, payload_kg=p)
+                if batch.index[i]["realisation"] >= 0 and rows[i]["ok"]
+            ]
+            if not idx:
+                continue
+            table.append(
+                {
+                    "speed_kmh": v,
+                    "payload_kg": p,
+                    "liftoff_rear": float(np.mean([rows[i]["liftoff_rear"] for i in idx])),
+                    "liftoff_front": float(np.mean([rows[i]["liftoff_front"] for i in idx])),
+                    "speed_loss_pct": float(
+                        100.0 * (1.0 - np.mean([rows[i]["speed_ratio"] for i in idx]))
+                    ),
+                    "realisations": len(idx),
+                }
+            )
+        return table
+
+
+def _figure(size):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def plot_pressures(plan, result, path, dpi, keys, title):
+    """Normalised dynamic pressures ``N / N_static`` of two wheels against time (Fig. 5, 6):
+    thick black with the bucket load, thin blue without, first road realisation."""
+    ds = result.dataset
+    batch = result.context["batch"]
+    fig = _figure((10, 6))
+    axes = fig.subplots(len(keys), 1, sharex=True)
+    seed = plan.config.road.seeds[0]
+    for ax, key in zip(axes, keys, strict=True):
+        for i, r in enumerate(batch.index):
+            if r["realisation"] != seed:
+                continue
+            heavy = r["payload_kg"] > 0
+            ax.plot(ds["time"].values, ds[key].values[i], lw=1.8 if heavy else 0.8,
+                    color="k" if heavy else "C0",
+                    label=f"{r['speed_kmh']:g} km/h, bucket {r['payload_kg']:g} kg")  # fmt: skip
+        ax.axhline(0.0, color="r", lw=0.6)
+        ax.set_ylabel(f"{key} = N / N_static [-]")
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    fig.suptitle(f"{plan.config.name}: {title}")
+    fig.savefig(path, format="png", dpi=dpi)
+
+
+def plot_speed(plan, result, path, dpi):
+    """Forward speed over the smooth-road twin's mean speed (Fig. 7)."""
+    ds = result.dataset
+    batch = result.context["batch"]
+    rows = result.context["rows"]
+    fig = _figure((10, 4))
+    ax = fig.subplots()
+    seed = plan.config.road.seeds[0]
+    for i, r in enumerate(batch.index):
+        if r["realisation"] != seed:
+            continue
+        twin = batch.members(speed_kmh=r["speed_kmh"], payload_kg=r["payload_kg"], realisation=-1)
+        ref = rows[twin[0]]["mean_speed_kmh"] / 3.6
+        heavy = r["payload_kg"] > 0
+        ax.plot(ds["time"].values, ds["forward_speed"].values[i] / ref, lw=1.8 if heavy else 0.8,
+                color="k" if heavy else "C0", label=f"bucket {r['payload_kg']:g} kg")  # fmt: skip
+    ax.set(xlabel="time [s]", ylabel="v / v_smooth [-]", title="speed over smooth-road speed")
+    ax.legend(fontsize=8)
+    fig.savefig(path, format="png", dpi=dpi)
+
+
+@EXPERIMENTS.register("loader_ride")
+class LoaderRideExperiment(_RideKind):
+    """A backhoe-loader ride at one speed: Fig. 5-7 of the loader paper."""
+
+    name: ClassVar[str] = "loader_ride"
+    Config: ClassVar = LoaderRideConfig
+    plots: ClassVar[dict[str, str]] = {
+        "fig5": "normalised dynamic pressure of the rear wheels (2, 4) vs time",
+        "fig6": "normalised dynamic pressure of the front wheels (1, 3) vs time",
+        "fig7": "forward speed normalised to the smooth-road speed vs time",
+    }
+
+    def _speeds(self, cfg):
+        return [cfg.ride.speed_kmh]
+
+    def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
+        if name == "fig5":
+            plot_pressures(plan, result, path, dpi, ["p2", "p4"], "rear wheels (Fig. 5)")
+        elif name == "fig6":
+            plot_pressures(plan, result, path, dpi, ["p1", "p3"], "front wheels (Fig. 6)")
+        elif name == "fig7":
+            plot_speed(plan, result, path, dpi)
+        else:  # pragma: no cover - names are validated in the config
+            raise ValueError(f"unknown plot {name!r}")
+
+
+@EXPERIMENTS.register("loader_speed_sweep")
+class LoaderSpeedSweepExperiment(_RideKind):
+    """Lift-off and speed loss of the backhoe loader against speed (vmapped rides)."""
+
+    name: ClassVar[str] = "loader_speed_sweep"
+    Config: ClassVar = LoaderSweepConfig
+    plots: ClassVar[dict[str, str]] = {
+        "liftoff": "time fraction with a wheel off the ground, per axle and load, vs speed",
+        "speed_loss": "mean speed loss against the smooth road, per load, vs speed",
+    }
+
+    def _speeds(self, cfg):
+        return list(cfg.ride.speeds_kmh)
+
+    def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
+        table = result.extra["table"]
+        fig = _figure((7, 4.5))
+        ax = fig.subplots()
+        for p in sorted({r["payload_kg"] for r in table}):
+            rr = [r for r in table if r["payload_kg"] == p]
+            v = [r["speed_kmh"] for r in rr]
+            ls = "-" if p > 0 else "--"
+            if name == "liftoff":
+                ax.plot(v, [r["liftoff_rear"] for r in rr], "o" + ls, color="C3",
+                        label=f"rear, {p:g} kg")  # fmt: skip
+                ax.plot(v, [r["liftoff_front"] for r in rr], "s" + ls, color="C0",
+                        label=f"front, {p:g} kg")  # fmt: skip
+            else:
+                ax.plot(v, [r["speed_loss_pct"] for r in rr], "o" + ls, color="k",
+                        label=f"{p:g} kg")  # fmt: skip
+        if name == "liftoff":
+            ax.axvline(24.0, color="0.5", lw=0.8, label="paper: 24 km/h")
+            ax.set(ylabel="time fraction with a wheel off the ground [-]")
+        else:
+            ax.set(ylabel="speed loss against the smooth road [%]")
+        ax.set(xlabel="target speed [km/h]", title=plan.config.name)
+        ax.legend(fontsize=8)
+        fig.savefig(path, format="png", dpi=dpi)
+
+
+@EXPERIMENTS.register("loader_optimise")
+class LoaderOptimiseExperiment(Experiment):
+    """Gradient-based choice of loader parameters against vibration and lift-off."""
+
+    name: ClassVar[str] = "loader_optimise"
+    Config: ClassVar = LoaderOptimiseConfig
+    sweepable: ClassVar[tuple[str, ...]] = ()
+    plots: ClassVar[dict[str, str]] = {
+        "history": "objective and parameters per evaluation",
+        "before_after": "rear and front pressures before and after, first realisation",
+    }
+
+    def prepare(self, plan: Plan) -> Any:
+        from ..errors import Problem
+
+        opt = plan.config.optimise
+        bad = [
+            Problem(("optimise", "parameters", k), f"lower ({b.lower}) must be < upper ({b.upper})")
+            for k, b in opt.parameters.items()
+            if not b.lower < b.upper
+        ]
+        bad += [
+            Problem(("optimise", "parameters", k, "initial"), "must lie strictly inside the bounds")
+            for k, b in opt.parameters.items()
+            if b.initial is not None and not b.lower < b.initial < b.upper
+        ]
+        if bad:
+            raise plan.error(bad)
+        return None
+
+    def run(self, plan: Plan, prepared: Any, reporter: Any) -> RunResult:
+        import xarray as xr
+
+        cfg = plan.config
+        opt = cfg.optimise
+        bounds = {k: (b.lower, b.upper) for k, b in opt.parameters.items()}
+        initial = {k: b.initial for k, b in opt.parameters.items() if b.initial is not None}
+        common = {
+            "speed_kmh": opt.speed_kmh,
+            "payload_kg": opt.payload_kg,
+            "road_class": cfg.road.road_class,
+            "seeds": cfg.road.seeds,
+            "t1": cfg.time.t1,
+            "n_save": cfg.time.n_save,
+            "config": cfg.solver.config,
+            "params": {**cfg.machine.params(), "alpha": opt.alpha},
+            "fade_in": cfg.road.fade_in,
+            "num_waves": cfg.road.num_waves,
+        }
+        with reporter.stage("optimise", f"{opt.steps} evaluations (the first compiles)"):
+            res = optimise_loader(
+                bounds,
+                initial=initial,
+                weights=opt.weights,
+                optimizer=opt.optimizer,
+                learning_rate=opt.learning_rate,
+                steps=opt.steps,
+                gradient=opt.gradient,
+                **common,
+            )
+        # Before/after rides (forward solves) for the plots and the dataset.
+        with reporter.stage("rides", "rides at the initial and the chosen parameters"):
+            batches = {}
+            for label, p in (("before", res.initial_params), ("after", res.params)):
+                params = dict(common["params"])
+                speed = p.get("speed_kmh", opt.speed_kmh)
+                for k, v in p.items():
+                    if k == "ballast_x":
+                        params["ballast_position"] = (v, 0.0, 0.0)
+                    elif k != "speed_kmh":
+                        params[k] = v
+                alpha = params.pop("alpha")
+                b = ride_models([speed], [opt.payload_kg], cfg.road.road_class, cfg.road.seeds,
+                                alpha=alpha, smooth=False, num_waves=cfg.road.num_waves,
+                                fade_in=cfg.road.fade_in, params=params)  # fmt: skip
+                s = jaxslip.simulate_batch(b.models, t1=cfg.time.t1, n_save=cfg.time.n_save,
+                                           config=cfg.solver.config)  # fmt: skip
+                rows, out = ride_metrics(b, s)
+                batches[label] = (b, s, rows, out)
+        b, s, _, out_b = batches["before"]
+        _, s_a, _, out_a = batches["after"]
+        data = {}
+        for key in ("p1", "p2", "p3", "p4", "seat_acc_z", "pitch_acc", "forward_speed"):
+            data[f"{key}_before"] = (("ride", "time"), out_b[key])
+            data[f"{key}_after"] = (("ride", "time"), out_a[key])
+        data["status"] = (("ride",), np.asarray(s_a.result_codes()).astype(np.int16))
+        ds = xr.Dataset(
+            data,
+            coords={
+                "ride": np.arange(len(b.index)),
+                "time": np.asarray(s.ts[0]),
+                "realisation": ("ride", np.asarray([r["realisation"] for r in b.index])),
+            },
+        )
+        ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model="backhoe_loader")
+        st = _status(s_a)
+        members = [
+            MemberStatus(ok=res.success and st.ok, result=res.status if st.ok else st.result,
+                         message=res.message if st.ok else st.message, stats=st.stats)
+        ]  # fmt: skip
+        keys = [k for k in METRICS if k != "speed_ratio"]
+        rb_all, ra_all = batches["before"][2], batches["after"][2]
+        metrics = [
+            {f"{k}_before": float(np.mean([r[k] for r in rb_all])) for k in keys}
+            | {f"{k}_after": float(np.mean([r[k] for r in ra_all])) for k in keys}
+        ]
+        defs = {f"{k}_{w}": f"{v} ({w} the optimisation, mean over the realisations)"
+                for k, v in METRICS.items()
+                for w in ("before", "after") if k != "speed_ratio"}  # fmt: skip
+        extra = {
+            "status": res.status,
+            "message": res.message,
+            "params": res.params,
+            "initial_params": res.initial_params,
+            "loss": res.loss,
+            "initial_loss": res.initial_loss,
+            "parts": res.parts,
+            "initial_parts": res.initial_parts,
+            "loss_history": res.history["loss"].tolist(),
+            "best_iteration": res.best_iteration,
+        }
+        return RunResult(ds, members, metrics, defs, extra=extra, context={"result": res})
+
+    def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
+        res = result.context["result"]
+        if name == "history":
+            fig = _figure((10, 4))
+            a, b = fig.subplots(1, 2)
+            a.plot(res.history["loss"], "o-k")
+            a.set(xlabel="evaluation", ylabel="objective", title="objective")
+            for n, v in res.history["params"].items():
+                lo, hi = (
+                    plan.config.optimise.parameters[n].lower,
+                    plan.config.optimise.parameters[n].upper,
+                )
+                b.plot((np.asarray(v) - lo) / (hi - lo), "o-", label=n)
+            b.set(xlabel="evaluation", ylabel="(p - lower) / (upper - lower)", title="parameters")
+            b.legend(fontsize=8)
+        else:
+            ds = result.dataset
+            fig = _figure((10, 6))
+            axes = fig.subplots(2, 1, sharex=True)
+            for ax, key in zip(axes, ("p2", "p1"), strict=True):
+                ax.plot(ds["time"].values, ds[f"{key}_before"].values[0], lw=0.8, label="before")
+                ax.plot(ds["time"].values, ds[f"{key}_after"].values[0], lw=1.4, label="after")
+                ax.axhline(0.0, color="r", lw=0.6)
+                ax.set_ylabel(f"{key} = N / N_static [-]")
+                ax.legend(fontsize=8)
+            axes[-1].set_xlabel("time [s]")
+        fig.suptitle(plan.config.name)
+        fig.savefig(path, format="png", dpi=dpi)

@@ -1,0 +1,143 @@
+"""``jaxslip diagnose`` / ``jaxslip run`` of the ``diagnose`` kind: config and data-file
+errors, and a small diagnosis end to end."""
+
+import json
+import shutil
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from jaxslip.cli import main
+from jaxslip.cli.runner import SUMMARY
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIGS = ROOT / "configs"
+WHEEL_DATA = CONFIGS / "data" / "diagnose_wheel"
+
+CONFIG = """\
+name: diag_test
+experiment: diagnose
+model:
+  vehicle: single_wheel
+  mass: 2.0
+  radius: 0.3
+  traction: {model: smooth_piecewise_linear, mu_peak: 1.0, lambda_peak: 0.2}
+initial_state: {x: 0.0, v: 0.0, theta: 0.0, thetadot: 0.0}
+params: [curve.mu_peak, curve.lambda_peak]
+data:
+  time_column: t
+  inputs: {torque: torque}
+  channels: {v: v, thetadot: thetadot}
+  sigma_columns: {v: sigma_v, thetadot: sigma_thetadot}
+runs:
+  - {file: spin.csv, role: train}
+  - {file: cruise.csv, role: validate}
+candidates: [rolling_resistance, quadratic_drag, actuator_lag]
+max_effects: 1
+prescreen: null
+sparse_fallback: false
+output: {plots: [fit, residuals, ranking, conditions], dpi: 50}
+"""
+
+
+def setup_dir(tmp_path: Path, text: str = CONFIG, **replace) -> Path:
+    for f in ("spin.csv", "cruise.csv", "reverse.csv"):
+        shutil.copy(WHEEL_DATA / f, tmp_path / f)
+    for old, new in replace.items():
+        text = text.replace(old, new)
+    cfg = tmp_path / "diag.yaml"
+    cfg.write_text(textwrap.dedent(text))
+    return cfg
+
+
+def run_cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_configs_validate(capsys):
+    for name in ("diagnose_wheel.yaml", "diagnose_robot.yaml"):
+        code, out, err = run_cli(capsys, "validate", CONFIGS / name)
+        assert code == 0, err
+        assert "experiment diagnose" in out
+
+
+@pytest.mark.parametrize(
+    "old, new, parts",
+    [
+        ("{file: cruise.csv, role: validate}", "{file: nothere.csv, role: validate}",
+         ["runs[1].file", "nothere.csv"]),
+        ("role: train}", "role: validate}", ["runs", "role: train"]),
+        ("[rolling_resistance, quadratic_drag, actuator_lag]", "[rolling_resistance, warp_drive]",
+         ["candidates", "warp_drive", "rolling_resistance"]),
+        ("channels: {v: v, thetadot: thetadot}", "channels: {v: v, thetadot: omega}",
+         ["omega", "run 0"]),
+        ("  sigma_columns: {v: sigma_v, thetadot: sigma_thetadot}\n", "",
+         ["sigma", "no noise level"]),
+        ("max_effects: 1", "max_effects: 9", ["max_effects"]),
+        ("  time_column: t\n", "  time_column: t\n  file: spin.csv\n", ["data.file", "runs"]),
+    ],
+)  # fmt: skip
+def test_config_errors_are_located(tmp_path, capsys, old, new, parts):
+    cfg = setup_dir(tmp_path, CONFIG.replace(old, new))
+    code, _, err = run_cli(capsys, "validate", cfg)
+    assert code == 2, err
+    for p in parts:
+        assert p in err, err
+    assert "Traceback" not in err
+
+
+def test_bad_data_file_names_run_line_and_column(tmp_path, capsys):
+    cfg = setup_dir(tmp_path)
+    lines = (tmp_path / "cruise.csv").read_text().splitlines()
+    cells = lines[10].split(",")
+    cells[2] = "oops"  # the v column of data row 9
+    lines[10] = ",".join(cells)
+    (tmp_path / "cruise.csv").write_text("\n".join(lines) + "\n")
+    code, _, err = run_cli(capsys, "validate", cfg)
+    assert code == 2
+    assert "cruise.csv" in err and ":11" in err and "'v'" in err, err
+
+
+def test_diagnose_command_refuses_other_kinds(capsys, tmp_path):
+    code, _, err = run_cli(capsys, "diagnose", CONFIGS / "fit_dynamics_wheel.yaml", "--out",
+                           tmp_path / "o")  # fmt: skip
+    assert code == 2 and "experiment: diagnose" in err
+
+
+@pytest.mark.slow
+def test_small_diagnosis_end_to_end(tmp_path, capsys):
+    """Hidden rolling resistance + actuator lag (the config data); one effect allowed:
+    the stronger is named, the report and the saved rounds are written."""
+    cfg = setup_dir(tmp_path)
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "diagnose", cfg, "--out", out, "--quiet")
+    assert code in (0, 1), err
+    s = json.loads((out / SUMMARY).read_text())
+    for key in ("named_effects", "gap_before", "gap_after", "verdict", "rounds"):
+        assert key in s
+    assert [n["id"] for n in s["named_effects"]] == ["rolling_resistance"]
+    assert s["gap_after"]["v"] < s["gap_before"]["v"] / 10
+    assert (out / "report.md").read_text().startswith("# Diagnosis: diag_test")
+    rounds = (out / "rounds.jsonl").read_text().splitlines()
+    assert len(rounds) == len(s["rounds"]) and json.loads(rounds[0])["round"] == 1
+    for p in ("fit", "residuals", "ranking", "conditions"):
+        assert (out / f"{p}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.slow
+def test_config_diagnoses_both_hidden_effects(tmp_path, capsys):
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "diagnose", CONFIGS / "diagnose_wheel.yaml", "--out", out, "-q")
+    assert code == 0, err
+    s = json.loads((out / SUMMARY).read_text())
+    truth = json.loads((WHEEL_DATA / "truth.json").read_text())
+    assert sorted(n["id"] for n in s["named_effects"]) == sorted(e["id"] for e in truth["effects"])
+    assert max(s["gap_after"].values()) < 1.5
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "-v"]))

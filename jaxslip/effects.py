@@ -531,6 +531,19 @@ class DiscoveredTerms(AbstractEffect):
     parameters: ClassVar[dict[str, str]] = {"coefficients": "per term: see terms"}
     body_level: ClassVar[bool] = True
 
+    def __check_init__(self):
+        known = set(_WHEEL_TERMS) | set(_ROBOT_TERMS)
+        bad = [t for t in self.terms if t not in known]
+        if bad:
+            raise ValueError(f"DiscoveredTerms.terms: unknown terms {bad}; allowed: "
+                             f"{', '.join(sorted(known))}")  # fmt: skip
+        c = concrete_value(self.coefficients)
+        if c is not None and c.dtype != object and c.shape != (len(self.terms),):
+            raise ValueError(
+                f"DiscoveredTerms.coefficients must have shape ({len(self.terms)},) (one per "
+                f"term), got {c.shape}"
+            )
+
     @staticmethod
     def library(robot: bool) -> tuple[str, ...]:
         return _ROBOT_TERMS if robot else _WHEEL_TERMS

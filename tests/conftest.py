@@ -51,3 +51,14 @@ def pytest_sessionfinish(session):
     if proc is not None and proc.poll() is None:
         proc.kill()
         proc.communicate()
+
+
+@pytest.fixture(scope="module")
+def release_compiled_programs():
+    """Drop JAX's compiled programs after a module with very large ones (the loader's,
+    the diagnosis' superset models): the whole suite in one process otherwise accumulates
+    their machine code until XLA's JIT cannot map more memory (seen: LLVM "Cannot allocate
+    memory", then a segfault late in the run). Not after every module: modules share
+    compiled solves, and recompiling them costs minutes over the suite."""
+    yield
+    jax.clear_caches()

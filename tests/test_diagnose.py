@@ -100,6 +100,8 @@ def test_errors():
 
 from jaxslip import diagnose as dg  # noqa: E402
 
+pytestmark = pytest.mark.usefixtures("release_compiled_programs")
+
 
 def test_residual_windows_find_a_planted_window_and_its_condition():
     rng = np.random.default_rng(0)

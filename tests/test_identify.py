@@ -362,6 +362,7 @@ def _short_runs():
     return out
 
 
+@pytest.mark.slow
 def test_several_runs_share_the_parameters():
     runs = _short_runs()
     n = max(len(ts) for _, ts, _, _ in runs)

@@ -17,6 +17,8 @@ from jaxslip.models.loader import BackhoeLoader, DieselEngine, gear_ratio_for_sp
 from jaxslip.roads import ISO8608_GD0, FlatRoad, SumOfSinesRoad, iso8608_road, smooth_road
 from jaxslip.traction import BiParametric, MagicFormula
 
+pytestmark = pytest.mark.usefixtures("release_compiled_programs")
+
 SPEED = 15.0 / 3.6
 # An explicit solver compiles several times faster than Rodas5 and copes with these short
 # rides (the stiff solvers are exercised by the experiments and the slow test).

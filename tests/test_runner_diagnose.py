@@ -12,6 +12,8 @@ import pytest
 from jaxslip.cli import main
 from jaxslip.cli.runner import SUMMARY
 
+pytestmark = pytest.mark.usefixtures("release_compiled_programs")
+
 ROOT = Path(__file__).resolve().parent.parent
 CONFIGS = ROOT / "configs"
 WHEEL_DATA = CONFIGS / "data" / "diagnose_wheel"

@@ -13,6 +13,8 @@ import xarray as xr
 from jaxslip.cli import main
 from jaxslip.cli.runner import SUMMARY, TRAJECTORIES
 
+pytestmark = pytest.mark.usefixtures("release_compiled_programs")
+
 CONFIGS = Path(__file__).parent.parent / "configs"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -97,6 +99,7 @@ def test_bad_optimise_parameter(tmp_path):
     assert code != 0 and "lower" in err
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("text, plots", [(RIDE, ["fig5", "fig6", "fig7"]),
                                          (SWEEP, ["liftoff", "speed_loss"])])  # fmt: skip
 def test_tiny_rides_run(tmp_path, text, plots):

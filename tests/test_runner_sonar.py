@@ -124,6 +124,7 @@ def test_duplicate_setup_labels(tmp_path):
     assert code == 2 and "setups[1].label" in err and "duplicate" in err, err
 
 
+@pytest.mark.slow
 def test_tiny_rates_run(tmp_path):
     code, err = run(tmp_path, RATES)
     assert code == 0, err
@@ -152,6 +153,7 @@ def test_tiny_rates_run(tmp_path):
     assert code == 0
 
 
+@pytest.mark.slow
 def test_tiny_course_run(tmp_path):
     code, err = run(tmp_path, COURSE)
     assert code == 0, err

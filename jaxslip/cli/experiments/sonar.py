@@ -64,6 +64,7 @@ from ..config import (
 from ..errors import Problem
 from ..output import atomic_write_text
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from .fitting import _figure, _title
 from .robot import RobotModelConfig
 
 __all__ = [
@@ -298,21 +299,6 @@ class _NoSolveConfig(ExperimentConfig):
     )
     solver: SolverSection = Field(default_factory=SolverSection, exclude=True)
     sweep: SweepConfig | None = Field(None, exclude=True)
-
-
-def _figure(width: float, height: float) -> Any:
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(width, height), layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
-def _title(plan: Plan, what: str) -> str:
-    desc = plan.config.description.strip().splitlines()
-    second = f"\n{desc[0]}" if desc and len(desc[0]) <= 100 else ""
-    return f"{plan.config.name}: {what}{second}"
 
 
 def _finite_or_none(x: Any) -> float | None:

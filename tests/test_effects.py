@@ -158,6 +158,7 @@ def test_bad_parameters_are_rejected():
         js.AugmentedWheel(wheel(), (js.Constant(1.0),))
 
 
+@pytest.mark.slow
 def test_effect_parameter_recovered_through_fit_dynamics():
     # The identification machinery reaches effect parameters by dotted path.
     cfg = js.SolverConfig("Rodas4", rtol=1e-8, atol=1e-10, adjoint="forward")
@@ -224,6 +225,7 @@ def test_robot_resistances_by_hand():
     np.testing.assert_allclose(sl.vector_field(0.0, y, None)[3:6] - d0[3:6], want, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_robot_actuator_lag_adds_one_state_per_wheel_and_works_in_closed_loop():
     base = robot()
     aug = js.AugmentedOmniRobot(base, (fx.ActuatorLag(T=0.3),))

@@ -22,6 +22,7 @@ The members of these kinds are the rides themselves (no ``sweep`` section).
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from pathlib import Path
 from typing import Any, ClassVar, Literal
@@ -294,8 +295,9 @@ def _flat_metrics(table) -> tuple[dict[str, float], dict[str, str]]:
 class _RideKind(Experiment):
     sweepable: ClassVar[tuple[str, ...]] = ()
 
+    @abc.abstractmethod
     def _speeds(self, cfg) -> list[float]:
-        raise NotImplementedError
+        """The target speeds of the rides, km/h (each ride kind says where they come from)."""
 
     def prepare(self, plan: Plan) -> _Prepared:
         cfg = plan.config

@@ -7,8 +7,9 @@ Rodas5 (``jaxslip.simulate`` / ``simulate_batch``, the sweep vmapped into one so
 ``solve_ivp`` (Radau and LSODA) on the RHS and its Jacobian compiled with ``jax.jit``
 (``jax.jacfwd``), one ride after another. Same tolerances (rtol 1e-5, atol 1e-7). All
 numbers come from one run of this script, printed as a table and written to
-``experiments/results/loader/bench.json``. jaxslip's times are shown with and without the
-first call's compilation.
+``experiments/results/loader/bench.json`` (rewritten after every row, so an interrupted run
+keeps what it measured). jaxslip's times are shown with and without the first call's
+compilation.
 """
 
 from __future__ import annotations
@@ -41,19 +42,37 @@ def timed(fn):
     return out, time.perf_counter() - t
 
 
+@eqx.filter_jit
+def _rhs(model, t, y):
+    return model.vector_field(t, y, None)
+
+
+@eqx.filter_jit
+def _jac(model, t, y):
+    return jax.jacfwd(lambda yy: model.vector_field(t, yy, None))(y)
+
+
+@eqx.filter_jit
+def _y0(model):
+    return model.default_initial_state()
+
+
 def scipy_ride(model, t1, ts, method):
+    """One ride by ``solve_ivp`` on the jitted right-hand side and Jacobian (compiled once
+    for every ride: the model is an argument; ``t`` goes in as an array, since LSODA
+    passes Python floats, which ``filter_jit`` would treat as static, one compilation per
+    call)."""
     with jaxslip.float64_mode():
-        f = eqx.filter_jit(lambda m, t, y: m.vector_field(t, y, None))
-        jac = eqx.filter_jit(lambda m, t, y: jax.jacfwd(lambda yy: m.vector_field(t, yy, None))(y))
-        y0 = np.asarray(eqx.filter_jit(lambda m: m.default_initial_state())(model))
-        f(model, 0.0, jnp.asarray(y0)).block_until_ready()  # compile outside the timing
-        jac(model, 0.0, jnp.asarray(y0)).block_until_ready()
+        y0 = np.asarray(_y0(model))
+        t0 = jnp.asarray(0.0)
+        _rhs(model, t0, jnp.asarray(y0)).block_until_ready()  # compile outside the timing
+        _jac(model, t0, jnp.asarray(y0)).block_until_ready()
 
         def rhs(t, y):
-            return np.asarray(f(model, t, jnp.asarray(y)))
+            return np.asarray(_rhs(model, jnp.asarray(t, dtype=jnp.float64), jnp.asarray(y)))
 
         def jj(t, y):
-            return np.asarray(jac(model, t, jnp.asarray(y)))
+            return np.asarray(_jac(model, jnp.asarray(t, dtype=jnp.float64), jnp.asarray(y)))
 
         sol, wall = timed(
             lambda: solve_ivp(
@@ -67,9 +86,22 @@ def member(models, i):
     return jax.tree.map(lambda x: x[i] if eqx.is_array(x) else x, models)
 
 
+class Rows(list):
+    """The table so far: each row printed and the whole written to bench.json as it comes."""
+
+    def append(self, row):
+        super().append(row)
+        info = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
+                "backend": jax.default_backend(), "cpus": jax.local_device_count()}  # fmt: skip
+        tmp = OUT / "bench.json.tmp"
+        tmp.write_text(json.dumps({"info": info, "rows": list(self)}, indent=1))
+        tmp.replace(OUT / "bench.json")
+        print(f"  measured: {row}", flush=True)
+
+
 def main(args):
     OUT.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows = Rows()
     ride = ride_models([20.0], [0.0], "D", [0], smooth=False)
     m = member(ride.models, 0)
     ts = np.linspace(0.0, args.t1, int(args.t1 * 50) + 1)
@@ -110,9 +142,6 @@ def main(args):
             ok &= bool(s.success)
         rows.append({"case": f"sweep {n} rides x {args.sweep_t1:g} s",
                      "method": f"SciPy {method} (loop)", "wall_s": wall, "ok": ok})  # fmt: skip
-    info = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
-            "backend": jax.default_backend(), "cpus": jax.local_device_count()}  # fmt: skip
-    (OUT / "bench.json").write_text(json.dumps({"info": info, "rows": rows}, indent=1))
     print(f"{'case':28s} {'method':34s} {'wall s':>9s} {'1st call s':>10s}  notes")
     for r in rows:
         notes = {

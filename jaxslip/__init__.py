@@ -30,7 +30,7 @@ from ._registry import Registry, UnknownNameError
 from .control import CONTROLLERS, AbstractController, CartesianPID, ModelBased
 from .effects import EFFECTS, AbstractEffect
 from .fitting import CurveFit, IdentifiabilityWarning, fit_curve
-from .identify import DynamicsFit, fit_dynamics
+from .identify import DynamicsFit, MultiStartFit, fit_dynamics, fit_multistart
 from .inputs import SIGNALS, AbstractSignal, Constant, Sampled, Step, Trapezoid
 from .models import (
     VEHICLE_MODELS,
@@ -71,6 +71,8 @@ __all__ = [
     "IdentifiabilityWarning",
     "fit_curve",
     "fit_dynamics",
+    "fit_multistart",
+    "MultiStartFit",
     "DynamicsFit",
     "identify",
     "fitting",

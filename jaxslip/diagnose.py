@@ -32,8 +32,9 @@ the physics it misses:
 3. **When no named effect does**: the residual dynamics are regressed on a library of
    candidate terms (:class:`~jaxslip.effects.DiscoveredTerms`: polynomial and smooth-sign
    terms of the speeds and torques, forces on the body and torques on the wheels) by
-   sequentially thresholded least squares *through the ODE* (SINDy-style, without
-   differentiating noisy data), and the discovered terms are reported in closed form as
+   sparse least squares *through the ODE* (SINDy-style, without differentiating noisy
+   data; terms eliminated one at a time, least significant first, until every term left
+   is significant at 3 standard errors), and the discovered terms are reported in closed form as
    an *unnamed* effect instead of forcing a wrong name.
 4. **Identifiability**: the candidates' sensitivities (Jacobian columns of their own
    parameter, the baseline's projected out) are correlated: two effects that look alike
@@ -263,10 +264,11 @@ class Diagnosis:
         unnamed: the discovered terms when no named effect explained a structured
             residual (``None`` otherwise): ``{terms: [{term, coefficient,
             standard_error}], formula, gap}``.
-        baseline, final: the first round's baseline fit and the final model's fit.
+        baseline, final: the first round's baseline fit and the final named model's fit.
         rounds: every screening round.
         windows_before, windows_after: :func:`residual_windows` of the baseline and final
-            model on the training runs.
+            model on the training runs (for ``"unnamed_effect"``, the final model is the
+            one with the discovered terms, as are ``final_models``).
         verdict, status: one line, and ``"explained"`` / ``"no_missing_effect"`` /
             ``"unnamed_effect"`` / ``"unexplained"``.
         gap_before, gap_after: held-out gaps per channel (1 = noise).
@@ -430,6 +432,8 @@ class _Setup:
     typical: dict[str, float]
     config: SolverConfig
     max_steps: int
+    executor: Any = None
+    group_size: int | None = None
 
     def cand_paths(self, i: int) -> list[str]:
         e = self.effects[i]
@@ -524,6 +528,7 @@ def _fit_round(
             max_steps=setup.max_steps,
             num_free=num_free,
             linearise_only=linearise,
+            **({} if linearise else {"executor": setup.executor, "group_size": setup.group_size}),
         )
     return fits
 
@@ -725,11 +730,15 @@ def _record(label: str, f: DynamicsFit | None, gap, k_ref: float | None, setup: 
     n, k = f.num_samples, len(f.element_names)
     dof = max(n - k, 1)
     bic = chi2 + k * math.log(n)
-    det = {
-        p: 3.0 * float(np.max(np.asarray(se)))
-        for p, se in f.standard_errors.items()
-        if p.startswith("effects.")
-    }
+    # Over the freed elements only: of an array parameter freed element by element (the
+    # sparse regression's coefficients), the held elements have no standard error.
+    det: dict[str, float] = {}
+    var = np.diag(np.asarray(f.covariance)) if len(f.element_names) else np.zeros(0)
+    for e, v in zip(f.element_names, var, strict=True):
+        if e.startswith("effects."):
+            p = e.split("[")[0]
+            se = math.sqrt(v) if v >= 0 else math.inf
+            det[p] = max(det.get(p, 0.0), 3.0 * (se if np.isfinite(se) else math.inf))
     # An effect parameter that trades off exactly against the baseline's (a peak-slip
     # stretch against a free lambda_peak) has no finite standard error: nothing is learnt.
     degenerate = [p for p, v in det.items() if not np.isfinite(v)]
@@ -819,7 +828,7 @@ def _screen(
     )
 
 
-def _setup(runs, params, candidates, config, max_steps) -> _Setup:
+def _setup(runs, params, candidates, config, max_steps, executor=None, group_size=None) -> _Setup:
     runs = list(runs)
     if not runs:
         raise ValueError("runs: give at least one measured run")
@@ -866,6 +875,8 @@ def _setup(runs, params, candidates, config, max_steps) -> _Setup:
         typical,
         config or DEFAULT_CONFIG,
         max_steps,
+        executor,
+        group_size,
     )
 
 
@@ -913,6 +924,8 @@ def screen_effects(
     y0: Any = None,
     config: SolverConfig | None = None,
     max_steps: int = 100,
+    executor: Any = None,
+    group_size: int | None = None,
 ) -> Screening:
     """One screening round on one run: fit the baseline and each candidate effect added to
     it (all in one vmapped fit), rank by BIC.
@@ -927,11 +940,13 @@ def screen_effects(
         y0: the baseline's initial state (the effects' own states are appended).
         config: the solve (default forward mode, Rodas4 at rtol 1e-8).
         max_steps: Levenberg-Marquardt steps per fit.
+        executor, group_size: run the candidate fits as tasks of an executor (see
+            :func:`jaxslip.identify.fit_nested`).
     """
     if not isinstance(model, (SingleWheel, OmniRobot)):
         raise TypeError(f"model must be a SingleWheel or an OmniRobot, got {type(model).__name__}")
     runs = _as_runs(model, ts, data, sigma, y0)
-    setup = _setup(runs, params, candidates, config, max_steps)
+    setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
     nf = _num_free(setup, 1)
     return _screen(setup, [], _calibrate(setup, nf), nf)
 
@@ -1135,6 +1150,8 @@ def diagnose(
     config: SolverConfig | None = None,
     max_steps: int = 40,
     on_round: Any = None,
+    executor: Any = None,
+    group_size: int | None = None,
 ) -> Diagnosis:
     """Find the physical effects the model misses (see the module docstring).
 
@@ -1153,11 +1170,15 @@ def diagnose(
         config: the solve (default Rodas4, rtol 1e-8, forward mode).
         max_steps: Levenberg-Marquardt steps per candidate fit.
         on_round: called as ``on_round(k, screening)`` after each round (to save it).
+        executor: run each round's candidate fits as tasks of a
+            :class:`jaxslip.sweeps.AbstractExecutor` (local processes, a Dask cluster), in
+            groups of ``group_size`` (default: spread over its workers); the calibration,
+            score tests and refits stay here. The result is the same as in-process.
     """
     if not (isinstance(max_effects, int) and max_effects >= 0):
         raise ValueError(f"max_effects must be a non-negative integer, got {max_effects!r}")
     t_start = time.perf_counter()
-    setup = _setup(runs, params, candidates, config, max_steps)
+    setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
     nf = _num_free(setup, max_effects)
     rounds: list[Screening] = []
     current: list[int] = []
@@ -1234,15 +1255,21 @@ def diagnose(
                 unnamed["dropped"] = [setup.labels[j] for j in unnamed["dropped"]]
                 unnamed.pop("values", None)
                 unnamed.pop("standard_errors", None)
+    after = (setup, final.fit)
+    if unnamed is not None:
+        u_fit, u_setup = unnamed.pop("fit", None), unnamed.pop("setup", None)
+        if status == "unnamed_effect":  # "after" is the model with the discovered terms
+            after = (u_setup, u_fit)
     t0 = time.perf_counter()
     tr_before = _trajectories(setup, baseline.fit, setup.train + setup.valid)
-    tr_after = _trajectories(setup, final.fit, setup.train + setup.valid)
+    tr_after = _trajectories(after[0], after[1], setup.train + setup.valid)
     win_before = _windows_of(setup, baseline.fit, tr_before)
-    win_after = _windows_of(setup, final.fit, tr_after)
+    win_after = _windows_of(after[0], after[1], tr_after)
     timings["windows"] = time.perf_counter() - t0
     alike = [p for s in rounds for p in s.alike if p[0] in setup.labels]
     sugg = _suggest(_relevant(alike, rounds), setup.effects)
-    for n, i in zip(named, current, strict=True):
+    for n in named:  # (those the sparse regression made unnecessary are gone)
+        i = setup.labels.index(n["label"])
         # A named effect whose strength the runs pin only loosely: say what would pin it.
         for p, v in n["parameters"].items():
             ref = setup.absent[i].get(p, 0.0)
@@ -1318,7 +1345,28 @@ def _verdict(status, named, unnamed, final) -> str:
 
 
 def _sparse_terms(setup: _Setup, current: list[int], final: CandidateFit):
-    """Sequentially thresholded least squares of the residual dynamics, through the ODE."""
+    """Sparse regression of the residual dynamics on a library of terms, through the ODE,
+    on top of the named effects found (``current``) and, if there are any, also on the
+    baseline alone: the named effects were chosen while the unnamed one was missing and
+    may stand in for part of it (a viscous friction for a linear body damping, measured),
+    so the regression from the baseline can end simpler. The one of lower BIC is kept."""
+    runs = [_sparse_from(setup, current, final)]
+    if current:
+        alone = _sparse_from(setup, [], final)
+        if alone is not None:
+            alone["dropped"] = list(current)  # every named effect replaced by the terms
+        runs.append(alone)
+    ok = [r for r in runs if r is not None]
+    if not ok:
+        return None
+    acc = [r for r in ok if r["accepted"]] or ok
+    return min(acc, key=lambda r: r.get("delta_bic", math.inf))
+
+
+def _sparse_from(setup: _Setup, current: list[int], final: CandidateFit):
+    """:func:`_sparse_terms` with the named effects ``current`` free (the others absent):
+    backward elimination of terms by significance, then of the named effects the terms
+    make unnecessary."""
     lib = fx.DiscoveredTerms.library(setup.wrap is AugmentedOmniRobot)
     n_terms = len(lib)
     scales = fx.DiscoveredTerms.term_scales(setup.train[0].model, setup.train[0].data, lib)
@@ -1335,27 +1383,38 @@ def _sparse_terms(setup: _Setup, current: list[int], final: CandidateFit):
     )
     sub.typical = dict(setup.typical) | {path: scales}
     base_free = sub.base_paths + [p for i in current for p in sub.cand_paths(i)]
-    fixed = sub.absent_values() | {p: v for p, v in final.values.items()}
+    keep_eff = tuple(f"effects.{i}." for i in current)
+    fixed = sub.absent_values() | {
+        p: v
+        for p, v in final.values.items()
+        if not p.startswith("effects.") or p.startswith(keep_eff)
+    }
     active = np.ones(n_terms, bool)
     elems = [f"{path}[{i}]" for i in range(n_terms)]
     nf = len(sub.base_paths) + len(current) + n_terms
-    best = None
-    for _ in range(4):
-        vals = fixed | {path: np.zeros(n_terms)}
+    # Backward elimination by significance: refit, drop the least significant active term
+    # (smallest |c| / SE), until every term left is significant (|c| > 3 SE). Dropping all
+    # insignificant terms at once (plain STLSQ) fails on a collinear library: with every
+    # term free the standard errors are all large and nothing, or everything, survives.
+    vals = fixed | {path: np.zeros(n_terms)}
+    while True:
         free = base_free + [e for e, a in zip(elems, active, strict=True) if a]
-        f = _fit_one(sub, free, vals, nf, sub.max_steps)
+        f = _fit_one(sub, free, vals, nf, 4 * sub.max_steps)
         if f is None:
             return None
         c = np.asarray(f.values[path])
         se = np.asarray(f.standard_errors[path])
-        with np.errstate(over="ignore", invalid="ignore"):  # unidentified terms: se inf
-            keep = active & (np.abs(c) > 3.0 * np.nan_to_num(se, nan=np.inf))
-        best = (f, c, se, active.copy())
-        if keep.sum() == active.sum() or keep.sum() == 0:
-            active = keep
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            t = np.where(np.isfinite(se) & (se > 0), np.abs(c) / se, 0.0)
+        t = np.where(active, t, np.inf)
+        worst = int(np.argmin(t))
+        if t[worst] > 3.0:
             break
-        active = keep
-    f, c, se, act = best
+        active[worst] = False
+        if not active.any():
+            break
+        vals = fixed | dict(f.values) | {path: np.where(active, c, 0.0)}  # warm start
+    act = active.copy()
     if act.sum() == 0:
         return {
             "accepted": False,
@@ -1365,6 +1424,20 @@ def _sparse_terms(setup: _Setup, current: list[int], final: CandidateFit):
             "dropped": [],
         }
     rec = _record("unnamed", f, _gaps(sub, [f])[0], final.bic, sub)
+    if act.sum() > 1:
+        # The elimination can lose the right term early to a collinear one (a body force
+        # ~ v against a wheel torque ~ w while the wheel rolls) and end on a larger set:
+        # a single term of lower BIC replaces it (one missing effect is the common case).
+        for i in range(n_terms):
+            one = np.arange(n_terms) == i
+            fi = _fit_one(sub, base_free + [elems[i]], fixed | {path: np.zeros(n_terms)}, nf,
+                          4 * sub.max_steps)  # fmt: skip
+            if fi is None:
+                continue
+            ri = _record("unnamed", fi, _gaps(sub, [fi])[0], final.bic, sub)
+            ci, si = np.asarray(fi.values[path]), np.asarray(fi.standard_errors[path])
+            if ri.usable and ri.bic < rec.bic and abs(ci[i]) > 3.0 * si[i]:
+                f, rec, act, c, se = fi, ri, one, ci, si
     # Named effects that only stood in for the unnamed one (they were added while it was
     # missing) are dropped when the terms make them unnecessary (backward elimination).
     dropped = []
@@ -1404,4 +1477,6 @@ def _sparse_terms(setup: _Setup, current: list[int], final: CandidateFit):
         "delta_bic": rec.delta_bic,
         "noise_floor_z": rec.noise_floor_z,
         "at_noise_floor": rec.at_noise_floor,
+        "fit": f,  # (with "setup": the model with the terms; taken out by diagnose)
+        "setup": sub,
     }

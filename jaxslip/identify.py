@@ -69,6 +69,7 @@ when every channel's noise ``sigma`` is given, else the residual variance of uni
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -79,11 +80,19 @@ import numpy as np
 import optimistix as optx
 
 from . import fitting as _fitting
-from ._precision import float64_entry
+from ._precision import float64_entry, float64_mode
 from .models.base import AbstractVehicleModel
 from .simulation import SolverConfig, _solve_one, simulate, stack_models
+from .sweeps import ChunkFailed, InProcessExecutor
 
-__all__ = ["fit_dynamics", "fit_nested", "DynamicsFit", "DEFAULT_CONFIG"]
+__all__ = [
+    "fit_dynamics",
+    "fit_nested",
+    "fit_multistart",
+    "DynamicsFit",
+    "MultiStartFit",
+    "DEFAULT_CONFIG",
+]
 
 DEFAULT_CONFIG = SolverConfig(
     solver="Rodas4", rtol=1e-8, atol=1e-10, max_steps=16384, adjoint="forward"
@@ -590,6 +599,62 @@ def _lm_solve_nested(problem, z0s, solver, max_steps, jac_mode):
     return eqx.filter_vmap(fn, in_axes=(axes, 0))(problem, z0s)
 
 
+@dataclasses.dataclass(frozen=True)
+class _NestedGroup:
+    """A group of sub-models of one nested fit, run as an executor task: the shared
+    ``problem`` (model, data, transforms) and solver, ``self(piece)`` for the group's
+    ``(free_idx, z_fixed, z0s)`` (each with a leading sub-model axis). Returns the
+    optimiser's outputs as NumPy (the result codes as ints), so nothing JAX-specific
+    travels back."""
+
+    problem: Any
+    solver: Any
+    max_steps: int
+    jac_mode: str
+
+    def __call__(self, piece):
+        free_idx, z_fixed, z0s = piece
+        with float64_mode():
+            problem = eqx.tree_at(
+                lambda p: (p.free_idx, p.z_fixed),
+                self.problem,
+                (jnp.asarray(free_idx), jnp.asarray(z_fixed)),
+            )
+            outs = _lm_solve_nested(
+                problem, jnp.asarray(z0s), self.solver, self.max_steps, self.jac_mode
+            )
+            z, res, *rest = outs
+            return (np.asarray(z), np.asarray(res._value), *(np.asarray(x) for x in rest))
+
+
+def _fanned_out(problem, free_idx, z_fixed, z0s, solver, max_steps, jac_mode, executor, group):
+    """The nested fit's sub-models in groups of ``group`` (the last padded with copies of
+    its last sub-model, so every task has one shape and a worker compiles once), one task
+    per group through ``executor``. A group whose task failed gives ``None`` outputs for
+    its sub-models (with the error), the others are kept."""
+    N = free_idx.shape[0]
+    fn = _NestedGroup(
+        eqx.tree_at(lambda p: (p.free_idx, p.z_fixed), problem, (free_idx[:1], z_fixed[:1])),
+        solver,
+        max_steps,
+        jac_mode,
+    )
+    pieces = []
+    for lo in range(0, N, group):
+        idx = np.minimum(np.arange(lo, lo + group), N - 1)
+        pieces.append((free_idx[idx], z_fixed[idx], z0s[idx]))
+    per: list[Any] = [None] * N
+    errors: dict[int, str] = {}
+    for g, out in executor.map_shared(fn, pieces):
+        lo = g * group
+        for k in range(min(group, N - lo)):
+            if isinstance(out, ChunkFailed):
+                errors[lo + k] = out.message
+            else:
+                per[lo + k] = [x[k] for x in out]
+    return per, errors
+
+
 # --------------------------------------------------------------------------------------
 # Entry point
 # --------------------------------------------------------------------------------------
@@ -999,6 +1064,8 @@ def fit_nested(
     atol: float = 1e-8,
     num_free: int | None = None,
     linearise_only: bool = False,
+    executor: Any = None,
+    group_size: int | None = None,
 ) -> list[DynamicsFit | None]:
     """Fit several nested sub-models of one model, vmapped in one compiled program.
 
@@ -1026,12 +1093,24 @@ def fit_nested(
             residuals at the first sub-model's values (padded samples 0) and their Jacobian
             w.r.t. every element of ``params`` (columns in the order of the elements), from
             one forward-mode solve (for score tests of candidates).
+        executor: run the sub-models as tasks of a :class:`jaxslip.sweeps.AbstractExecutor`
+            (``ProcessExecutor``, ``DaskExecutor``: other processes or machines), in
+            groups of ``group_size``; default: all in one vmapped program here. The numbers
+            are the same either way. A group whose task fails gives ``None`` for its
+            sub-models (with a warning naming them and the error); the rest are kept.
+        group_size: sub-models per task (default: spread evenly over the executor's
+            workers). Every group has this size (the last one padded), so each worker
+            compiles the program once.
 
     Returns:
         One :class:`DynamicsFit` per sub-model (its ``param_names`` the subset), or ``None``
         for a sub-model whose start does not solve.
     """
     _check_budget(max_steps)
+    if group_size is not None and not (
+        isinstance(group_size, int) and not isinstance(group_size, bool) and group_size >= 1
+    ):
+        raise ValueError(f"group_size must be a positive integer, got {group_size!r}")
     prep = _prepare(model, ts, data, params=params, bounds=bounds, sigma=sigma, y0=y0,
                     method="single", n_segments=1, continuity_weight=1.0, config=config,
                     typical=typical)  # fmt: skip
@@ -1097,18 +1176,121 @@ def fit_nested(
         return np.asarray(r)[:n_data], np.asarray(jac)[:n_data] / np.asarray(dth)
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
-    outs = _lm_solve_nested(problem, jnp.asarray(z0s), solver, max_steps, jac_mode)
+    N = len(subsets)
+    if executor is None or (isinstance(executor, InProcessExecutor) and group_size is None):
+        outs = _lm_solve_nested(problem, jnp.asarray(z0s), solver, max_steps, jac_mode)
+        per = [
+            [outs[0][j], jax.tree.map(lambda x, j=j: x[j], outs[1])]
+            + [np.asarray(x)[j] for x in outs[2:]]
+            for j in range(N)
+        ]
+        errors = {}
+    else:
+        workers = getattr(executor, "workers", None) or getattr(executor, "n_workers", 1)
+        group = group_size or -(-N // max(1, int(workers)))
+        per, errors = _fanned_out(problem, free_idx, z_fixed, z0s, solver, max_steps,
+                                  jac_mode, executor, group)  # fmt: skip
+        for j, o in enumerate(per):
+            if o is not None:  # the result code back as an optimistix result
+                per[j] = [o[0], _result_of(o[1]), *o[2:]]
+    if errors:
+        lines = "; ".join(f"sub-model {j} ({subsets[j]}): {m}" for j, m in errors.items())
+        warnings.warn(f"fit_nested: {len(errors)} sub-model fits failed: {lines}", stacklevel=2)
     fits = []
-    for j in range(len(subsets)):
+    for j in range(N):
+        if per[j] is None:
+            fits.append(None)
+            continue
         pj = eqx.tree_at(
             lambda p: (p.free_idx, p.z_fixed),
             problem,
             (jnp.asarray(free_idx[j]), jnp.asarray(z_fixed[j])),
         )
-        oj = [np.asarray(x)[j] for x in outs[2:]]
-        oj = [outs[0][j], jax.tree.map(lambda x, j=j: x[j], outs[1]), *oj]
         try:
-            fits.append(_finish(prep, pj, *oj))
+            fits.append(_finish(prep, pj, *per[j]))
         except ValueError:
             fits.append(None)
     return fits
+
+
+def _result_of(code) -> optx.RESULTS:
+    """The optimistix result whose code is ``code``."""
+    ok = optx.RESULTS.successful
+    return eqx.tree_at(lambda r: r._value, ok, jnp.asarray(code, dtype=ok._value.dtype))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MultiStartFit:
+    """The result of :func:`fit_multistart`.
+
+    Attributes:
+        best: the fit of least cost among the successful ones (else among all that solved);
+            ``None`` if no start solved.
+        best_index: its start's index (``-1`` if none).
+        fits: one :class:`DynamicsFit` per start (``None``: the start did not solve, or its
+            task failed).
+        costs: per start, the final cost ``0.5 * sum(r**2)`` (NaN for ``None``).
+        starts: the starts, as given.
+    """
+
+    best: DynamicsFit | None
+    best_index: int
+    fits: list[DynamicsFit | None]
+    costs: np.ndarray
+    starts: list[dict[str, Any]]
+
+    @property
+    def success(self) -> bool:
+        return self.best is not None and self.best.success
+
+    @property
+    def status(self) -> str:
+        if self.best is None:
+            return "no start solved"
+        return self.best.status
+
+
+@float64_entry
+def fit_multistart(
+    model: AbstractVehicleModel | Sequence[AbstractVehicleModel],
+    ts: Any,
+    data: Mapping[str, Any] | Sequence[Mapping[str, Any]],
+    *,
+    params: Sequence[str],
+    starts: Sequence[Mapping[str, Any]],
+    executor: Any = None,
+    group_size: int | None = None,
+    **kwargs: Any,
+) -> MultiStartFit:
+    """Fit the same parameters from several starts and keep the best (a local optimiser
+    on a non-convex cost: a traction curve whose peak the runs barely reach, say).
+
+    The starts run as one vmapped, once-compiled Levenberg-Marquardt program here, or, with
+    ``executor``, as tasks of a :class:`jaxslip.sweeps.AbstractExecutor` in groups of
+    ``group_size`` (see :func:`fit_nested`; the numbers are the same).
+
+    Arguments:
+        model, ts, data, params: as for :func:`fit_dynamics` (single shooting; one run or
+            several).
+        starts: per start, ``{path: value}`` for some or all of ``params`` (the others
+            start at the model's value).
+        executor, group_size: see :func:`fit_nested`.
+        kwargs: ``bounds``, ``sigma``, ``y0``, ``config``, ``max_steps``, ``rtol``, ``atol``,
+            ``typical``, as for :func:`fit_nested`.
+    """
+    starts = [dict(s) for s in starts]
+    if not starts:
+        raise ValueError("starts: give at least one start")
+    params = [params] if isinstance(params, str) else list(params)
+    for j, s in enumerate(starts):
+        bad = [k for k in s if k not in params]
+        if bad:
+            raise ValueError(f"starts[{j}] names {bad}, which are not in params {params}")
+    fits = fit_nested(model, ts, data, params=params, subsets=[params] * len(starts),
+                      values=starts, executor=executor, group_size=group_size,
+                      **kwargs)  # fmt: skip
+    costs = np.asarray([np.nan if f is None else f.cost for f in fits])
+    pool = [j for j, f in enumerate(fits) if f is not None and f.success]
+    pool = pool or [j for j, f in enumerate(fits) if f is not None]
+    best = min(pool, key=lambda j: costs[j]) if pool else -1
+    return MultiStartFit(fits[best] if pool else None, best, fits, costs, starts)

@@ -181,6 +181,18 @@ class AbstractExecutor(abc.ABC):
     def map(self, task: Callable[[int], Any], chunks: Iterable[int]) -> Iterator[tuple[int, Any]]:
         """Run ``task(i)`` for every chunk index ``i``."""
 
+    def map_shared(self, fn: Callable[[Any], Any], pieces: list[Any]) -> Iterator[tuple[int, Any]]:
+        """Run ``fn(pieces[i])`` for every ``i``; yields ``(i, result)`` as tasks finish,
+        ``result`` a :class:`ChunkFailed` for a task that raised (the others go on).
+
+        ``fn`` is the heavy, shared part (a fit problem, a compiled function's static
+        arguments): pickled once by the caller and kept by each worker process under its
+        digest, so every task a worker runs calls the same object and its ``jit`` cache
+        hits (a freshly unpickled ``fn`` per task would recompile per task). Used by the
+        fan-outs other than sweeps: the candidate fits of a diagnosis and multi-start fits
+        (:func:`jaxslip.identify.fit_nested`)."""
+        return self.map(_SharedTask(fn, list(pieces)), range(len(pieces)))
+
 
 class InProcessExecutor(AbstractExecutor):
     """Runs chunks one after another in the calling process (the default)."""
@@ -196,22 +208,53 @@ class ProcessExecutor(AbstractExecutor):
     Each worker compiles the chunk solve once and then serves chunks; results come back to
     the calling process, which alone writes the store (so writes never collide). The
     sweep's ``build`` and ``metrics`` must be picklable: module-level functions.
+
+    Used as a context manager, the worker processes (and their compiled functions) live
+    across calls, e.g. the rounds of a diagnosis; otherwise each ``map`` starts and stops
+    its own pool.
     """
 
     def __init__(self, workers: int = 2):
         if not (isinstance(workers, int) and workers >= 1):
             raise ValueError(f"workers must be a positive integer, got {workers!r}")
         self.workers = workers
+        self._pool = None
+
+    def __repr__(self) -> str:
+        return f"ProcessExecutor(workers={self.workers})"
+
+    def _new_pool(self):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def __enter__(self) -> ProcessExecutor:
+        if self._pool is None:
+            self._pool = self._new_pool()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(cancel_futures=True)
 
     def map(self, task, chunks):
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures import as_completed
 
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(self.workers, mp_context=ctx) as pool:
+        own = self._pool is None
+        pool = self._new_pool() if own else self._pool
+        futures = {}
+        try:
             futures = {pool.submit(task, i): i for i in chunks}
             for f in as_completed(futures):
                 yield futures[f], f.result()
+        finally:
+            if own:
+                pool.shutdown(cancel_futures=True)
+            else:
+                for f in futures:
+                    f.cancel()
 
 
 def _positive_int(name: str, v: Any, minimum: int = 1) -> int:
@@ -386,6 +429,53 @@ class DaskExecutor(AbstractExecutor):
                 self.close()
 
 
+class _SharedTask:
+    """``task(i) = fn(pieces[i])``, errors returned as :class:`ChunkFailed`. Pickled, it
+    carries ``fn`` as cloudpickle bytes with their digest; unpickled in a worker, ``fn`` is
+    taken from the worker's cache when that digest was seen before (see
+    :meth:`AbstractExecutor.map_shared`)."""
+
+    def __init__(self, fn: Callable[[Any], Any], pieces: list[Any]):
+        self.fn = fn
+        self.pieces = pieces
+        self._payload: tuple[str, bytes] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        if self._payload is None:  # once per map, however many tasks are shipped
+            payload = _pickle(self.fn)
+            self._payload = (hashlib.sha256(payload).hexdigest()[:24], payload)
+        return {"payload": self._payload, "pieces": self.pieces}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        key, payload = state["payload"]
+        self.fn = _worker_cached(key, payload)
+        self.pieces = state["pieces"]
+        self._payload = state["payload"]
+
+    def __call__(self, i: int) -> Any:
+        try:
+            return self.fn(self.pieces[i])
+        except Exception as e:  # noqa: BLE001 - reported per task; the other tasks go on
+            return ChunkFailed(_error_text(e))
+
+
+def _worker_cached(key: str, payload: bytes) -> Any:
+    """The object pickled in ``payload``, unpickled once per process and kept under ``key``
+    (the most recent ``_WORKER_CACHE_SIZE``)."""
+    import pickle
+
+    with _WORKER_LOCK:
+        obj = _WORKER_SOLVERS.get(key)
+        if obj is None:
+            with float64_mode():  # jax arrays in the payload come back as float64
+                obj = _WORKER_SOLVERS[key] = pickle.loads(payload)
+            while len(_WORKER_SOLVERS) > _WORKER_CACHE_SIZE:
+                _WORKER_SOLVERS.popitem(last=False)
+        else:
+            _WORKER_SOLVERS.move_to_end(key)
+    return obj
+
+
 def _pickle(obj: Any) -> bytes:
     import cloudpickle  # a dependency of distributed
 
@@ -405,16 +495,7 @@ _WORKER_CACHE_SIZE = 8  # sweeps whose compiled chunk solves a worker keeps reac
 
 def _dask_chunk(key: str, payload: bytes, piece: _Piece):
     """A Dask task: one chunk of the sweep whose static part is pickled in ``payload``."""
-    import pickle
-
-    with _WORKER_LOCK:
-        solver = _WORKER_SOLVERS.get(key)
-        if solver is None:
-            solver = _WORKER_SOLVERS[key] = pickle.loads(payload)
-            while len(_WORKER_SOLVERS) > _WORKER_CACHE_SIZE:
-                _WORKER_SOLVERS.popitem(last=False)
-        else:
-            _WORKER_SOLVERS.move_to_end(key)
+    solver = _worker_cached(key, payload)
     part, elapsed = solver(piece)
     info = {"pid": os.getpid(), "host": socket.gethostname(),
             "traces": TRACE_COUNTS["sweep_chunk"]}  # fmt: skip

@@ -81,6 +81,8 @@ def test_configs_validate(capsys):
          ["sigma", "no noise level"]),
         ("max_effects: 1", "max_effects: 9", ["max_effects"]),
         ("  time_column: t\n", "  time_column: t\n  file: spin.csv\n", ["data.file", "runs"]),
+        ("sparse_fallback: false", "sparse_fallback: false\nexecutor: {kind: dask, address: here}",
+         ["executor", "address", "scheduler address"]),
     ],
 )  # fmt: skip
 def test_config_errors_are_located(tmp_path, capsys, old, new, parts):
@@ -108,6 +110,17 @@ def test_diagnose_command_refuses_other_kinds(capsys, tmp_path):
     code, _, err = run_cli(capsys, "diagnose", CONFIGS / "fit_dynamics_wheel.yaml", "--out",
                            tmp_path / "o")  # fmt: skip
     assert code == 2 and "experiment: diagnose" in err
+
+
+def test_diagnose_takes_an_executor(tmp_path):
+    """The candidate fits can run through an executor (``executor:`` or ``--executor``)."""
+    from jaxslip.cli.runner import load_plan
+    from jaxslip.sweeps import ProcessExecutor
+
+    cfg = setup_dir(tmp_path)
+    plan, _ = load_plan(cfg, executor="processes:2")
+    ex = plan.config.executor.make()
+    assert isinstance(ex, ProcessExecutor) and ex.workers == 2
 
 
 @pytest.mark.slow

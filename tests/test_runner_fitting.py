@@ -282,6 +282,7 @@ def robot_run(tmp_path_factory):
     return tmp, reduced, out, code
 
 
+@pytest.mark.slow
 def test_fit_dynamics_robot_recovers_the_traction_curve(robot_run, capsys):
     tmp, reduced, out, code = robot_run
     assert code == 0
@@ -316,6 +317,7 @@ def test_fit_dynamics_robot_recovers_the_traction_curve(robot_run, capsys):
     assert code == 0, err
 
 
+@pytest.mark.slow
 def test_fit_dynamics_robot_uses_the_input_columns(robot_run, capsys):
     # Two torque columns swapped: driven by the wrong torques, the model matches the data
     # at no traction curve. (Compiled by the fixture's fit: same shapes, so this is quick.)

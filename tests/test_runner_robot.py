@@ -347,6 +347,7 @@ def done_flags(store):
         return None
 
 
+@pytest.mark.slow
 def test_resume_after_sigkill(tmp_path):
     config = write(tmp_path, GRID)
     out = tmp_path / "killed"

@@ -53,6 +53,7 @@ def tune_run(tmp_path_factory):
     return out, code
 
 
+@pytest.mark.slow
 def test_outputs(tune_run):
     out, code = tune_run
     assert code == 0
@@ -84,6 +85,7 @@ def test_outputs(tune_run):
         assert (out / f"{name}.png").read_bytes()[:8] == PNG_MAGIC
 
 
+@pytest.mark.slow
 def test_grid_comparison(tune_run):
     out, _ = tune_run
     g = json.loads((out / SUMMARY).read_text())["grid"]

@@ -386,7 +386,7 @@ def test_cli_executor_section_errors(capsys, tmp_path, section, expected):
 
 
 def test_cli_executor_section_makes_executors():
-    from jaxslip.cli.experiments.robot import ExecutorConfig
+    from jaxslip.cli.config import ExecutorConfig
     from jaxslip.sweeps import ProcessExecutor
 
     assert ExecutorConfig.model_validate({}).make() is None

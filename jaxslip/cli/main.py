@@ -184,6 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", "-o", required=True, metavar="DIR", help="output directory (created if missing)"
     )
     diag.add_argument(
+        "--executor",
+        metavar="SPEC",
+        help="where the candidate fits run (as for run): in_process, processes[:N], dask, "
+        "dask:local[:N] or dask:ADDRESS",
+    )
+    diag.add_argument(
         "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
     )
     diag.set_defaults(handler=_diagnose)
@@ -242,7 +248,7 @@ def _diagnose(args: argparse.Namespace) -> int:
             f"{args.config}: experiment is {kind!r}; `jaxslip diagnose` runs configs with "
             "experiment: diagnose (use `jaxslip run` for the others)"
         )
-    return run_config(args.config, args.out, Reporter(quiet=args.quiet))
+    return run_config(args.config, args.out, Reporter(quiet=args.quiet), executor=args.executor)
 
 
 def _validate(args: argparse.Namespace) -> int:

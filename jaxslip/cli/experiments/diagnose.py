@@ -21,6 +21,7 @@ sigma`` per channel; 1 is the noise floor), ``verdict`` and the rest of the diag
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
@@ -33,7 +34,16 @@ from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, model_
 from jaxslip import diagnose as dg
 from jaxslip import effects as fx
 
-from ..config import Flag, Integer, Plan, StrictModel, Text, TimeConfig, _fail_at
+from ..config import (
+    ExecutorConfig,
+    Flag,
+    Integer,
+    Plan,
+    StrictModel,
+    Text,
+    TimeConfig,
+    _fail_at,
+)
 from ..data import DATA_OVERRIDE
 from ..output import atomic_write_text
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
@@ -92,6 +102,8 @@ class DiagnoseConfig(_FitConfig):
         sparse_fallback: regress an unexplained structured residual on library terms.
         max_steps: Levenberg-Marquardt steps per candidate fit.
         solver: the ODE solve (default Rodas4, rtol 1e-8, forward mode).
+        executor: where each round's candidate fits run (:class:`ExecutorConfig`:
+            ``in_process``, the default; ``processes``; ``dask``); the result is the same.
     """
 
     unused_keys: ClassVar = {"time": "each run's time span is its data's time column"}
@@ -113,6 +125,7 @@ class DiagnoseConfig(_FitConfig):
     solver: FitDynamicsSolverSection = Field(
         default_factory=lambda: FitDynamicsSolverSection.model_validate({})
     )
+    executor: ExecutorConfig | None = None
     _runs: list[Any] = PrivateAttr(default_factory=list)
 
     @model_validator(mode="after")
@@ -291,17 +304,22 @@ class DiagnoseExperiment(Experiment):
             f"diagnosing {len(prepared.runs)} runs ({sum(r.role == 'train' for r in prepared.runs)}"
             " for training; the first round compiles)",
         ):
-            d = dg.diagnose(
-                prepared.runs,
-                params=list(cfg.params),
-                candidates=cfg.candidate_effects(model0),
-                max_effects=cfg.max_effects,
-                sparse_fallback=cfg.sparse_fallback,
-                prescreen=cfg.prescreen,
-                config=cfg.solver.config,
-                max_steps=cfg.max_steps,
-                on_round=on_round,
-            )
+            executor = cfg.executor.make() if cfg.executor is not None else None
+            # One pool or cluster for every round: its workers compile the candidate
+            # fit once.
+            with executor if executor is not None else contextlib.nullcontext():
+                d = dg.diagnose(
+                    prepared.runs,
+                    params=list(cfg.params),
+                    candidates=cfg.candidate_effects(model0),
+                    max_effects=cfg.max_effects,
+                    sparse_fallback=cfg.sparse_fallback,
+                    prescreen=cfg.prescreen,
+                    config=cfg.solver.config,
+                    max_steps=cfg.max_steps,
+                    on_round=on_round,
+                    executor=executor,
+                )
         data_vars, coords = {}, {"member": ("member", [0])}
         for run in prepared.runs:
             tdim = f"time_{run.name}"

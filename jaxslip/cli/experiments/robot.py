@@ -71,13 +71,14 @@ from typing import Annotated, Any, ClassVar, Literal
 
 import equinox as eqx
 import numpy as np
-from pydantic import Field, PlainValidator, field_validator, model_validator
+from pydantic import Field, PlainValidator, field_validator
 
 import jaxslip
 
 from ..config import (
     SPEC_BASES,
     Allowed,
+    ExecutorConfig,
     ExperimentConfig,
     Finite,
     Flag,
@@ -430,48 +431,6 @@ class RobotSweepConfig(SweepConfig):
     """
 
     chunk_size: Integer(ge=1, le=1_000_000) = 64
-
-
-class ExecutorConfig(StrictModel):
-    """How the sweep's chunks run. It does not change the numbers, so it is not part of
-    the store's identity: a run may be resumed with another executor.
-
-    Attributes:
-        kind: ``in_process`` (one chunk after another in this process), ``processes``
-            (``workers`` local processes, :class:`jaxslip.sweeps.ProcessExecutor`) or
-            ``dask`` (tasks of a ``dask.distributed`` cluster whose workers write their
-            chunks into the store, :class:`jaxslip.sweeps.DaskExecutor`; needs
-            ``pip install "jaxslip[dask]"``).
-        address: ``dask`` only: ``local`` (start a local cluster of ``workers`` worker
-            processes; the default) or a scheduler address such as ``tcp://10.0.0.5:8786``
-            (its workers must see the output directory).
-        workers: worker processes of ``processes`` and of a local ``dask`` cluster.
-    """
-
-    kind: Text(choices=("in_process", "processes", "dask")) = "in_process"
-    address: Text(optional=True) = None
-    workers: Integer(ge=1, le=4096) = 2
-
-    @model_validator(mode="after")
-    def _address(self) -> ExecutorConfig:
-        a = self.address
-        if a is None:
-            return self
-        if self.kind != "dask":
-            why = f"is only for kind: dask (kind is {self.kind}); remove it"
-        elif a != "local" and "://" not in a:
-            why = f"must be local or a scheduler address such as tcp://host:8786, got {a!r}"
-        else:
-            return self
-        raise _fail_at("executor", [(("address",), why, a)])
-
-    def make(self) -> jaxslip.sweeps.AbstractExecutor | None:
-        """The executor (``None``: the sweep's in-process default)."""
-        if self.kind == "processes":
-            return jaxslip.sweeps.ProcessExecutor(self.workers)
-        if self.kind == "dask":
-            return jaxslip.sweeps.DaskExecutor(self.address or "local", n_workers=self.workers)
-        return None
 
 
 class RobotOutputConfig(OutputConfig):

@@ -2,9 +2,8 @@
 # the tire stiffness and damping and a rear ballast by gradient (optax Adam, adjoint through
 # the solver) to reduce the RMS vertical and pitch accelerations at the seat and the time
 # with a wheel off the ground, averaged over two ISO 8608 class-D realisations, at 20 km/h
-# with an empty bucket (6 Adam steps on 4 s rides). summary.json gives the parameters and
-# the objective's parts before and after; the plots show the history and the pressures
-# before and after.
+# with an empty bucket. summary.json gives the parameters and the objective's parts
+# before and after; the plots show the history and the pressures before and after.
 #
 #   jaxslip run configs/loader_optimise.yaml --out /tmp/loader_opt
 name: loader_optimise
@@ -20,11 +19,11 @@ optimise:
   weights: {acc: 1.0, pitch: 1.0, liftoff: 10.0, speed: 0.0}
   optimizer: adam
   learning_rate: 0.3
-  steps: 6
+  steps: 8
   gradient: forward
   speed_kmh: 20.0
   alpha: 1.0
   payload_kg: 0.0
-time: {t0: 0.0, t1: 4.0, n_save: 201}   # 4 s rides (2 s of them the road's fade-in)
+time: {t0: 0.0, t1: 6.0, n_save: 301}
 solver: {name: Rodas5, rtol: 1e-5, atol: 1e-7, max_steps: 100000, adjoint: forward}
 output: {plots: [history, before_after], dpi: 120}

@@ -1,6 +1,8 @@
 """Timing of the backhoe loader: one 20 s ride and a speed sweep, jaxslip against SciPy.
 
     python experiments/bench_loader.py [--t1 20] [--sweep-t1 6] [--seeds 1] [--payloads 0]
+    python experiments/bench_loader.py --sweep-t1 12 --seeds 3 --payloads 0 2000 \
+        --out bench_full_sweep.json      # the shipped sweep's 48 rides
 
 Both integrate the same right-hand side, ``BackhoeLoader.vector_field``: jaxslip with its
 Rodas5 (``jaxslip.simulate`` / ``simulate_batch``, the sweep vmapped into one solve), SciPy's
@@ -87,21 +89,25 @@ def member(models, i):
 
 
 class Rows(list):
-    """The table so far: each row printed and the whole written to bench.json as it comes."""
+    """The table so far: each row printed and the whole written to ``name`` as it comes."""
+
+    def __init__(self, name: str):
+        super().__init__()
+        self.name = name
 
     def append(self, row):
         super().append(row)
         info = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
                 "backend": jax.default_backend(), "cpus": jax.local_device_count()}  # fmt: skip
-        tmp = OUT / "bench.json.tmp"
+        tmp = OUT / f"{self.name}.tmp"
         tmp.write_text(json.dumps({"info": info, "rows": list(self)}, indent=1))
-        tmp.replace(OUT / "bench.json")
+        tmp.replace(OUT / self.name)
         print(f"  measured: {row}", flush=True)
 
 
 def main(args):
     OUT.mkdir(parents=True, exist_ok=True)
-    rows = Rows()
+    rows = Rows(args.out)
     ride = ride_models([20.0], [0.0], "D", [0], smooth=False)
     m = member(ride.models, 0)
     ts = np.linspace(0.0, args.t1, int(args.t1 * 50) + 1)
@@ -158,4 +164,5 @@ if __name__ == "__main__":
     ap.add_argument("--sweep-t1", type=float, default=6.0)
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--payloads", type=float, nargs="+", default=[0.0])
+    ap.add_argument("--out", default="bench.json", help="file name in experiments/results/loader")
     main(ap.parse_args())

@@ -200,5 +200,5 @@ def test_unnamed_effect_is_found_by_sparse_regression():
     for r in d.final_models:
         got, base = d.final_models[r]["measured"], d.baseline_models[r]["measured"]
         data = {c: np.asarray(x) for c, x in runs_by_name[r].data.items()}
-        err = lambda tr: max(np.sqrt(np.mean((tr[c] - data[c]) ** 2)) for c in data)  # noqa: E731
-        assert err(got) < 0.2 * err(base)
+        err = [max(np.sqrt(np.mean((tr[c] - data[c]) ** 2)) for c in data) for tr in (got, base)]
+        assert err[0] < 0.2 * err[1]

@@ -125,3 +125,8 @@ def test_tiny_optimise_runs(tmp_path):
     text = (out / SUMMARY).read_text()
     assert "initial_params" in text and "loss_history" in text
     assert (out / "history.png").read_bytes()[:8] == PNG_MAGIC
+    # One line per evaluation, written as it went (kept if a run stops).
+    lines = [json.loads(x) for x in (out / "history.jsonl").read_text().splitlines()]
+    loss = json.loads(text)["loss_history"]
+    assert [x["evaluation"] for x in lines] == list(range(1, len(loss) + 1))
+    assert [x["loss"] for x in lines] == pytest.approx(loss)

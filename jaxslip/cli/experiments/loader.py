@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import json
+import os
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -488,6 +490,14 @@ class LoaderSpeedSweepExperiment(_RideKind):
         fig.savefig(path, format="png", dpi=dpi)
 
 
+HISTORY = "history.jsonl"
+
+
+@dataclasses.dataclass
+class _OptPrepared:
+    out: Path | None = None  # set by open_out_dir
+
+
 @EXPERIMENTS.register("loader_optimise")
 class LoaderOptimiseExperiment(Experiment):
     """Gradient-based choice of loader parameters against vibration and lift-off."""
@@ -516,12 +526,29 @@ class LoaderOptimiseExperiment(Experiment):
         ]
         if bad:
             raise plan.error(bad)
-        return None
+        return _OptPrepared()
+
+    def open_out_dir(self, plan: Plan, prepared: _OptPrepared, out: Path) -> None:
+        prepared.out = out
+        (out / HISTORY).unlink(missing_ok=True)
 
     def run(self, plan: Plan, prepared: Any, reporter: Any) -> RunResult:
         import xarray as xr
 
         cfg = plan.config
+        history = None if prepared is None or prepared.out is None else prepared.out / HISTORY
+
+        def on_evaluation(k: int, loss: float, params: dict[str, float]) -> None:
+            reporter.info(f"evaluation {k + 1}: objective {loss:.6g}")
+            if history is not None:
+                # Appended and synced per evaluation: a run that stops keeps what it did.
+                with open(history, "a", encoding="utf-8") as f:
+                    finite = loss if np.isfinite(loss) else None  # (JSON has no NaN)
+                    f.write(json.dumps({"evaluation": k + 1, "loss": finite, "params": params}))
+                    f.write("\n")
+                    f.flush()
+                    os.fsync(f.fileno())
+
         opt = cfg.optimise
         bounds = {k: (b.lower, b.upper) for k, b in opt.parameters.items()}
         initial = {k: b.initial for k, b in opt.parameters.items() if b.initial is not None}
@@ -546,6 +573,7 @@ class LoaderOptimiseExperiment(Experiment):
                 learning_rate=opt.learning_rate,
                 steps=opt.steps,
                 gradient=opt.gradient,
+                callback=on_evaluation,
                 **common,
             )
         # Before/after rides (forward solves) for the plots and the dataset.

@@ -106,6 +106,15 @@ def atomic_write_json(path: str | Path, obj: Any) -> None:
     atomic_write_text(path, text)
 
 
+def append_jsonl(path: str | Path, record: Any) -> None:
+    """Append ``record`` as one strict JSON line (NaN -> null) and sync it to disk, so a
+    run that stops keeps every line written before."""
+    with open(path, "a", encoding="utf-8") as f:
+        f.write(json.dumps(to_jsonable(record), allow_nan=False) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
+
+
 class _Dumper(yaml.SafeDumper):
     """Block-style mappings; lists of scalars inline (``[0.1, 0.3, 0.8]``)."""
 

@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
-import os
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -45,7 +43,7 @@ from ..config import (
     _fail_at,
 )
 from ..data import DATA_OVERRIDE
-from ..output import atomic_write_text
+from ..output import append_jsonl, atomic_write_text
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from .fitting import (
     FitDynamicsConfig,
@@ -292,11 +290,7 @@ class DiagnoseExperiment(Experiment):
         def on_round(k: int, s: dg.Screening) -> None:
             reporter.info(f"round {k}: {s.verdict}")
             if rounds_path is not None:
-                # Appended and synced per round: an interrupted diagnosis keeps its rounds.
-                with open(rounds_path, "a", encoding="utf-8") as f:
-                    f.write(json.dumps(_round_record(k, s)) + "\n")
-                    f.flush()
-                    os.fsync(f.fileno())
+                append_jsonl(rounds_path, _round_record(k, s))  # kept if interrupted
 
         model0 = prepared.runs[0].model
         with reporter.stage(

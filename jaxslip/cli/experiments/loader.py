@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-import json
-import os
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
@@ -45,6 +43,7 @@ from ..config import (
     StrictModel,
     Text,
 )
+from ..output import append_jsonl
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 
 __all__ = [
@@ -541,13 +540,7 @@ class LoaderOptimiseExperiment(Experiment):
         def on_evaluation(k: int, loss: float, params: dict[str, float]) -> None:
             reporter.info(f"evaluation {k + 1}: objective {loss:.6g}")
             if history is not None:
-                # Appended and synced per evaluation: a run that stops keeps what it did.
-                with open(history, "a", encoding="utf-8") as f:
-                    finite = loss if np.isfinite(loss) else None  # (JSON has no NaN)
-                    f.write(json.dumps({"evaluation": k + 1, "loss": finite, "params": params}))
-                    f.write("\n")
-                    f.flush()
-                    os.fsync(f.fileno())
+                append_jsonl(history, {"evaluation": k + 1, "loss": loss, "params": params})
 
         opt = cfg.optimise
         bounds = {k: (b.lower, b.upper) for k, b in opt.parameters.items()}

@@ -19,7 +19,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
-__all__ = ["safe_div", "safe_norm", "smooth_abs", "smooth_sign", "ramp", "smooth_ramp"]
+__all__ = ["safe_div", "safe_norm", "safe_sqrt", "smooth_abs", "smooth_sign", "ramp", "smooth_ramp"]
 
 
 def smooth_abs(x: ArrayLike, eps: ArrayLike) -> Float[Array, ...]:
@@ -61,6 +61,14 @@ def safe_norm(x: ArrayLike, axis: int = -1, eps: ArrayLike = 0.0) -> Float[Array
     zero = sq == 0
     safe_sq = jnp.where(zero, jnp.ones_like(sq), sq)
     return jnp.where(zero, jnp.zeros_like(sq), jnp.sqrt(safe_sq))
+
+
+def safe_sqrt(x: ArrayLike) -> Float[Array, ...]:
+    """``sqrt(x)`` for ``x >= 0`` whose gradient at ``x = 0`` is ``0`` instead of ``inf``
+    (an RMS of an all-zero signal, say), by the double-``where`` trick."""
+    x = jnp.asarray(x)
+    zero = x <= 0
+    return jnp.where(zero, jnp.zeros_like(x), jnp.sqrt(jnp.where(zero, jnp.ones_like(x), x)))
 
 
 def ramp(x: ArrayLike) -> Float[Array, ...]:

@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ._numerics import safe_div, safe_sqrt
 from ._precision import float64_entry
 from .models.loader import BackhoeLoader, gear_ratio_for_speed
 from .roads import iso8608_road, smooth_road
@@ -46,6 +47,7 @@ __all__ = [
     "ride_models",
     "ride_metrics",
     "optimise_loader",
+    "ride_too_short",
 ]
 
 OPT_PARAMETERS = {
@@ -95,14 +97,20 @@ def ride_models(
     smooth: bool = True,
     num_waves: int = 96,
     fade_in: float = 5.0,
+    start: float = 2.0,
     params: dict[str, float] | None = None,
 ) -> RideBatch:
     """Rides over ISO 8608 roads (one per seed) and, with ``smooth``, the smooth road, for
-    every speed (km/h) and bucket load (kg). ``params``: further ``BackhoeLoader`` fields."""
+    every speed (km/h) and bucket load (kg). The road is level up to ``x = start`` (m) and
+    fades in over ``fade_in`` (m); the machine starts with its centre at ``x = 0``.
+    ``params``: further ``BackhoeLoader`` fields."""
     params = dict(params or {})
-    roads = [(s, iso8608_road(road_class, s, num_waves=num_waves, fade_in=fade_in)) for s in seeds]
+    roads = [
+        (s, iso8608_road(road_class, s, num_waves=num_waves, fade_in=fade_in, start=start))
+        for s in seeds
+    ]
     if smooth:
-        roads.append((-1, smooth_road(num_waves=num_waves, fade_in=fade_in)))
+        roads.append((-1, smooth_road(num_waves=num_waves, fade_in=fade_in, start=start)))
     models, index = [], []
     for v, p, (seed, road) in itertools.product(speeds_kmh, payloads_kg, roads):
         models.append(_loader(float(v), float(p), road, alpha, params))
@@ -128,7 +136,7 @@ def ride_metrics(
     out = {k: np.asarray(v) for k, v in _outputs(batch.models, sol.ts[0], sol.ys).items()}
     ys = np.asarray(sol.ys)
     ok = np.asarray(sol.ok)
-    x_rear = ys[:, :, 0] - 1.2
+    x_rear = ys[:, :, 0] - np.asarray(batch.models.L2)[:, None]
     rough = x_rear > batch.fade_end
     rows = []
     for i in range(len(batch.index)):
@@ -204,6 +212,35 @@ def _apply(base: BackhoeLoader, names, values, ref_alpha):
     return m
 
 
+def ride_too_short(
+    t1: float, speed_kmh: float, start: float, fade_in: float, L2: float = 1.1491
+) -> str | None:
+    """Why a ride of ``t1`` s at ``speed_kmh`` is too short for the optimisation's
+    averages (which run over the rough part: rear axle, at ``x = -L2`` m at the start, past
+    ``start + fade_in`` m), or ``None``. At least the last 10 % of the ride must be rough."""
+    t_rough = (start + fade_in + L2) / (speed_kmh / 3.6)
+    if t_rough <= 0.9 * t1:
+        return None
+    return (
+        f"t1 = {t1:g} s is too short: at {speed_kmh:g} km/h the rear axle reaches the fully "
+        f"rough road (x = start + fade_in = {start + fade_in:g} m) only after about "
+        f"{t_rough:.3g} s; the objective averages over the rough part, so t1 must be at "
+        f"least {t_rough / 0.9:.3g} s (or shorten road.fade_in / road.start)"
+    )
+
+
+def _why_not_finite(seeds, ok, n_rough, loss) -> str:
+    ok, n_rough = np.asarray(ok), np.asarray(n_rough)
+    if not ok.all():
+        bad = [int(seeds[i]) for i in np.flatnonzero(~ok)]
+        return f"the solve of the ride on road realisation(s) {bad} failed"
+    if (n_rough == 0).any():
+        bad = [int(seeds[i]) for i in np.flatnonzero(n_rough == 0)]
+        return f"the ride on road realisation(s) {bad} never reached the rough road"
+    what = "loss" if not np.isfinite(loss) else "gradient"
+    return f"the {what} is not finite although every solve succeeded"
+
+
 def _as_jax(model):
     return jax.tree.map(lambda x: jnp.asarray(x) if isinstance(x, np.ndarray) else x, model)
 
@@ -227,6 +264,7 @@ def optimise_loader(
     config: SolverConfig | None = None,
     params: dict[str, float] | None = None,
     fade_in: float = 2.0,
+    start: float = 2.0,
     num_waves: int = 96,
     gradient: str = "reverse",
     callback=None,
@@ -243,7 +281,14 @@ def optimise_loader(
     Each parameter is searched inside its bounds through ``p = lo + (hi - lo) sigmoid(u)``;
     ``optimizer`` (optax, by name, see :func:`jaxslip.tuning.make_optimizer`) steps ``u``.
     ``gradient``: ``"reverse"`` (adjoint through the solver) or ``"forward"`` (``jax.jacfwd``
-    with forward-mode solves, cheap for a few parameters). Returns the best evaluated point.
+    with forward-mode solves, cheap for a few parameters: one pass gives the value and
+    the gradient). Returns the best evaluated point.
+
+    The averages run over the rough part of the ride only (rear axle past
+    ``start + fade_in``, m); a ride too short to get there is refused with a
+    ``ValueError`` that says how long it must be.
+
+    ``callback(k, loss, params)`` is called after each evaluation (``params`` by name).
     """
     unknown = sorted(set(bounds) - set(OPT_PARAMETERS))
     if unknown or not bounds:
@@ -275,9 +320,17 @@ def optimise_loader(
         smooth=False,
         alpha=alpha,
         fade_in=fade_in,
+        start=start,
         num_waves=num_waves,
         params=params,
     )
+    # The averages are over the rough part of the ride; a ride that ends before it would
+    # average nothing (a 0/0), so refuse it here, with the length it needs. The slowest
+    # speed searched decides; 10 % of the saved samples at least.
+    slowest = min(speed_kmh, bounds["speed_kmh"][0]) if "speed_kmh" in bounds else speed_kmh
+    problem = ride_too_short(t1, slowest, start, fade_in, float(np.asarray(batch.models.L2)[0]))
+    if problem:
+        raise ValueError(problem)
     base = _as_jax(batch.models)
     target = speed_kmh / 3.6
     ts = jnp.linspace(0.0, t1, n_save)
@@ -300,15 +353,15 @@ def optimise_loader(
         y0 = eqx.filter_vmap(lambda m: m.default_initial_state())(models)
         sol = simulate_batch(models, y0, t1=t1, ts=ts, config=config)
         out = eqx.filter_vmap(lambda m, y: m.evaluate_outputs(ts, y))(models, sol.ys)
-        rough = (sol.ys[:, :, 0] - 1.2) > batch.fade_end
-        wt = jnp.where(rough, 1.0, 0.0)
-        wt = wt / jnp.maximum(jnp.sum(wt, axis=1, keepdims=True), 1.0)
+        rough = (sol.ys[:, :, 0] - models.L2[:, None]) > batch.fade_end
+        n_rough = jnp.sum(rough, axis=1)
+        wt = jnp.where(rough, 1.0, 0.0) / jnp.maximum(n_rough, 1)[:, None]
 
         def tmean(a):
             return jnp.sum(a * wt, axis=1)
 
-        acc = jnp.sqrt(tmean(out["seat_acc_z"] ** 2))
-        pitch = jnp.sqrt(tmean(out["pitch_acc"] ** 2))
+        acc = safe_sqrt(tmean(out["seat_acc_z"] ** 2))
+        pitch = safe_sqrt(tmean(out["pitch_acc"] ** 2))
         lift = sum(tmean(jax.nn.sigmoid((0.05 - out[f"p{i}"]) / 0.02)) for i in range(1, 5))
         ratio = tmean(out["forward_speed"]) / target
         parts = {
@@ -318,19 +371,25 @@ def optimise_loader(
             "speed_ratio": jnp.mean(ratio),
         }
         loss = (w["acc"] * parts["rms_seat_acc"] + w["pitch"] * parts["rms_pitch_acc"]
-                + w["liftoff"] * parts["liftoff"] + w["speed"] / parts["speed_ratio"])  # fmt: skip
+                + w["liftoff"] * parts["liftoff"])  # fmt: skip
+        if w["speed"]:
+            loss = loss + w["speed"] * safe_div(1.0, parts["speed_ratio"], jnp.inf)
         loss = jnp.where(jnp.all(sol.ok), loss, jnp.nan)
-        return loss, (parts, p)
+        return loss, (parts, p, sol.ok, n_rough)
 
     if gradient == "reverse":
         vg = eqx.filter_jit(jax.value_and_grad(evaluate, has_aux=True))
     else:
+        # One forward-mode pass: the primal value rides along as auxiliary output rather
+        # than being solved for a second time.
+        def loss_and_aux(u):
+            loss, aux = evaluate(u)
+            return loss, (loss, aux)
 
         @eqx.filter_jit
         def vg(u):
-            val = evaluate(u)
-            jac = jax.jacfwd(lambda uu: evaluate(uu)[0])(u)
-            return val, jac
+            jac, (loss, aux) = jax.jacfwd(loss_and_aux, has_aux=True)(u)
+            return (loss, aux), jac
 
     pn = np.asarray([p0[n] for n in names])
     u = jnp.asarray(np.log((pn - np.asarray(lo)) / (np.asarray(hi) - pn)))
@@ -340,7 +399,7 @@ def optimise_loader(
     hist = {"loss": [], "params": {n: [] for n in names}, "grad_norm": [], "parts": []}
     status, message = "max_steps", f"ran {steps} evaluations"
     for k in range(steps):
-        (loss, (parts, p)), g = vg(u)
+        (loss, (parts, p, ok, n_rough)), g = vg(u)
         loss = float(loss)
         gn = float(jnp.linalg.norm(g))
         hist["loss"].append(loss)
@@ -352,7 +411,7 @@ def optimise_loader(
             callback(k, loss, {n: float(p[i]) for i, n in enumerate(names)})
         if not np.isfinite(loss) or not np.all(np.isfinite(np.asarray(g))):
             status = "failed"
-            message = f"evaluation {k + 1}: a solve failed or the loss/gradient is not finite"
+            message = f"evaluation {k + 1}: " + _why_not_finite(seeds, ok, n_rough, loss)
             break
         if gn < gtol:
             status, message = "converged", f"gradient norm {gn:.3g} < gtol at evaluation {k + 1}"

@@ -174,8 +174,8 @@ def iso8608_road(
     return SumOfSinesRoad(freqs=freqs, amps=amps, phases=phases, fade_in=fade_in, start=start)
 
 
-def smooth_road(num_waves: int = 96, fade_in: float = 5.0) -> SumOfSinesRoad:
+def smooth_road(num_waves: int = 96, fade_in: float = 5.0, start: float = 2.0) -> SumOfSinesRoad:
     """A level road with the structure of :func:`iso8608_road` (zero amplitudes), so it can
     be stacked and vmapped together with rough roads."""
-    road = iso8608_road("A", 0, num_waves=num_waves, fade_in=fade_in)
+    road = iso8608_road("A", 0, num_waves=num_waves, fade_in=fade_in, start=start)
     return eqx.tree_at(lambda r: r.scale, road, np.float64(0.0))

@@ -43,8 +43,10 @@ output: {plots: [liftoff, speed_loss], dpi: 30}
 """
     + COMMON
 )
-OPTIMISE = (
-    """\
+# The optimisation averages over the rough part of the ride only: the road is level up to
+# x = 1.5 m and fades in over 0.2 m, so the last third of a 1 s ride at 15 km/h is rough
+# (the rear axle starts 1.15 m behind the machine's centre, which starts at x = 0).
+OPTIMISE = """\
 name: tiny_opt
 experiment: loader_optimise
 optimise:
@@ -53,9 +55,10 @@ optimise:
   gradient: forward
   speed_kmh: 15.0
 output: {plots: [history, before_after], dpi: 30}
+road: {road_class: E, seeds: [0], num_waves: 8, fade_in: 0.2, start: 1.5}
+time: {t0: 0.0, t1: 1.0, n_save: 13}
+solver: {name: Tsit5, rtol: 1e-5, atol: 1e-7, max_steps: 20000}
 """
-    + COMMON
-)
 
 
 def run(tmp_path, text, *extra):
@@ -97,6 +100,17 @@ def test_bad_optimise_parameter(tmp_path):
     text = OPTIMISE.replace("lower: 5.0e5, upper: 2.5e6", "lower: 3.0e6, upper: 2.5e6")
     code, err = run(tmp_path, text, "validate")
     assert code != 0 and "lower" in err
+
+
+def test_ride_too_short_for_the_optimisation_is_refused(tmp_path):
+    # The objective averages over the rough road; a ride that ends before it would give
+    # 0/0 (it did: a NaN objective at the first evaluation). Refused before any solve.
+    code, err = run(tmp_path, OPTIMISE.replace("t1: 1.0", "t1: 0.5"), "validate")
+    assert code != 0 and "time.t1" in err and "too short" in err and "at least" in err
+    code, err = run(tmp_path, OPTIMISE.replace("start: 1.5", "start: 3.0"), "validate")
+    assert code != 0 and "time.t1" in err
+    code, err = run(tmp_path, OPTIMISE.replace("start: 1.5", "start: 0.0"), "validate")
+    assert code != 0 and "road.start" in err
 
 
 @pytest.mark.slow

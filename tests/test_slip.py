@@ -313,6 +313,17 @@ def test_safe_norm_values_and_gradients_at_zero():
     np.testing.assert_allclose(nm.safe_norm(jnp.ones((4, 2)), axis=-1), np.sqrt(2.0))
 
 
+def test_safe_sqrt_values_and_gradients_at_zero():
+    # An RMS over an all-zero signal: the plain sqrt has an infinite derivative there, so
+    # forward mode gives inf * 0 = nan (a loader objective did).
+    assert float(nm.safe_sqrt(4.0)) == 2.0 and float(nm.safe_sqrt(0.0)) == 0.0
+    assert float(jax.grad(nm.safe_sqrt)(4.0)) == pytest.approx(0.25)
+    with debug_nans():
+        assert float(jax.grad(nm.safe_sqrt)(0.0)) == 0.0
+        _, tangent = jax.jvp(lambda a: nm.safe_sqrt(a * a * 0.0), (1.0,), (1.0,))
+    assert float(tangent) == 0.0
+
+
 def test_smooth_abs_and_sign():
     x = np.linspace(-3, 3, 61)
     np.testing.assert_allclose(nm.smooth_abs(x, 0.1), np.sqrt(x**2 + 0.01))

@@ -15,7 +15,7 @@ Common sections (besides ``name``, ``time``, ``solver``, ``output``)::
     machine: {c1: 7.676e5, c2: 1.383e6, delta: 0.2, f1: 0.03, f2: 0.03, mu_max: 0.7,
               s_kr: 0.15, mu_max_lateral: 0.6, s_kr_lateral: 0.3, ballast_mass: 0,
               ballast_x: -1.9491, wheel_inertia: 40, beta: 20}
-    road: {road_class: D, seeds: [0], num_waves: 96, fade_in: 5.0}
+    road: {road_class: D, seeds: [0], num_waves: 96, fade_in: 5.0, start: 2.0}
 
 The members of these kinds are the rides themselves (no ``sweep`` section).
 """
@@ -32,7 +32,13 @@ from pydantic import Field
 
 import jaxslip
 
-from ...loader_opt import OPT_PARAMETERS, optimise_loader, ride_metrics, ride_models
+from ...loader_opt import (
+    OPT_PARAMETERS,
+    optimise_loader,
+    ride_metrics,
+    ride_models,
+    ride_too_short,
+)
 from ...roads import ISO8608_GD0
 from ..config import (
     ExperimentConfig,
@@ -112,12 +118,15 @@ class LoaderRoadConfig(StrictModel):
         seeds: one road realisation per seed (uncorrelated left and right tracks).
         num_waves: sinusoids per track.
         fade_in: smooth fade-in length of the roughness, m.
+        start: the road is level up to this ``x``, m; the machine's centre starts at 0
+            and its front wheels about 1 m ahead, which must start on the level (>= 1.5).
     """
 
     road_class: Text(choices=tuple(ISO8608_GD0)) = "D"
     seeds: list[Integer(ge=0)] = Field(default_factory=lambda: [0], min_length=1)
     num_waves: Integer(ge=4, le=2000) = 96
     fade_in: Finite(gt=0, unit="m") = 5.0
+    start: Finite(ge=1.5, le=1000, unit="m") = 2.0
 
 
 class LoaderSolver(KindSolverSection):
@@ -310,6 +319,7 @@ class _RideKind(Experiment):
             alpha=cfg.ride.alpha,
             num_waves=cfg.road.num_waves,
             fade_in=cfg.road.fade_in,
+            start=cfg.road.start,
             params=cfg.machine.params(),
         )
         return _Prepared(batch)
@@ -523,6 +533,13 @@ class LoaderOptimiseExperiment(Experiment):
             for k, b in opt.parameters.items()
             if b.initial is not None and not b.lower < b.initial < b.upper
         ]
+        cfg = plan.config
+        speeds = [opt.speed_kmh]
+        if "speed_kmh" in opt.parameters:
+            speeds.append(opt.parameters["speed_kmh"].lower)
+        short = ride_too_short(cfg.time.t1, min(speeds), cfg.road.start, cfg.road.fade_in)
+        if short:
+            bad.append(Problem(("time", "t1"), short))
         if bad:
             raise plan.error(bad)
         return _OptPrepared()
@@ -555,6 +572,7 @@ class LoaderOptimiseExperiment(Experiment):
             "config": cfg.solver.config,
             "params": {**cfg.machine.params(), "alpha": opt.alpha},
             "fade_in": cfg.road.fade_in,
+            "start": cfg.road.start,
             "num_waves": cfg.road.num_waves,
         }
         with reporter.stage("optimise", f"{opt.steps} evaluations (the first compiles)"):
@@ -583,7 +601,8 @@ class LoaderOptimiseExperiment(Experiment):
                 alpha = params.pop("alpha")
                 b = ride_models([speed], [opt.payload_kg], cfg.road.road_class, cfg.road.seeds,
                                 alpha=alpha, smooth=False, num_waves=cfg.road.num_waves,
-                                fade_in=cfg.road.fade_in, params=params)  # fmt: skip
+                                fade_in=cfg.road.fade_in, start=cfg.road.start,
+                                params=params)  # fmt: skip
                 s = jaxslip.simulate_batch(b.models, t1=cfg.time.t1, n_save=cfg.time.n_save,
                                            config=cfg.solver.config)  # fmt: skip
                 rows, out = ride_metrics(b, s)

@@ -19,7 +19,7 @@ optimise:
   weights: {acc: 1.0, pitch: 1.0, liftoff: 10.0, speed: 0.0}
   optimizer: adam
   learning_rate: 0.3
-  steps: 8
+  steps: 20
   gradient: forward
   speed_kmh: 20.0
   alpha: 1.0

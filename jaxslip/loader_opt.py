@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jaxtyping import Array, Float
 
 from ._numerics import safe_div, safe_sqrt
 from ._precision import float64_entry
@@ -47,6 +48,8 @@ __all__ = [
     "ride_models",
     "ride_metrics",
     "optimise_loader",
+    "loader_objective",
+    "LoaderObjective",
     "ride_too_short",
 ]
 
@@ -245,6 +248,165 @@ def _as_jax(model):
     return jax.tree.map(lambda x: jnp.asarray(x) if isinstance(x, np.ndarray) else x, model)
 
 
+class LoaderObjective(eqx.Module):
+    """The optimisation's objective as a function of the chosen parameters (a pytree, so
+    a second objective of the same shape reuses the compiled program).
+
+    ``objective(p)`` with ``p`` the values of ``names`` (units of :data:`OPT_PARAMETERS`),
+    shape ``(len(names),)``, returns ``(loss, aux)``: ``loss`` is ``w_acc RMS(a_z,seat) /
+    (1 m/s^2) + w_pitch RMS(pitch acc) / (1 rad/s^2) + w_lift liftoff + w_speed /
+    speed_ratio``, averaged over the rides (one per road realisation) and ``nan`` where a
+    solve failed; ``aux = (parts, p, ok, n_rough)``: the four terms (see
+    :class:`LoaderOptResult`), the parameters, per ride whether its solve succeeded and
+    how many saved samples lie on the rough road. Build with :func:`loader_objective`.
+    """
+
+    models: BackhoeLoader  # stacked: one per road realisation
+    ts: Float[Array, " n"]  # save times, s
+    fade_end: Float[Array, ""]  # m: x where the road is fully rough
+    target_speed: Float[Array, ""]  # m/s
+    weights: Float[Array, " 4"]  # acc, pitch, liftoff, speed
+    names: tuple[str, ...] = eqx.field(static=True)
+    config: SolverConfig = eqx.field(static=True)
+
+    def __call__(self, p: Float[Array, " k"]):
+        models = eqx.filter_vmap(lambda m: _apply(m, self.names, p, None))(self.models)
+        y0 = eqx.filter_vmap(lambda m: m.default_initial_state())(models)
+        sol = simulate_batch(models, y0, t1=self.ts[-1], ts=self.ts, config=self.config)
+        out = eqx.filter_vmap(lambda m, y: m.evaluate_outputs(self.ts, y))(models, sol.ys)
+        # Lift-off and vibration count on the rough part only: the level run-up would
+        # dilute them by an amount that depends on the ride's length.
+        rough = (sol.ys[:, :, 0] - models.L2[:, None]) > self.fade_end
+        n_rough = jnp.sum(rough, axis=1)
+        wt = jnp.where(rough, 1.0, 0.0) / jnp.maximum(n_rough, 1)[:, None]
+
+        def tmean(a):
+            return jnp.sum(a * wt, axis=1)
+
+        acc = safe_sqrt(tmean(out["seat_acc_z"] ** 2))
+        pitch = safe_sqrt(tmean(out["pitch_acc"] ** 2))
+        lift = sum(tmean(jax.nn.sigmoid((0.05 - out[f"p{i}"]) / 0.02)) for i in range(1, 5))
+        ratio = tmean(out["forward_speed"]) / self.target_speed
+        parts = {
+            "rms_seat_acc": jnp.mean(acc),
+            "rms_pitch_acc": jnp.mean(pitch),
+            "liftoff": jnp.mean(lift),
+            "speed_ratio": jnp.mean(ratio),
+        }
+        w = self.weights
+        loss = (
+            w[0] * parts["rms_seat_acc"] + w[1] * parts["rms_pitch_acc"] + w[2] * parts["liftoff"]
+        )
+        speed_term = w[3] * safe_div(1.0, parts["speed_ratio"], 1.0)
+        loss = loss + jnp.where(w[3] == 0, 0.0, speed_term)
+        loss = jnp.where(jnp.all(sol.ok), loss, jnp.nan)
+        return loss, (parts, p, sol.ok, n_rough)
+
+    def current(self) -> dict[str, float]:
+        """The values of ``names`` in the machine as built (the first ride's)."""
+        m = self.models
+        values = {}
+        for n in self.names:
+            if n == "ballast_x":
+                values[n] = float(np.asarray(m.ballast_position)[0, 0])
+            elif n == "speed_kmh":
+                values[n] = float(np.asarray(m.initial_speed)[0]) * 3.6
+            else:
+                values[n] = float(np.asarray(getattr(m, n))[0])
+        return values
+
+
+WEIGHTS = ("acc", "pitch", "liftoff", "speed")
+
+
+@float64_entry
+def loader_objective(
+    names: tuple[str, ...] | list[str],
+    *,
+    speed_kmh: float = 20.0,
+    payload_kg: float = 0.0,
+    road_class: str = "D",
+    seeds: list[int] = (0, 1),
+    t1: float = 6.0,
+    n_save: int = 301,
+    weights: dict[str, float] | None = None,
+    config: SolverConfig | None = None,
+    params: dict[str, float] | None = None,
+    fade_in: float = 2.0,
+    start: float = 2.0,
+    num_waves: int = 96,
+    slowest_kmh: float | None = None,
+) -> LoaderObjective:
+    """The :class:`LoaderObjective` of :func:`optimise_loader` (same arguments; default
+    weights ``{acc: 1, pitch: 1, liftoff: 10, speed: 0}``). ``slowest_kmh``: the lowest
+    speed the search will try (default ``speed_kmh``), for the ride-length check."""
+    names = tuple(names)
+    unknown = sorted(set(names) - set(OPT_PARAMETERS))
+    if unknown or not names:
+        raise ValueError(
+            f"parameters: name at least one of {sorted(OPT_PARAMETERS)}; unknown: {unknown}"
+        )
+    w = {"acc": 1.0, "pitch": 1.0, "liftoff": 10.0, "speed": 0.0, **(weights or {})}
+    bad = sorted(set(w) - set(WEIGHTS))
+    if bad:
+        raise ValueError(f"weights: unknown {bad}; allowed: {', '.join(WEIGHTS)}")
+    neg = [k for k, v in w.items() if not (np.isfinite(v) and v >= 0)]
+    if neg:
+        raise ValueError(f"weights {neg} must be finite and >= 0, got {[w[k] for k in neg]}")
+    config = config or SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000)
+    params = dict(params or {})
+    alpha = float(params.pop("alpha", 1.0))
+    batch = ride_models(
+        [speed_kmh],
+        [payload_kg],
+        road_class,
+        list(seeds),
+        smooth=False,
+        alpha=alpha,
+        fade_in=fade_in,
+        start=start,
+        num_waves=num_waves,
+        params=params,
+    )
+    # The averages are over the rough part of the ride; a ride that ends before it would
+    # average nothing (a 0/0), so refuse it here, with the length it needs.
+    slowest = speed_kmh if slowest_kmh is None else min(speed_kmh, slowest_kmh)
+    problem = ride_too_short(t1, slowest, start, fade_in, float(np.asarray(batch.models.L2)[0]))
+    if problem:
+        raise ValueError(problem)
+    return LoaderObjective(
+        models=_as_jax(batch.models),
+        ts=jnp.linspace(0.0, t1, n_save),
+        fade_end=jnp.asarray(batch.fade_end),
+        target_speed=jnp.asarray(speed_kmh / 3.6),
+        weights=jnp.asarray([w[k] for k in WEIGHTS], dtype=jnp.float64),
+        names=names,
+        config=config,
+    )
+
+
+def _in_box(lo, hi, u):
+    return lo + (hi - lo) * jax.nn.sigmoid(u)
+
+
+@eqx.filter_jit
+def _value_and_grad_reverse(objective, lo, hi, u):
+    return jax.value_and_grad(lambda uu: objective(_in_box(lo, hi, uu)), has_aux=True)(u)
+
+
+@eqx.filter_jit
+def _value_and_grad_forward(objective, lo, hi, u):
+    # One forward-mode pass: the primal value rides along as auxiliary output rather than
+    # being solved for a second time. (Solving it twice in one program, as before, put two
+    # independent solver loops in one XLA program; runs of that stopped making progress.)
+    def loss_and_aux(uu):
+        loss, aux = objective(_in_box(lo, hi, uu))
+        return loss, (loss, aux)
+
+    jac, (loss, aux) = jax.jacfwd(loss_and_aux, has_aux=True)(u)
+    return (loss, aux), jac
+
+
 @float64_entry
 def optimise_loader(
     bounds: dict[str, tuple[float, float]],
@@ -271,18 +433,19 @@ def optimise_loader(
 ) -> LoaderOptResult:
     """Choose loader parameters by gradient to reduce vibration and wheel lift-off.
 
-    The objective, averaged over one ride per road realisation (``seeds``), is
-    ``w_acc RMS(a_z,seat) / 1 m/s^2 + w_pitch RMS(pitch acc) / 1 rad/s^2 + w_lift liftoff
-    + w_speed / speed_ratio`` with ``liftoff`` the smooth time fraction of the module
-    docstring (all four wheels) and ``speed_ratio`` the mean forward speed over the target
-    (a productivity term, which matters when the speed itself is optimised). Default
-    weights ``{acc: 1, pitch: 1, liftoff: 10, speed: 0}``.
+    The objective (:class:`LoaderObjective`), averaged over one ride per road realisation
+    (``seeds``), is ``w_acc RMS(a_z,seat) / 1 m/s^2 + w_pitch RMS(pitch acc) / 1 rad/s^2 +
+    w_lift liftoff + w_speed / speed_ratio`` with ``liftoff`` the smooth time fraction of
+    the module docstring (all four wheels) and ``speed_ratio`` the mean forward speed over
+    the target (a productivity term, which matters when the speed itself is optimised).
+    Default weights ``{acc: 1, pitch: 1, liftoff: 10, speed: 0}``.
 
     Each parameter is searched inside its bounds through ``p = lo + (hi - lo) sigmoid(u)``;
     ``optimizer`` (optax, by name, see :func:`jaxslip.tuning.make_optimizer`) steps ``u``.
-    ``gradient``: ``"reverse"`` (adjoint through the solver) or ``"forward"`` (``jax.jacfwd``
-    with forward-mode solves, cheap for a few parameters: one pass gives the value and
-    the gradient). Returns the best evaluated point.
+    ``gradient``: ``"reverse"`` (reverse mode through the solver; a ``config`` whose
+    adjoint is ``"forward"`` is switched to ``"recursive_checkpoint"``) or ``"forward"``
+    (``jax.jacfwd`` with forward-mode solves, cheap for a few parameters: one pass gives
+    the value and the gradient). Returns the best evaluated point.
 
     The averages run over the rough part of the ride only (rear axle past
     ``start + fade_in``, m); a ride too short to get there is refused with a
@@ -290,106 +453,44 @@ def optimise_loader(
 
     ``callback(k, loss, params)`` is called after each evaluation (``params`` by name).
     """
-    unknown = sorted(set(bounds) - set(OPT_PARAMETERS))
-    if unknown or not bounds:
-        raise ValueError(
-            f"bounds must name at least one of {sorted(OPT_PARAMETERS)}; unknown: {unknown}"
-        )
     for name, (lo, hi) in bounds.items():
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
             raise ValueError(f"bounds[{name!r}] must be finite with lower < upper, got {lo, hi}")
     if gradient not in ("reverse", "forward"):
         raise ValueError(f"gradient must be 'reverse' or 'forward', got {gradient!r}")
-    w = {"acc": 1.0, "pitch": 1.0, "liftoff": 10.0, "speed": 0.0, **(weights or {})}
-    bad = sorted(set(w) - {"acc", "pitch", "liftoff", "speed"})
-    if bad:
-        raise ValueError(f"weights: unknown {bad}; allowed: acc, pitch, liftoff, speed")
     config = config or SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000)
     if gradient == "forward":
         config = dataclasses.replace(config, adjoint="forward")
+    elif config.adjoint == "forward":
+        config = dataclasses.replace(config, adjoint="recursive_checkpoint")
     names = tuple(bounds)
-    lo = jnp.asarray([bounds[n][0] for n in names], dtype=jnp.float64)
-    hi = jnp.asarray([bounds[n][1] for n in names], dtype=jnp.float64)
-    params = dict(params or {})
-    alpha = float(params.pop("alpha", 1.0))
-    batch = ride_models(
-        [speed_kmh],
-        [payload_kg],
-        road_class,
-        list(seeds),
-        smooth=False,
-        alpha=alpha,
+    objective = loader_objective(
+        names,
+        speed_kmh=speed_kmh,
+        payload_kg=payload_kg,
+        road_class=road_class,
+        seeds=seeds,
+        t1=t1,
+        n_save=n_save,
+        weights=weights,
+        config=config,
+        params=params,
         fade_in=fade_in,
         start=start,
         num_waves=num_waves,
-        params=params,
+        slowest_kmh=bounds["speed_kmh"][0] if "speed_kmh" in bounds else None,
     )
-    # The averages are over the rough part of the ride; a ride that ends before it would
-    # average nothing (a 0/0), so refuse it here, with the length it needs. The slowest
-    # speed searched decides; 10 % of the saved samples at least.
-    slowest = min(speed_kmh, bounds["speed_kmh"][0]) if "speed_kmh" in bounds else speed_kmh
-    problem = ride_too_short(t1, slowest, start, fade_in, float(np.asarray(batch.models.L2)[0]))
-    if problem:
-        raise ValueError(problem)
-    base = _as_jax(batch.models)
-    target = speed_kmh / 3.6
-    ts = jnp.linspace(0.0, t1, n_save)
-
-    def current(m, n):
-        if n == "ballast_x":
-            return float(np.asarray(m.ballast_position)[0, 0])
-        if n == "speed_kmh":
-            return speed_kmh
-        return float(np.asarray(getattr(m, n))[0])
-
-    p0 = {n: float((initial or {}).get(n, current(batch.models, n))) for n in names}
+    lo = jnp.asarray([bounds[n][0] for n in names], dtype=jnp.float64)
+    hi = jnp.asarray([bounds[n][1] for n in names], dtype=jnp.float64)
+    here = objective.current()
+    p0 = {n: float((initial or {}).get(n, here[n])) for n in names}
     for n in names:
         if not (bounds[n][0] < p0[n] < bounds[n][1]):
             raise ValueError(f"initial {n} = {p0[n]} must lie strictly inside bounds {bounds[n]}")
+    step = _value_and_grad_reverse if gradient == "reverse" else _value_and_grad_forward
 
-    def evaluate(u):
-        p = lo + (hi - lo) * jax.nn.sigmoid(u)
-        models = eqx.filter_vmap(lambda m: _apply(m, names, p, None))(base)
-        y0 = eqx.filter_vmap(lambda m: m.default_initial_state())(models)
-        sol = simulate_batch(models, y0, t1=t1, ts=ts, config=config)
-        out = eqx.filter_vmap(lambda m, y: m.evaluate_outputs(ts, y))(models, sol.ys)
-        rough = (sol.ys[:, :, 0] - models.L2[:, None]) > batch.fade_end
-        n_rough = jnp.sum(rough, axis=1)
-        wt = jnp.where(rough, 1.0, 0.0) / jnp.maximum(n_rough, 1)[:, None]
-
-        def tmean(a):
-            return jnp.sum(a * wt, axis=1)
-
-        acc = safe_sqrt(tmean(out["seat_acc_z"] ** 2))
-        pitch = safe_sqrt(tmean(out["pitch_acc"] ** 2))
-        lift = sum(tmean(jax.nn.sigmoid((0.05 - out[f"p{i}"]) / 0.02)) for i in range(1, 5))
-        ratio = tmean(out["forward_speed"]) / target
-        parts = {
-            "rms_seat_acc": jnp.mean(acc),
-            "rms_pitch_acc": jnp.mean(pitch),
-            "liftoff": jnp.mean(lift),
-            "speed_ratio": jnp.mean(ratio),
-        }
-        loss = (w["acc"] * parts["rms_seat_acc"] + w["pitch"] * parts["rms_pitch_acc"]
-                + w["liftoff"] * parts["liftoff"])  # fmt: skip
-        if w["speed"]:
-            loss = loss + w["speed"] * safe_div(1.0, parts["speed_ratio"], jnp.inf)
-        loss = jnp.where(jnp.all(sol.ok), loss, jnp.nan)
-        return loss, (parts, p, sol.ok, n_rough)
-
-    if gradient == "reverse":
-        vg = eqx.filter_jit(jax.value_and_grad(evaluate, has_aux=True))
-    else:
-        # One forward-mode pass: the primal value rides along as auxiliary output rather
-        # than being solved for a second time.
-        def loss_and_aux(u):
-            loss, aux = evaluate(u)
-            return loss, (loss, aux)
-
-        @eqx.filter_jit
-        def vg(u):
-            jac, (loss, aux) = jax.jacfwd(loss_and_aux, has_aux=True)(u)
-            return (loss, aux), jac
+    def vg(u):
+        return step(objective, lo, hi, u)
 
     pn = np.asarray([p0[n] for n in names])
     u = jnp.asarray(np.log((pn - np.asarray(lo)) / (np.asarray(hi) - pn)))

@@ -1,9 +1,13 @@
 # Parametric optimisation of the unsprung backhoe loader (what the paper calls for): choose
-# the tire stiffness and damping and a rear ballast by gradient (optax Adam, adjoint through
-# the solver) to reduce the RMS vertical and pitch accelerations at the seat and the time
-# with a wheel off the ground, averaged over two ISO 8608 class-D realisations, at 20 km/h
-# with an empty bucket. summary.json gives the parameters and the objective's parts
-# before and after; the plots show the history and the pressures before and after.
+# the tire stiffness and damping and a rear ballast by gradient (optax Adam; forward-mode
+# derivatives through the Rodas5 solves, one pass for value and gradient) to reduce the RMS
+# vertical and pitch accelerations at the seat and the time with a wheel off the ground,
+# averaged over two ISO 8608 class-D realisations, at 20 km/h with an empty bucket (the
+# averages run over the rough part of each ride, after the fade-in). summary.json gives the
+# parameters and the objective's parts before and after; history.jsonl one line per
+# evaluation as it goes; the plots show the history and the pressures before and after.
+# About 19 min on a 2-core CPU (measured: 1131 s; the first evaluation, which compiles,
+# 195 s; the others 40-55 s each). Results of that run: experiments/results/loader/optimise/
 #
 #   jaxslip run configs/loader_optimise.yaml --out /tmp/loader_opt
 name: loader_optimise

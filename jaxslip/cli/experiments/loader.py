@@ -666,6 +666,7 @@ class LoaderOptimiseExperiment(Experiment):
                 b.plot((np.asarray(v) - lo) / (hi - lo), "o-", label=n)
             b.set(xlabel="evaluation", ylabel="(p - lower) / (upper - lower)", title="parameters")
             b.legend(fontsize=8)
+            title = f"status {res.status}, objective {res.initial_loss:.4g} -> {res.loss:.4g}"
         else:
             ds = result.dataset
             fig = _figure((10, 6))
@@ -677,5 +678,6 @@ class LoaderOptimiseExperiment(Experiment):
                 ax.set_ylabel(f"{key} = N / N_static [-]")
                 ax.legend(fontsize=8)
             axes[-1].set_xlabel("time [s]")
-        fig.suptitle(plan.config.name)
+            title = f"road realisation {plan.config.road.seeds[0]} (seed)"
+        fig.suptitle(f"{plan.config.name}: {title}")
         fig.savefig(path, format="png", dpi=dpi)

@@ -1,4 +1,4 @@
-# Resolved config written by jaxslip from /work/main/configs/_opt_small_tmp.yaml on 2026-12-12T13:29:44+00:00.
+# Resolved config written by jaxslip from /work/main/configs/loader_optimise.yaml on 2026-12-12T18:40:18+00:00.
 # Every default is filled in; `jaxslip run` accepts this file as it is.
 name: loader_optimise
 description: Backhoe loader, tire stiffness/damping and ballast against vibration and lift-off
@@ -19,9 +19,10 @@ machine:
   beta: 20.0
 road:
   road_class: D
-  seeds: [0]
+  seeds: [0, 1]
   num_waves: 96
   fade_in: 2.0
+  start: 2.0
 optimise:
   parameters:
     c1:
@@ -47,15 +48,15 @@ optimise:
     speed: 0.0
   optimizer: adam
   learning_rate: 0.3
-  steps: 5
+  steps: 20
   gradient: forward
   speed_kmh: 20.0
   alpha: 1.0
   payload_kg: 0.0
 time:
   t0: 0.0
-  t1: 4.0
-  n_save: 201
+  t1: 6.0
+  n_save: 301
 solver:
   name: Rodas5
   rtol: 1.0e-05

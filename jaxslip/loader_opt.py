@@ -132,7 +132,9 @@ def ride_metrics(
     batch: RideBatch, sol, liftoff_fraction: float = 0.01
 ) -> tuple[list[dict[str, float]], dict[str, np.ndarray]]:
     """Per member: ``liftoff_rear``, ``liftoff_front`` (fraction of the rough part of the
-    ride with a wheel of that axle below ``liftoff_fraction`` of its static load),
+    ride with a wheel of that axle below ``liftoff_fraction`` of its static load; a ride
+    with no saved sample on the rough road is reduced over all its samples, and its row
+    says ``rough_samples: 0``: see :func:`ride_too_short`),
     ``mean_speed_kmh``, ``speed_ratio`` (mean speed / the smooth-road twin's),
     ``rms_seat_acc`` (m/s^2), ``rms_pitch_acc`` (rad/s^2), ``min_p_rear``, ``min_p_front``
     (normalised pressures), ``ok``. Also returns the outputs, NumPy arrays ``(B, n)``."""
@@ -149,6 +151,7 @@ def ride_metrics(
         rows.append(
             {
                 "ok": bool(ok[i]),
+                "rough_samples": int(rough[i].sum()),
                 "liftoff_rear": float(np.mean(rear_off[w])),
                 "liftoff_front": float(np.mean(front_off[w])),
                 "mean_speed_kmh": float(np.mean(out["forward_speed"][i][w]) * 3.6),

@@ -20,9 +20,11 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 # Tiny and coarse: an explicit solver (cheap to compile), a short ride, few sinusoids. The
 # ride and the sweep both solve 4 members on the same grid, so they share one compilation.
+# The road is level to x = 1.5 m and fully rough from 1.7 m: the last quarter of a 1 s
+# ride at 15 km/h is rough (the figures are reduced over the rough part).
 COMMON = """\
-road: {road_class: E, seeds: [0], num_waves: 8, fade_in: 0.5}
-time: {t0: 0.0, t1: 0.3, n_save: 7}
+road: {road_class: E, seeds: [0], num_waves: 8, fade_in: 0.2, start: 1.5}
+time: {t0: 0.0, t1: 1.0, n_save: 7}
 solver: {name: Tsit5, rtol: 1e-5, atol: 1e-7, max_steps: 20000}
 """
 RIDE = (
@@ -38,7 +40,7 @@ SWEEP = (
     """\
 name: tiny_sweep
 experiment: loader_speed_sweep
-ride: {speeds_kmh: [10.0, 20.0], payloads_kg: [0.0]}
+ride: {speeds_kmh: [15.0, 20.0], payloads_kg: [0.0]}
 output: {plots: [liftoff, speed_loss], dpi: 30}
 """
     + COMMON
@@ -102,6 +104,12 @@ def test_bad_optimise_parameter(tmp_path):
     assert code != 0 and "lower" in err
 
 
+def test_ride_too_short_for_its_figures_is_refused(tmp_path):
+    code, err = run(tmp_path, SWEEP.replace("speeds_kmh: [15.0, 20.0]", "speeds_kmh: [5.0]"),
+                    "validate")  # fmt: skip
+    assert code != 0 and "time.t1" in err and "at 5 km/h" in err
+
+
 def test_ride_too_short_for_the_optimisation_is_refused(tmp_path):
     # The objective averages over the rough road; a ride that ends before it would give
     # 0/0 (it did: a NaN objective at the first evaluation). Refused before any solve.
@@ -127,6 +135,7 @@ def test_tiny_rides_run(tmp_path, text, plots):
     for p in plots:
         assert (out / f"{p}.png").read_bytes()[:8] == PNG_MAGIC
     assert json.dumps(summary)  # serialisable
+    assert all(r["rough_samples"] > 0 for r in summary["rides"])  # reached the rough road
     text_summary = (out / SUMMARY).read_text()
     assert "liftoff_rear" in text_summary and "speed_loss_pct" in text_summary
 

@@ -310,7 +310,15 @@ class _RideKind(Experiment):
         """The target speeds of the rides, km/h (each ride kind says where they come from)."""
 
     def prepare(self, plan: Plan) -> _Prepared:
+        from ..errors import Problem
+
         cfg = plan.config
+        # Lift-off, speed loss and vibration are reduced over the rough part of each ride;
+        # a ride that ends before it has nothing to reduce.
+        short = ride_too_short(cfg.time.t1, min(self._speeds(cfg)), cfg.road.start,
+                               cfg.road.fade_in)  # fmt: skip
+        if short:
+            raise plan.error([Problem(("time", "t1"), short)])
         batch = ride_models(
             self._speeds(cfg),
             cfg.ride.payloads_kg,

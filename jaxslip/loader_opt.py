@@ -221,16 +221,18 @@ def _apply(base: BackhoeLoader, names, values, ref_alpha):
 def ride_too_short(
     t1: float, speed_kmh: float, start: float, fade_in: float, L2: float = 1.1491
 ) -> str | None:
-    """Why a ride of ``t1`` s at ``speed_kmh`` is too short for the optimisation's
-    averages (which run over the rough part: rear axle, at ``x = -L2`` m at the start, past
-    ``start + fade_in`` m), or ``None``. At least the last 10 % of the ride must be rough."""
+    """Why a ride of ``t1`` s at ``speed_kmh`` is too short for its figures and the
+    optimisation's objective (both reduced over the rough part: rear axle, at ``x = -L2`` m
+    at the start, past ``start + fade_in`` m), or ``None``. At least the last 10 % of the
+    ride must be rough."""
     t_rough = (start + fade_in + L2) / (speed_kmh / 3.6)
     if t_rough <= 0.9 * t1:
         return None
     return (
         f"t1 = {t1:g} s is too short: at {speed_kmh:g} km/h the rear axle reaches the fully "
         f"rough road (x = start + fade_in = {start + fade_in:g} m) only after about "
-        f"{t_rough:.3g} s; the objective averages over the rough part, so t1 must be at "
+        f"{t_rough:.3g} s; lift-off, vibration and the objective are reduced over the rough "
+        f"part, so t1 must be at "
         f"least {t_rough / 0.9:.3g} s (or shorten road.fade_in / road.start)"
     )
 

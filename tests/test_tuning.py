@@ -196,6 +196,8 @@ def test_pid_per_axis_cvar():
     assert r.loss < r.initial_loss
 
 
+@SLOW  # 37 s (its own step budget compiles a new program); failed members are also tested
+# by default in the sweeps, the robot CLI and the fit fan-out
 def test_failed_member_is_masked_and_named():
     # Give the solve a step budget that the easy member fits in and the hard one does not.
     m = closed_loop(controller=js.ModelBased(kp=1.0, kv=2.0))

@@ -203,7 +203,7 @@ class LoaderOptResult:
         return self.status in ("converged", "max_steps")
 
 
-def _apply(base: BackhoeLoader, names, values, ref_alpha):
+def _apply(base: BackhoeLoader, names, values):
     m = base
     for name, v in zip(names, values, strict=True):
         if name == "ballast_x":
@@ -275,7 +275,7 @@ class LoaderObjective(eqx.Module):
     config: SolverConfig = eqx.field(static=True)
 
     def __call__(self, p: Float[Array, " k"]):
-        models = eqx.filter_vmap(lambda m: _apply(m, self.names, p, None))(self.models)
+        models = eqx.filter_vmap(lambda m: _apply(m, self.names, p))(self.models)
         y0 = eqx.filter_vmap(lambda m: m.default_initial_state())(models)
         sol = simulate_batch(models, y0, t1=self.ts[-1], ts=self.ts, config=self.config)
         out = eqx.filter_vmap(lambda m, y: m.evaluate_outputs(self.ts, y))(models, sol.ys)
@@ -302,8 +302,8 @@ class LoaderObjective(eqx.Module):
         loss = (
             w[0] * parts["rms_seat_acc"] + w[1] * parts["rms_pitch_acc"] + w[2] * parts["liftoff"]
         )
-        speed_term = w[3] * safe_div(1.0, parts["speed_ratio"], 1.0)
-        loss = loss + jnp.where(w[3] == 0, 0.0, speed_term)
+        # safe_div: a zero weight gives exactly 0 (not 0 * inf) should the ratio be 0.
+        loss = loss + w[3] * safe_div(1.0, parts["speed_ratio"], 1.0)
         loss = jnp.where(jnp.all(sol.ok), loss, jnp.nan)
         return loss, (parts, p, sol.ok, n_rough)
 

@@ -175,10 +175,18 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     ``linear_solver`` (static): ``"lu"`` solves each stage with the step's LU factors;
     ``"inverse"`` forms ``W^{-1}`` once per step from them and multiplies (faster on the
     small batched systems of jaxslip; both agree to rounding on well-conditioned ``W``).
+
+    ``unroll_stages`` (static, default ``False``): the stages run as a ``lax.scan``, so the
+    vector field is traced and compiled once for all of them (and once more, in forward
+    mode, for the Jacobian, its time derivative and ``f(t0, y0)`` together). Unrolled, the
+    program holds one copy per stage: about twice the compile time for the robot's closed
+    loop with Rodas5 (measured: 13.8 s against 6.3 s) and no faster at run time. Both give
+    the same steps to rounding.
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm
     linear_solver: eqx.AbstractVar[str]
+    unroll_stages: eqx.AbstractVar[bool]
 
     @abc.abstractmethod
     def tableau(self) -> tuple:
@@ -203,9 +211,17 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
         def f(t, y):
             return terms.vf(t, y, args)
 
-        f0, ft = jax.jvp(lambda t: f(t, y0), (t0,), (jnp.ones_like(t0),))
-        J = jax.jacfwd(lambda y: f(t0, y))(y0)
         n = y0.shape[0]
+        # The Jacobian in (t, y) from one forward-mode pass: df/dt is its first column and
+        # the primal value comes along, so the vector field is traced once for all three.
+        ty0 = jnp.concatenate([jnp.reshape(t0, (1,)).astype(y0.dtype), y0])
+
+        def f_ty(ty):
+            out = f(ty[0], ty[1:])
+            return out, out
+
+        Jty, f0 = jax.jacfwd(f_ty, has_aux=True)(ty0)
+        ft, J = Jty[:, 0], Jty[:, 1:]
         W = jnp.eye(n, dtype=y0.dtype) / (h_div * gamma) - J
         lu = jsl.lu_factor(W)
         if self.linear_solver == "inverse":
@@ -221,18 +237,41 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             def solve(b):
                 return jsl.lu_solve(lu, b)
 
-        ks = []
-        for i in range(s):
-            if i == 0:
-                fi = f0
-            else:
-                u = y0 + sum(a[i, j] * ks[j] for j in range(i) if a[i, j] != 0.0)
-                fi = f(t0 + c[i] * h, u)
-            rhs = fi + sum((C[i, j] / h_div) * ks[j] for j in range(i) if C[i, j] != 0.0)
-            if d[i] != 0.0:
-                rhs = rhs + (d[i] * h) * ft
-            ks.append(solve(rhs))
-        y1 = y0 + sum(m[j] * ks[j] for j in range(s) if m[j] != 0.0)
+        if self.unroll_stages:
+            ks = []
+            for i in range(s):
+                if i == 0:
+                    fi = f0
+                else:
+                    u = y0 + sum(a[i, j] * ks[j] for j in range(i) if a[i, j] != 0.0)
+                    fi = f(t0 + c[i] * h, u)
+                rhs = fi + sum((C[i, j] / h_div) * ks[j] for j in range(i) if C[i, j] != 0.0)
+                if d[i] != 0.0:
+                    rhs = rhs + (d[i] * h) * ft
+                ks.append(solve(rhs))
+            y1 = y0 + sum(m[j] * ks[j] for j in range(s) if m[j] != 0.0)
+        else:
+            # One traced copy of the vector field for all stages (a scan over them): the
+            # compiled program, and its compile time, no longer grow with the stage count.
+            dtype = y0.dtype
+
+            def stage(K, row):
+                i, a_i, C_i, c_i, d_i = row
+                u = y0 + a_i @ K
+                fi = jnp.where(i == 0, f0, f(t0 + c_i * h, u))
+                k = solve(fi + (C_i / h_div) @ K + (d_i * h) * ft)
+                return K.at[i].set(k), None
+
+            rows = (
+                jnp.arange(s),
+                jnp.asarray(a, dtype),
+                jnp.asarray(C, dtype),
+                jnp.asarray(c, dtype),
+                jnp.asarray(d, dtype),
+            )
+            K, _ = jax.lax.scan(stage, jnp.zeros((s, n), dtype), rows)
+            ks = list(K)
+            y1 = y0 + jnp.asarray(m, dtype) @ K
         # A non-finite step (e.g. into a region where the vector field blows up) gets an
         # infinite error, so the controller rejects it and shrinks the step, instead of NaN.
         finite = jnp.all(jnp.isfinite(y1)) & jnp.all(jnp.isfinite(ks[-1]))
@@ -253,6 +292,7 @@ class Rodas4(AbstractRosenbrock):
 
     interpolation_cls: ClassVar[Callable[..., RosenbrockInterpolation]] = RosenbrockInterpolation
     linear_solver: str = eqx.field(default="lu", static=True)
+    unroll_stages: bool = eqx.field(default=False, static=True)
 
     def tableau(self):
         return _rodas4_tableau()
@@ -284,6 +324,7 @@ class Rodas5(AbstractRosenbrock):
     )
 
     linear_solver: str = eqx.field(default="lu", static=True)
+    unroll_stages: bool = eqx.field(default=False, static=True)
 
     def tableau(self):
         return _rodas5_tableau()

@@ -3,6 +3,12 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# equinox's runtime checks (diffrax puts some into every solve) are host callbacks under the
+# default EQX_ON_ERROR=raise, and JAX never writes a program with host callbacks to its
+# persistent cache. With "nan" the checks stay in the program without a callback, so the
+# suite's programs can be cached (below). No test relies on such a check raising: jaxslip
+# solves with throw=False and reports failures through result statuses.
+os.environ.setdefault("EQX_ON_ERROR", "nan")
 
 import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
@@ -10,6 +16,26 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+
+
+def pytest_configure(config):
+    """JAX's persistent compilation cache for the test session, under pytest's cache folder
+    (``.pytest_cache/jax``, or ``JAXSLIP_TEST_JAX_CACHE``; ``none`` turns it off). Within
+    one run it serves programs compiled again after ``jax.clear_caches()`` and by the
+    suite's subprocesses and xdist workers; a second run starts warm."""
+    where = os.environ.get("JAXSLIP_TEST_JAX_CACHE")
+    if where is None:
+        cache = getattr(config, "cache", None)
+        if cache is None:
+            return
+        where = str(cache.mkdir("jax"))
+    if where.lower() == "none":
+        return
+    os.environ["JAXSLIP_TEST_JAX_CACHE"] = where  # subprocesses of the suite inherit it
+    jax.config.update("jax_compilation_cache_dir", where)
+    # Small programs too: the suite compiles thousands of them, each 0.1-1 s.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def tree_allclose(a, b, *, rtol=1e-7, atol=1e-9) -> bool:
@@ -39,7 +65,11 @@ def _precision_module(session):
 
 def pytest_collection_finish(session):
     """Start test_precision's float32 subprocess early, if any of its tests will run, so that
-    it overlaps with the in-process tests instead of adding to the wall time."""
+    it overlaps with the in-process tests instead of adding to the wall time. Not in an
+    xdist worker: every worker collects every test, and the other worker already keeps the
+    second core busy; there the module's fixture starts it."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        return
     module = _precision_module(session)
     if module is not None:
         module.start_float32_process()

@@ -102,7 +102,7 @@ def test_load_transfer_is_consistent_with_the_acceleration():
     y = jnp.array([0.0, 0.5, 0.0, 2.5])  # slipping forward: accelerating
     out = m.outputs(0.7, y)
     a = m.vector_field(0.7, y, None)[1]
-    assert out["normal_load"] == pytest.approx(2.0 * G + 0.3 * 2.0 * a, rel=1e-12)
+    assert float(out["normal_load"]) == pytest.approx(2.0 * G + 0.3 * 2.0 * float(a), rel=1e-12)
     assert out["normal_load"] > 2.0 * G
 
 

@@ -78,6 +78,7 @@ def test_multistart_fan_out_matches_one_program(run, allclose):
     assert identify.TRACE_COUNTS["fit_nested"] == n
 
 
+@pytest.mark.slow  # 24 s; a failed task keeping the others: test_map_shared_reports_failed_tasks...
 def test_failed_group_keeps_the_others(run, monkeypatch, allclose):
     """Groups of two (the last one padded); the task of the last group raises."""
     start, ts, data, sigma = run

@@ -31,6 +31,29 @@ def _loss(mu_peak, curve_cls, rtol, solver="Rodas5"):
     return jnp.mean(out["tracking_error"] ** 2)
 
 
+def _on_reference(mu_peak):
+    model = js.ClosedLoop(
+        js.OmniRobot(curve=js.SmoothPiecewiseLinear(mu_peak=mu_peak), wheel_angles=False),
+        js.ModelBased(kp=1.0, kv=2.0),
+        js.Circle(radius=2.0, period=12.0),
+    )
+    return model, model.initial_state("rest")
+
+
+def test_tracking_error_gradient_is_finite_on_the_reference():
+    # At a state exactly on the reference the tracking error's norm is at its singular point
+    # (zero): its gradient, and that of the vector field there, must be finite.
+    def err(mu, y):
+        model, _ = _on_reference(mu)
+        return model.outputs(0.0, y)["tracking_error"] + jnp.sum(model.vector_field(0.0, y, None))
+
+    _, y0 = _on_reference(0.3)
+    assert float(_on_reference(0.3)[0].outputs(0.0, y0)["tracking_error"]) == 0.0
+    g_mu, g_y = jax.jit(jax.grad(err, argnums=(0, 1)))(0.3, y0)
+    assert jnp.isfinite(g_mu) and jnp.all(jnp.isfinite(g_y))
+
+
+@pytest.mark.slow  # 60 s (reverse mode through the closed loop); the point itself: above
 def test_tracking_error_gradient_is_finite_at_a_start_on_the_reference():
     # The tracking error is exactly zero at t = 0 here; its norm must not poison the gradient.
     g = jax.grad(_loss)(0.3, js.SmoothPiecewiseLinear, 1e-6)
@@ -62,7 +85,11 @@ def _wheel_loss(theta, curve_cls, config):
     return jnp.sum((v - 0.9 * v[-1]) ** 2) + jnp.sum((0.3 * w - 1.0) ** 2) * 1e-2
 
 
-@pytest.mark.parametrize("curve_cls", [js.PiecewiseLinear, js.SmoothPiecewiseLinear])
+@pytest.mark.parametrize(
+    "curve_cls",
+    # the kinked curve: 18 s more of compilation for the same property
+    [pytest.param(js.PiecewiseLinear, marks=pytest.mark.slow), js.SmoothPiecewiseLinear],
+)
 def test_fit_dynamics_solve_gives_gradients_within_one_percent(curve_cls):
     from jaxslip.identify import DEFAULT_CONFIG
 

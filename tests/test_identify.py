@@ -187,7 +187,8 @@ def _check_noise_floor(fit):
 @pytest.mark.parametrize(
     "curve, start, method",
     [
-        pytest.param("smooth", (1.5, 1.5), "single", id="smooth-plus50"),
+        # 41 s; the wheel's fit through the dynamics stays in the default suite
+        pytest.param("smooth", (1.5, 1.5), "single", id="smooth-plus50", marks=SLOW),
         pytest.param("smooth", (0.5, 0.5), "single", id="smooth-minus50", marks=SLOW),
         pytest.param("smooth", (1.5, 0.5), "single", id="smooth-mixed1", marks=SLOW),
         pytest.param("smooth", (0.5, 1.5), "single", id="smooth-mixed2", marks=SLOW),
@@ -301,6 +302,7 @@ def test_robot_recovers_wheel_loads():
     np.testing.assert_allclose(products, ROBOT_TRUE["mu_peak"] * np.array(loads), rtol=0.02)
 
 
+@SLOW  # 20 s (its step budget is a new program); bad fit input by default: test_errors
 def test_failed_start_raises():
     """A start whose solve fails (here: the step budget runs out) has constant residuals and
     a zero Jacobian, so Levenberg-Marquardt cannot move; it must not come back as a
@@ -389,6 +391,8 @@ def test_several_runs_share_the_parameters():
         fit_dynamics(models, runs[0][1], [r[2] for r in runs], params=PARAMS, config=CFG)
 
 
+@SLOW  # 74 s (three fit programs); fit_nested runs by default under the screening test of
+# test_diagnose, and fits that compile once under test_fit_fanout's multistart test
 def test_fit_nested_matches_separate_fits_and_compiles_once():
     from jaxslip import identify
 

@@ -425,6 +425,8 @@ output: {plots: [xy_time, paths, error_dynamics], dpi: 40}
 """
 
 
+@pytest.mark.slow  # 36 s (four CLI runs); by default a failed member is reported by the CLI in
+# test_runner_single_wheel::test_partial_failure and isolated in test_simulate
 def test_failed_member_is_flagged_and_others_unaffected(tmp_path):
     """A member whose solve fails (a reference lapping every millisecond exhausts the
     step budget; an absurd gain such as kp = 1e12 does not: Rodas5 is L-stable) is

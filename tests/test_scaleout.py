@@ -161,6 +161,7 @@ def test_thread_workers_equal_in_process(dask, baseline, tmp_path):
     assert disk["done"].values.all() and (disk["error"].values == "").all()
 
 
+@pytest.mark.slow  # 16 s (two workers compiling); thread workers below share the same code path
 def test_two_process_workers_equal_in_process_and_compile_once(dask, baseline, tmp_path):
     plain = Builder()
 
@@ -264,6 +265,7 @@ def test_resume_after_the_client_is_killed(dask, baseline, tmp_path):
     assert_same(res.dataset, baseline, exact=False)
 
 
+@pytest.mark.slow  # 16 s; recovery from a lost client: test_resume_after_the_client_is_killed
 def test_a_worker_killed_mid_sweep_is_survived(dask, baseline, tmp_path):
     """The first chunk with tau >= 1.75 N m kills its worker process (once): Dask restarts
     the worker and reschedules the chunk, which rewrites its region from scratch."""
@@ -310,6 +312,7 @@ print("RESULT " + json.dumps(out))
 """
 
 
+@pytest.mark.slow  # 17 s (a subprocess with 4 fake devices compiles the sweep again)
 def test_sharded_over_fake_devices_equals_one_device(tmp_path):
     """shard_map over 4 CPU devices (one member each): the same numbers and statuses as
     one device; exactly those of one device vmapping one member at a time."""

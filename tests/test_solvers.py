@@ -81,6 +81,8 @@ def test_stiff_robertson(name):
     np.testing.assert_allclose(y[2], 0.2841637457, rtol=2e-5)
 
 
+@pytest.mark.slow  # 27 s (three tight robot solves); by default Rodas4/5 are checked by their
+# orders of convergence here and the robot against SciPy Radau in test_omni_robot
 def test_robot_agrees_with_kvaerno5():
     model = js.ClosedLoop(
         js.OmniRobot(curve=js.PiecewiseLinear(mu_peak=0.2)),
@@ -130,3 +132,21 @@ def test_vmapped_gradient_is_finite_when_members_finish_at_different_steps(solve
     g_each = jnp.stack([jax.grad(loss)(m) for m in mus])
     assert jnp.all(jnp.isfinite(g_batch)), g_batch
     np.testing.assert_allclose(g_batch, g_each, rtol=1e-10)
+
+
+@pytest.mark.parametrize("cls", [Rodas4, Rodas5])
+def test_scanned_stages_equal_unrolled_stages(cls):
+    # The stage loop as a lax.scan (the default, for compile time) is the same method.
+    def f(t, y, args):
+        return jnp.array([y[1], -100.0 * (y[0] - jnp.sin(t)) - 2.0 * y[1] ** 3])
+
+    def solve(solver):
+        return diffrax.diffeqsolve(
+            diffrax.ODETerm(f), solver, 0.0, 2.0, None, jnp.array([1.0, 0.0]),
+            stepsize_controller=diffrax.PIDController(rtol=1e-8, atol=1e-10),
+            saveat=diffrax.SaveAt(ts=jnp.linspace(0.0, 2.0, 9)),
+        )  # fmt: skip
+
+    a, b = solve(cls()), solve(cls(unroll_stages=True))
+    assert int(a.stats["num_steps"]) == int(b.stats["num_steps"])
+    np.testing.assert_allclose(a.ys, b.ys, rtol=1e-12, atol=1e-14)

@@ -125,9 +125,10 @@ def _fd_check(curve_cls, gains=(1.0, 2.0)):
 SLOW = pytest.mark.slow
 
 
-@pytest.mark.parametrize(
-    "curve_cls", [js.SmoothPiecewiseLinear, pytest.param(js.PiecewiseLinear, marks=SLOW)]
-)
+@SLOW  # 80 s (a reverse-mode and a tight forward compile); by default the gradient through
+# the Rodas5 solve is checked against finite differences in test_solvers, and the tuning
+# gradient's use (the loss falls) below
+@pytest.mark.parametrize("curve_cls", [js.SmoothPiecewiseLinear, js.PiecewiseLinear])
 def test_tuning_gradient_matches_tight_central_difference(curve_cls):
     # The default tuning solve (Rodas5, rtol 1e-8) must give gradients within 1% of the
     # sensitivity of a much tighter solve, for both gains.

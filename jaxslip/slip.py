@@ -11,8 +11,20 @@ denominator ``d`` is replaced by ``sqrt(d**2 + eps**2)`` (``eps`` in rad/s, the
 *slip regularisation*, default ``0.01 rad/s``). This changes the slip by a relative
 ``O((eps/d)**2)`` once the wheel moves (below 1e-4 relative for ``|d| > 1 rad/s``),
 makes the slip exactly ``0`` at rest and keeps every gradient finite there (it is at
-most ``1/eps`` per unit of speed). The shared notes measured that ``eps = 0.01`` moves
-the Table I figures by less than 1e-4 m.
+most ``1/eps`` per unit of speed).
+
+What it does to a closed loop depends on how near the run comes to losing traction.
+Measured on Table I (the max radial error of each case, ``eps = 0.01`` against ``0.001``;
+Rodas5 at rtol 1e-9 and 1e-11 agree to two digits, Rodas4 gives the same 1.6e-3 m): with
+the fitted unknowns of ``configs/wmr_table1.yaml`` the three figures move by 2.4e-9 m
+(mu_peak 0.8), 2.4e-5 m (0.2) and 1.6e-6 m (0.08), all below 1e-4 m and second order in
+``eps`` (going on to ``eps = 0.03`` moves them 8 times as far again). With the plain
+defaults of ``configs/wmr_table1_defaults.yaml`` they move by 1.2e-8 m, 9.4e-6 m and
+**1.6e-3 m**: that mu_peak 0.08 run leaves the circle (5.30 m), and there the change is
+closer to first order in ``eps`` (4.6e-4 m already at ``eps = 0.003``). At the configs'
+own tolerance (rtol 1e-6) the solver error of a figure (up to 5e-5 m) is larger than the
+``eps`` effect on the fitted setup. ``tests/test_omni_robot.py`` checks these figures (the
+fitted ones under ``-m slow``).
 """
 
 from __future__ import annotations

@@ -49,8 +49,24 @@ the bound and its derivative with respect to that input is zero; on the bound it
 derivative is the one from inside. For the Goodyear truck-tyre files shipped in
 ``jaxslip/data/tir`` the slip range is ``[-0.8, 0]``: braking only, so with clipping any
 driving slip gives ``Fx0(0)``. :meth:`MagicFormula52.in_range` and
-:meth:`MagicFormula52.check_range` report inputs outside the ranges. A load ``Fz <= 0``
-(wheel off the ground) always gives zero forces.
+:meth:`MagicFormula52.check_range` report inputs outside the ranges.
+
+The load is the exception below ``FZMIN``: a lifting wheel must lose its force (in the
+published equations the peak factor ``D = mu Fz`` vanishes with the load), so the forces are
+*not* held at their ``FZMIN`` value there but evaluated at ``FZMIN`` and scaled linearly,
+``F(Fz) = (Fz / FZMIN) F(FZMIN)`` for ``0 < Fz < FZMIN``, as the TU Eindhoven MF 5.2 code
+``MF5ss_eval`` (I. Besselink) does ("if Fz is below Fzmin, use Fzmin and scale MF results").
+The ratios ``F / Fz`` (friction, slip stiffness per load, curve shape) keep their ``FZMIN``
+values, and the peak slip stays put. The alternative, the equations at the actual load, is
+well defined down to ``Fz = 0`` but extrapolates the load polynomials beyond the data they
+were fitted on: with the shipped 60 psi file ``E_x = PEX1 + PEX2 dfz + PEX3 dfz^2`` goes from
+-2.41 at ``FZMIN`` to +0.91 at ``Fz -> 0`` (70 psi: to 2.57, cut at 1) and the braking peak
+slides from -0.21 to the range bound -0.8. The scaled force is continuous, linear in ``Fz``
+on ``[0, FZMIN]`` and exactly zero at ``Fz = 0``; its derivative with respect to ``Fz`` is
+``F(FZMIN) / FZMIN`` below ``FZMIN`` and the one from inside on ``FZMIN`` itself (a kink
+there, as at ``FZMAX``, where the load is clipped). A load ``Fz <= 0`` (wheel off the ground)
+always gives zero forces, with finite (zero) gradients, also with ``clip_to_range=False``,
+which evaluates the equations at the actual load everywhere.
 """
 
 from __future__ import annotations
@@ -428,7 +444,9 @@ class MagicFormula52(eqx.Module):
         RBX1 ... RHX1: combined-slip longitudinal coefficients, eq. (4.E50)-(4.E57).
         RBY1 ... RVY6: combined-slip lateral coefficients, eq. (4.E58)-(4.E67).
         LFZO ... LVYKA: scale factors ``lambda``, dimensionless (1 when not in the file).
-        clip_to_range: clip inputs to the valid ranges (default ``True``, as MF-Tyre).
+        clip_to_range: clip inputs to the valid ranges (default ``True``, as MF-Tyre);
+            below ``FZMIN`` the forces are those at ``FZMIN`` scaled by ``Fz / FZMIN``, so
+            they fall linearly to zero at ``Fz = 0`` (see the module docstring).
         exact_angles: use ``alpha* = tan(alpha)``, ``gamma* = sin(gamma)`` (4.E3)-(4.E4)
             (default) or the angles themselves.
 
@@ -648,13 +666,21 @@ class MagicFormula52(eqx.Module):
     # ---------------------------------------------------------------- internals
 
     def _inputs(self, kappa, alpha, fz, gamma):
-        """Clipped inputs, ``alpha*``, ``gamma*``, ``dfz``, ``Fz0'`` and the ``Fz > 0`` mask."""
+        """Clipped inputs, ``alpha*``, ``gamma*``, ``dfz``, ``Fz0'`` and the load weight.
+
+        The weight multiplies every force: ``0`` where ``Fz <= 0``, ``Fz / FZMIN`` where
+        ``0 < Fz < FZMIN`` and ``clip_to_range`` (the forces are evaluated at ``FZMIN``), else
+        ``1``. :meth:`_weighted` applies it.
+        """
         kappa, alpha, fz, gamma = (jnp.asarray(x, dtype=float) for x in (kappa, alpha, fz, gamma))
-        on_ground = fz > 0
+        weight = jnp.where(fz > 0, 1.0, 0.0)
         if self.clip_to_range:
             kappa = _clip(kappa, self.KPUMIN, self.KPUMAX)
             alpha = _clip(alpha, self.ALPMIN, self.ALPMAX)
             gamma = _clip(gamma, self.CAMMIN, self.CAMMAX)
+            fzmin = jnp.asarray(self.FZMIN, dtype=float)
+            below = safe_div(jnp.maximum(fz, 0.0), fzmin)  # 0 at Fz <= 0, finite if FZMIN = 0
+            weight = jnp.where(fz < fzmin, below, weight)
             fz = _clip(fz, self.FZMIN, self.FZMAX)
         if self.exact_angles:
             alpha_s, gamma_s = jnp.tan(alpha), jnp.sin(gamma)  # (4.E3), (4.E4)
@@ -662,7 +688,12 @@ class MagicFormula52(eqx.Module):
             alpha_s, gamma_s = alpha, gamma
         fz0p = self.FNOMIN * self.LFZO  # (4.E1)
         dfz = (fz - fz0p) / fz0p  # (4.E2a)
-        return kappa, alpha_s, fz, gamma_s, dfz, fz0p, on_ground
+        return kappa, alpha_s, fz, gamma_s, dfz, fz0p, weight
+
+    @staticmethod
+    def _weighted(weight, force):
+        """``weight * force``, exactly ``+0.0`` where the wheel is off the ground."""
+        return jnp.where(weight > 0, weight * force, 0.0)
 
     def _fx0(self, kappa, fz, gamma_s, dfz):
         """Pure longitudinal slip, (4.E9)-(4.E18), MF 5.2 camber form."""
@@ -754,10 +785,11 @@ class MagicFormula52(eqx.Module):
             fz: vertical load, N.
             gamma: inclination angle, rad.
 
-        Broadcasts its arguments; zero where ``fz <= 0``.
+        Broadcasts its arguments. Below ``FZMIN`` (with ``clip_to_range``) the force at
+        ``FZMIN`` scaled by ``fz / FZMIN``; zero where ``fz <= 0``.
         """
-        k, _, f, g, dfz, _, on = self._inputs(kappa, 0.0, fz, gamma)
-        return jnp.where(on, self._fx0(k, f, g, dfz), 0.0)
+        k, _, f, g, dfz, _, w = self._inputs(kappa, 0.0, fz, gamma)
+        return self._weighted(w, self._fx0(k, f, g, dfz))
 
     @float64_entry
     def fy0(self, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0) -> Float[Array, ...]:
@@ -767,9 +799,11 @@ class MagicFormula52(eqx.Module):
             alpha: slip angle, rad (ISO: > 0 gives ``Fy < 0`` with these files).
             fz: vertical load, N.
             gamma: inclination angle, rad.
+
+        Load rule as :meth:`fx0`: scaled by ``fz / FZMIN`` below ``FZMIN``, zero at ``fz <= 0``.
         """
-        _, a, f, g, dfz, fz0p, on = self._inputs(0.0, alpha, fz, gamma)
-        return jnp.where(on, self._fy0(a, f, g, dfz, fz0p)[0], 0.0)
+        _, a, f, g, dfz, fz0p, w = self._inputs(0.0, alpha, fz, gamma)
+        return self._weighted(w, self._fy0(a, f, g, dfz, fz0p)[0])
 
     @float64_entry
     def fx(
@@ -783,8 +817,8 @@ class MagicFormula52(eqx.Module):
         reduces ``|Fx|``. ``G_xa0`` vanishes only for coefficients far outside fitted values
         (``C_xa >= 1`` and a large ``B_xa RHX1``), so it is divided without a guard.
         """
-        k, a, f, g, dfz, _, on = self._inputs(kappa, alpha, fz, gamma)
-        return jnp.where(on, self._gxa(k, a, g, dfz) * self._fx0(k, f, g, dfz), 0.0)  # (4.E50)
+        k, a, f, g, dfz, _, w = self._inputs(kappa, alpha, fz, gamma)
+        return self._weighted(w, self._gxa(k, a, g, dfz) * self._fx0(k, f, g, dfz))  # (4.E50)
 
     @float64_entry
     def fy(
@@ -795,10 +829,10 @@ class MagicFormula52(eqx.Module):
         With the shipped files all ``RBY*``, ``RCY1``, ``RHY*`` and ``RVY*`` are zero, so
         ``G_yk = 1``, ``S_Vyk = 0`` and ``Fy = Fy0``: their ``Fy`` is not reduced by slip.
         """
-        k, a, f, g, dfz, fz0p, on = self._inputs(kappa, alpha, fz, gamma)
+        k, a, f, g, dfz, fz0p, w = self._inputs(kappa, alpha, fz, gamma)
         fy0, mu_y = self._fy0(a, f, g, dfz, fz0p)
         gyk, svyk = self._gyk_svyk(k, a, f, g, dfz, mu_y)
-        return jnp.where(on, gyk * fy0 + svyk, 0.0)  # (4.E58)
+        return self._weighted(w, gyk * fy0 + svyk)  # (4.E58)
 
     @float64_entry
     def forces(
@@ -814,10 +848,12 @@ class MagicFormula52(eqx.Module):
         Divides by the load the force was evaluated at (``Fz`` clipped to
         ``[FZMIN, FZMAX]`` when ``clip_to_range``), so ``mu_x`` stays that of the nearest
         valid load outside the range, comparable with
-        :class:`jaxslip.traction.AbstractTractionCurve` (``F = mu N``). Zero at ``Fz <= 0``.
+        :class:`jaxslip.traction.AbstractTractionCurve` (``F = mu N``). Below ``FZMIN`` this
+        is also ``fx0 / Fz`` (the force is scaled by ``Fz / FZMIN`` there); above ``FZMAX``
+        it is not (the force is held). Zero at ``Fz <= 0``.
         """
-        k, _, f, g, dfz, _, on = self._inputs(kappa, 0.0, fz, gamma)
-        return jnp.where(on, safe_div(self._fx0(k, f, g, dfz), f), 0.0)
+        k, _, f, g, dfz, _, w = self._inputs(kappa, 0.0, fz, gamma)
+        return jnp.where(w > 0, safe_div(self._fx0(k, f, g, dfz), f), 0.0)
 
     @float64_entry
     def longitudinal_peak(

@@ -1,10 +1,12 @@
 """Fitting jaxslip's traction curves to the longitudinal force of ``.tir`` tyre files.
 
 For each ``.tir`` file and each load (a fraction of the file's ``FNOMIN``, clipped to its
-``[FZMIN, FZMAX]``), the pure longitudinal force of the file's MF 5.2 model
-(:class:`jaxslip.tir.MagicFormula52`) is sampled on the braking side, which is the slip range
-such files are fitted on (the shipped Goodyear files have ``KPUMIN..KPUMAX = -0.8..0``).
-jaxslip's curves are odd in slip, so the data are mirrored:
+``[FZMIN, FZMAX]``; below ``FZMIN`` that changes nothing, as the model's force is the one at
+``FZMIN`` scaled by ``Fz / FZMIN`` there, so ``Fx0 / Fz`` is that of ``FZMIN``), the pure
+longitudinal force of the file's MF 5.2 model (:class:`jaxslip.tir.MagicFormula52`) is
+sampled on the braking side, which is the slip range such files are fitted on (the shipped
+Goodyear files have ``KPUMIN..KPUMAX = -0.8..0``). jaxslip's curves are odd in slip, so the
+data are mirrored:
 
     ``s = -kappa`` in ``[0, s_max]``,   ``mu(s) = -Fx0(-s, Fz) / Fz``  (>= 0)
 

@@ -375,3 +375,61 @@ def test_table1_cases_match_radau_over_a_full_lap(mu_peak, kp):
     ys, ref, _ = compare_with_radau(mu_peak, kp, 20.0, config)
     scale = np.maximum(np.abs(ref).max(axis=0), 1e-3)
     assert np.max(np.abs(ys - ref) / scale) < 1e-7, np.abs(ys - ref).max(axis=0)
+
+
+# ------------------------------------------------- slip regularisation and Table I
+#
+# jaxslip.slip's module docstring states how far slip_eps = 0.01 rad/s moves the Table I
+# figures (max radial error) against eps = 0.001; these tests keep those figures honest in
+# both directions. The change is a difference of two maxima over time, so its bands are
+# generous (the measured values are 1.58e-3 m and 2.36e-5 m).
+
+
+def table1_defaults_error(mu_peak, kp, eps):
+    """Table I with plain defaults (configs/wmr_table1_defaults.yaml: 20 s lap, at rest on
+    (2, 0), fixed heading, equal loads), on the closed-loop config shared above."""
+    model = ClosedLoop(
+        OmniRobot(curve=PiecewiseLinear(mu_peak=mu_peak), slip_eps=eps),
+        ModelBased(kp=kp, kv=2.0 * np.sqrt(kp)),
+        Circle(radius=RADIUS, period=PERIOD),
+    )
+    sol = js.simulate(model, model.initial_state("rest"), t1=20.0, n_save=N_LOOP, config=LOOP)
+    assert sol.failures() == []
+    return float(np.max(np.asarray(model.evaluate_outputs(sol.ts, sol.ys)["radial_error"])))
+
+
+def test_slip_eps_moves_table1_defaults_low_friction_case_by_1p6_mm():
+    """mu_peak 0.08, Kp 2 of the defaults setup leaves the circle (5.30 m); there eps = 0.01
+    moves the figure by 1.6e-3 m against eps = 0.001 (jaxslip.slip's docstring), not < 1e-4."""
+    e_small, e_default = (table1_defaults_error(0.08, 2.0, eps) for eps in (1e-3, 1e-2))
+    assert 5.2 < e_default < 5.4
+    assert 1.2e-3 < e_small - e_default < 2.0e-3, (e_small, e_default)
+
+
+@pytest.mark.slow
+def test_slip_eps_moves_fitted_table1_by_less_than_1e_4_m():
+    """configs/wmr_table1.yaml (lap 12 s, tangent heading, 5 % start speed, loads 41/29/29 %):
+    eps = 0.01 moves each figure by less than 1e-4 m against eps = 0.001 (2.4e-9, 2.4e-5 and
+    1.6e-6 m for mu_peak 0.8, 0.2, 0.08), and quadratically in eps."""
+    loads = np.array([202.67, 143.83, 143.83])
+    config = SolverConfig(solver="Rodas5", linear_solver="inverse", rtol=1e-9, atol=1e-11)
+
+    def error(mu_peak, kp, eps):
+        model = ClosedLoop(
+            OmniRobot(curve=PiecewiseLinear(mu_peak=mu_peak), wheel_loads=loads, slip_eps=eps),
+            ModelBased(kp=kp, kv=2.0 * np.sqrt(kp)),
+            Circle(radius=2.0, period=12.0, heading="tangent"),
+        )
+        y0 = model.initial_state("rest", speed_fraction=0.05)
+        sol = js.simulate(model, y0, t1=20.0, n_save=401, config=config)
+        assert sol.failures() == []
+        return float(np.max(np.asarray(model.evaluate_outputs(sol.ts, sol.ys)["radial_error"])))
+
+    moved = {}
+    for mu_peak, kp in [(0.8, 2.0), (0.2, 1.0), (0.08, 2.0)]:
+        e = [error(mu_peak, kp, eps) for eps in (1e-3, 1e-2, 3e-2)]
+        moved[mu_peak] = abs(e[1] - e[0])
+        assert moved[mu_peak] < 1e-4, (mu_peak, e)
+        # Second order: from 0.01 to 0.03 the change is (9 - 1) / (1 - 0.01) ~ 8 times larger.
+        assert 6.0 < abs(e[2] - e[1]) / moved[mu_peak] < 10.0, (mu_peak, e)
+    assert 1e-5 < moved[0.2] < 5e-5 and moved[0.08] < 5e-6 and moved[0.8] < 1e-7, moved

@@ -495,3 +495,164 @@ def test_no_global_x64_needed():
         out = mf.fx0(-0.1, 16929.0)
     assert out.dtype == jnp.float64
     assert os.path.basename(builtin_tir("335_65R22_5_G275MSA_40psi.tir")).endswith("40psi.tir")
+
+
+# --------------------------------------------------------------------------- low loads
+#
+# Below FZMIN the forces are those at FZMIN scaled by Fz / FZMIN (zero at Fz = 0), above
+# FZMAX those at FZMAX (jaxslip.tir module docstring). The reference here is a NumPy
+# evaluation of the published pure-slip equations, with the coefficients read from the file
+# and the scale factors applied as in Pacejka (2006), (4.E1)-(4.E28), at gamma = 0.
+
+SCALED = dict(LFZO=1.15, LCX=0.95, LMUX=0.9, LEX=1.1, LKX=0.85, LHX=1.3, LVX=0.7)
+SCALED_Y = dict(LCY=1.05, LMUY=0.92, LEY=0.9, LKY=1.1, LHY=0.8, LVY=1.2)
+SHIFTS = dict(PHX1=0.002, PHX2=-0.001, PVX1=0.01, PVX2=-0.004, PEX4=0.3)  # so LHX, LVX act
+_SCALE_NAMES = ("LFZO", "LCX", "LMUX", "LEX", "LKX", "LHX", "LVX")
+_SCALE_NAMES_Y = ("LCY", "LMUY", "LEY", "LKY", "LHY", "LVY")
+
+
+def np_fx0(c, kappa, fz):
+    """Fx0 of MF 5.2, (4.E9)-(4.E18), gamma = 0, scale factors included; NumPy."""
+    kappa, fz = np.broadcast_arrays(np.asarray(kappa, float), np.asarray(fz, float))
+    Fz0 = c["FNOMIN"] * c["LFZO"]  # (4.E1)
+    dfz = (fz - Fz0) / Fz0  # (4.E2)
+    kx = kappa + (c["PHX1"] + c["PHX2"] * dfz) * c["LHX"]  # (4.E10), (4.E17)
+    Cx = c["PCX1"] * c["LCX"]
+    Dx = (c["PDX1"] + c["PDX2"] * dfz) * c["LMUX"] * fz
+    Ex = (c["PEX1"] + c["PEX2"] * dfz + c["PEX3"] * dfz**2) * (1 - c["PEX4"] * np.sign(kx))
+    Ex = np.minimum(Ex * c["LEX"], 1.0)
+    Kx = fz * (c["PKX1"] + c["PKX2"] * dfz) * np.exp(c["PKX3"] * dfz) * c["LKX"]
+    Bx = Kx / (Cx * Dx + EPS)  # Dx >= 0 with these files
+    SVx = fz * (c["PVX1"] + c["PVX2"] * dfz) * c["LVX"] * c["LMUX"]
+    u = Bx * kx
+    return Dx * np.sin(Cx * np.arctan(u - Ex * (u - np.arctan(u)))) + SVx
+
+
+def np_fy0(c, alpha, fz):
+    """Fy0 of MF 5.2, (4.E19)-(4.E28), gamma = 0, scale factors included; NumPy."""
+    alpha, fz = np.broadcast_arrays(np.asarray(alpha, float), np.asarray(fz, float))
+    Fz0 = c["FNOMIN"] * c["LFZO"]
+    dfz = (fz - Fz0) / Fz0
+    ay = np.tan(alpha) + (c["PHY1"] + c["PHY2"] * dfz) * c["LHY"]
+    Cy = c["PCY1"] * c["LCY"]
+    Dy = (c["PDY1"] + c["PDY2"] * dfz) * c["LMUY"] * fz
+    Ey = np.minimum((c["PEY1"] + c["PEY2"] * dfz) * (1 - c["PEY3"] * np.sign(ay)) * c["LEY"], 1.0)
+    Ky = c["PKY1"] * Fz0 * np.sin(2 * np.arctan(fz / (c["PKY2"] * Fz0))) * c["LKY"]
+    CD = Cy * Dy
+    By = Ky / (CD + np.where(CD < 0, -EPS, EPS))
+    SVy = fz * (c["PVY1"] + c["PVY2"] * dfz) * c["LVY"] * c["LMUY"]
+    u = By * ay
+    return Dy * np.sin(Cy * np.arctan(u - Ey * (u - np.arctan(u)))) + SVy
+
+
+def np_load_rule(c, force, x, fz):
+    """``force(c, x, Fz)`` under the load rule: Fz clipped to FZMAX; below FZMIN the value at
+    FZMIN times Fz / FZMIN; 0 at Fz <= 0."""
+    x, fz = np.broadcast_arrays(np.asarray(x, float), np.asarray(fz, float))
+    lo, hi = c["FZMIN"], c["FZMAX"]
+    w = np.where(fz <= 0, 0.0, np.where(fz < lo, fz / lo, 1.0))
+    return w * force(c, x, np.clip(fz, lo, hi))
+
+
+def _coefficients(name, **override):
+    tir = read_tir(builtin_tir(name))
+    names = {k for k in tir.keys() if isinstance(tir[k], int | float)}
+    c = {k: float(tir[k]) for k in names}
+    for k in _SCALE_NAMES + _SCALE_NAMES_Y:
+        c.setdefault(k, 1.0)
+    c.update(override)
+    return c
+
+
+def _low_loads(c):
+    """0, 1 N, FZMIN / 2, FZMIN, FZMAX, 1.2 FZMAX, then 0 ... FZMIN in 200 steps."""
+    lo, hi = c["FZMIN"], c["FZMAX"]
+    return np.concatenate([[0.0, 1.0, 0.5 * lo, lo, hi, 1.2 * hi], np.linspace(0.0, lo, 201)])
+
+
+LOW_KAPPA = np.array([-0.8, -0.5, -0.15, -0.03, 0.0])[:, None]
+LOW_ALPHA = np.array([-0.15, -0.05, 0.02, 0.1])[:, None]
+
+
+@eqx.filter_jit
+def _low_load_forces(m, fz):
+    # One compiled program per static configuration: eager calls would compile each
+    # primitive for each new shape.
+    return (
+        m.fx0(LOW_KAPPA, fz),
+        m.fy0(LOW_ALPHA, fz),
+        m.fx(-0.15, 0.1, fz),
+        m.fy(-0.15, 0.1, fz),
+        m.mu_x(-0.15, fz),
+    )
+
+
+@pytest.mark.parametrize("name", ["335_65R22_5_G275MSA_60psi", "335_65R22_5_G275MSA_95psi"])
+@pytest.mark.parametrize("scaled", [False, True], ids=["file", "scaled"])
+def test_load_rule_against_numpy(name, scaled):
+    over = {**SCALED, **SCALED_Y, **SHIFTS} if scaled else {}
+    c = _coefficients(name, **over)
+    mf = MagicFormula52.from_tir(builtin_tir(name))
+    mf = _with(mf, **over) if over else mf
+    fz = _low_loads(c)
+    lo = c["FZMIN"]
+    fx0, fy0, fx, fy, mu_x = (np.asarray(x) for x in _low_load_forces(mf, fz))
+    np.testing.assert_allclose(fx0, np_load_rule(c, np_fx0, LOW_KAPPA, fz), rtol=1e-9, atol=0)
+    np.testing.assert_allclose(fy0, np_load_rule(c, np_fy0, LOW_ALPHA, fz), rtol=1e-9, atol=0)
+    # A lifting wheel loses its force: exactly zero at Fz = 0, |F| ~ Fz below FZMIN ...
+    assert np.all(fx0[:, 0] == 0.0) and np.all(fy0[:, 0] == 0.0)
+    assert np.all(np.abs(fx0[:-1, 1]) < 1e-3 * np.abs(fx0[:-1, 3]))  # 1 N against FZMIN
+    # ... and |F| does not decrease from 0 to FZMIN at fixed slip.
+    grid = slice(6, None)
+    for f in (fx0, fy0):
+        mag = np.abs(f[:, grid])
+        assert np.all(mag[:, 0] == 0.0) and np.all(np.diff(mag, axis=1) >= 0.0)
+    # Continuous at FZMIN; mu_x = Fx0 / Fz below it (the friction at FZMIN).
+    near = np.asarray(_low_load_forces(mf, np.full(fz.shape, lo * (1 - 1e-12)))[0])
+    np.testing.assert_allclose(near[:, 0], fx0[:, 3], rtol=1e-11)
+    np.testing.assert_allclose(mu_x[1:4], fx0[2, 1:4] / fz[1:4], rtol=1e-12)
+    assert mu_x[0] == 0.0
+    # The combined-slip forces follow the same rule (their G factors are taken at FZMIN).
+    w = fz[:3] / lo
+    np.testing.assert_allclose(fx[:3], w * fx[3], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(fy[:3], w * fy[3], rtol=1e-12, atol=0)
+    assert fx[0] == 0.0 and fy[0] == 0.0 and fx[5] == fx[4] and fy[5] == fy[4]
+    # Without clipping the equations are evaluated at the actual load, down to Fz = 0.
+    free = MagicFormula52.from_tir(builtin_tir(name), clip_to_range=False)
+    free = _with(free, **over) if over else free
+    fx0_free = np.asarray(_low_load_forces(free, fz)[0])
+    np.testing.assert_allclose(fx0_free[:, 1:4], np_fx0(c, LOW_KAPPA, fz[1:4]), rtol=1e-9)
+    assert np.all(fx0_free[:, 0] == 0.0)
+
+
+def test_load_rule_gradients(mf60):
+    # Eager scalar calls: they share their compiled primitives with the tests above.
+    lo = float(mf60.FZMIN)
+    fs = (
+        lambda m, z: m.fx0(-0.15, z),
+        lambda m, z: m.fy0(0.1, z),
+        lambda m, z: m.fx(-0.15, 0.1, z),
+        lambda m, z: m.fy(-0.15, 0.1, z),
+        lambda m, z: m.mu_x(-0.15, z),
+    )
+    slope = float(mf60.fx0(-0.15, lo)) / lo
+    with jax.debug_nans(True):
+        for z in (0.0, 1.0, -5.0):
+            d_fz = [float(jax.grad(f, argnums=1)(mf60, z)) for f in fs]
+            assert np.all(np.isfinite(d_fz))
+            if z == 1.0:  # below FZMIN: the slope F(FZMIN) / FZMIN; mu_x is flat there
+                assert d_fz[0] == pytest.approx(slope, rel=1e-12) and d_fz[4] == 0.0
+            else:  # off the ground nothing moves
+                assert d_fz == [0.0] * 5
+
+        # and in the coefficients, FZMIN included (fx and fy contain fx0 and fy0)
+        def both(m, z):
+            return m.fx(-0.15, 0.1, z) + m.fy(-0.15, 0.1, z)
+
+        for z in (0.0, 1.0):
+            d_m = eqx.filter_grad(both)(mf60, z)
+            leaves = jax.tree.leaves(d_m)
+            assert all(np.isfinite(x) for x in leaves)
+            assert z > 0 or all(x == 0.0 for x in leaves)
+            if z == 1.0:
+                assert float(d_m.FZMIN) != 0.0

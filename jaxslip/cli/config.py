@@ -56,6 +56,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 import jaxslip
 
 from .errors import ConfigError, Loc, Problem, UsageError
+from .limits import MEMBER_OVERHEAD_BYTES, limit
 
 if TYPE_CHECKING:
     from .experiments.base import Experiment
@@ -149,7 +150,10 @@ def _finite_number(v: Any, gt=None, ge=None, lt=None, le=None) -> float | None:
     """``float(v)`` if ``v`` is a finite real in the bounds, else ``None``."""
     if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
         return None
-    x = float(v)
+    try:
+        x = float(v)
+    except OverflowError:  # an integer beyond the float range
+        return None
     if not math.isfinite(x):
         return None
     if (gt is not None and not x > gt) or (ge is not None and not x >= ge):
@@ -791,6 +795,13 @@ class SweepConfig(StrictModel):
         """``(mode, path)`` of every swept path, grid first."""
         return [("grid", p) for p in self.grid] + [("zip", p) for p in self.zip]
 
+    def n_members(self) -> int:
+        """The number of members (grid points x zip rows), without building them."""
+        n = math.prod(len(v) for v in self.grid.values())
+        if self.zip:
+            n *= len(next(iter(self.zip.values())))
+        return n
+
     def combinations(self) -> list[dict[str, int]]:
         """Per member, the index into each path's value list."""
         grid = list(itertools.product(*(range(len(v)) for v in self.grid.values())))
@@ -1090,11 +1101,15 @@ def _check_sweep_path(
 
 
 def _set_path(data: dict[str, Any], parts: Sequence[str], value: Any) -> None:
+    """Set ``data[a][b]... = value``, creating missing parents. A parent that is given but
+    is no mapping (``model: 5``) is left as it is, for the validation to report."""
     node = data
     for part in parts[:-1]:
-        child = node.get(part)
+        if part not in node:
+            node[part] = {}
+        child = node[part]
         if not isinstance(child, dict):
-            child = node[part] = {}
+            return
         node = child
     node[parts[-1]] = copy.deepcopy(value)
 
@@ -1131,6 +1146,72 @@ def _reads_data(root: type[BaseModel]) -> bool:
     field = root.model_fields.get("data")
     ann = field.annotation if field is not None else None
     return isinstance(ann, type) and issubclass(ann, DataFile)
+
+
+def _memory_problem(
+    experiment: Experiment, config: ExperimentConfig, n_members: int, swept: bool
+) -> Problem | None:
+    """A problem if the members' estimated memory is over ``JAXSLIP_MAX_MEMORY_MB``."""
+    per_save = experiment.stored_values_per_save(config, n_members)
+    n_save = int(getattr(getattr(config, "time", None), "n_save", 0) or 0)
+    estimate = n_members * (MEMBER_OVERHEAD_BYTES + n_save * per_save * 8)
+    lim = limit("memory_bytes")
+    if estimate <= lim.value():
+        return None
+    mb = estimate / (1024 * 1024)
+    return Problem(
+        ("sweep",) if swept else ("time", "n_save"),
+        f"the run needs an estimated {mb:,.0f} MB ({n_members} member"
+        f"{'s' * (n_members != 1)} x (32 KiB + {n_save} saves x {per_save} values x 8 bytes)), "
+        f"more than the {lim.shown()} allowed ({lim.hint()})",
+    )
+
+
+def _sampled_signals(config: BaseModel) -> list[tuple[Loc, SampledSpec]]:
+    """Every sampled signal in a validated config, with its location."""
+    out: list[tuple[Loc, SampledSpec]] = []
+    stack: list[tuple[Any, Loc]] = [(config, ())]
+    while stack:
+        obj, loc = stack.pop()
+        if isinstance(obj, SampledSpec):
+            out.append((loc, obj))
+        elif isinstance(obj, BaseModel):
+            for name in type(obj).model_fields:
+                stack.append((getattr(obj, name, None), (*loc, name)))
+        elif isinstance(obj, list | tuple):
+            stack.extend((x, (*loc, i)) for i, x in enumerate(obj))
+        elif isinstance(obj, Mapping):
+            stack.extend((x, (*loc, k)) for k, x in obj.items() if isinstance(k, str))
+    return sorted(out, key=lambda item: [str(x) for x in item[0]])
+
+
+def _sampled_span_problems(config: ExperimentConfig) -> list[Problem]:
+    """A problem for each sampled signal whose samples do not cover the run's
+    ``[time.t0, time.t1]`` (outside its samples a signal is held at its end values, so a
+    signal given on another span is almost certainly a mistake). Only for kinds whose
+    ``time`` section sets the span of the run."""
+    if "time" in type(config).unused_keys or not isinstance(config.time, TimeConfig):
+        return []
+    t0, t1 = config.time.t0, config.time.t1
+    tol = 1e-9 * max(1.0, abs(t0), abs(t1))
+    out = []
+    for loc, spec in _sampled_signals(config):
+        times = getattr(spec, "times", None)
+        if not isinstance(times, list) or len(times) < 2:
+            continue
+        a, b = float(times[0]), float(times[-1])
+        if a <= t0 + tol and b >= t1 - tol:
+            continue
+        where = (*loc, "file") if spec.file is not None else (*loc, "times")
+        out.append(
+            Problem(
+                where,
+                f"the samples span [{a:g}, {b:g}] s but the run spans [{t0:g}, {t1:g}] s "
+                "(time.t0, time.t1); give samples over the whole run (outside its samples "
+                "the signal is held at its end values)",
+            )
+        )
+    return out
 
 
 def validate_config(
@@ -1172,7 +1253,15 @@ def validate_config(
         return ConfigError(problems, file).with_lines(lines, file)
 
     if not isinstance(raw, Mapping):
-        got = "an empty file" if raw is None else _got(raw)
+        # What the file holds is not shown: it may be any file (a config is named freely).
+        if raw is None:
+            got = "an empty file"
+        elif isinstance(raw, list):
+            got = "a list"
+        elif isinstance(raw, str):
+            got = "a string (is this a YAML file?)"
+        else:  # a number or true/false: short, and no secret
+            got = _got(raw)
         raise fail([Problem((), f"a config must be a mapping of sections, got {got}")])
     kinds = ", ".join(EXPERIMENTS.names())
     kind = raw.get("experiment")
@@ -1220,6 +1309,21 @@ def validate_config(
                         sweep = None
     axes = sweep.axes() if sweep is not None else []
     all_values = {**sweep.grid, **sweep.zip} if sweep is not None else {}
+    n_members = sweep.n_members() if axes else 1
+    if n_members > limit("members").value():
+        sizes = " x ".join(str(len(v)) for v in sweep.grid.values())
+        if sweep.zip:
+            rows = f"{len(next(iter(sweep.zip.values())))} zip rows"
+            sizes = f"{sizes} grid points x {rows}" if sizes else rows
+        raise fail(
+            [
+                Problem(
+                    ("sweep",),
+                    f"{n_members} members ({sizes}), more than the {limit('members').shown()} "
+                    f"allowed ({limit('members').hint()})",
+                )
+            ]
+        )
 
     # The base config; a swept key it leaves out takes its first swept value.
     base_raw = copy.deepcopy(dict(raw))
@@ -1231,6 +1335,11 @@ def validate_config(
         config = root.model_validate(base_raw, context=context)
     except ValidationError as e:
         problems += problems_from_validation_error(e, root, base_raw)
+    if config is not None:
+        estimate = _memory_problem(experiment, config, n_members, bool(axes))
+        if estimate is not None:
+            raise fail([estimate])
+        problems += _sampled_span_problems(config)
     base_problems = {(tuple(p.loc), p.message) for p in problems}
 
     # Every member, validated on its own (also when the base config has problems, so
@@ -1245,15 +1354,29 @@ def validate_config(
         members.append(Member(0, {}, config.model_copy(update={"sweep": None})))
     combos = sweep.combinations() if axes else []
     mode_of = {p: m for m, p in axes}
+    # A swept value below a sampled signal: each member's samples are checked too.
+    sampled_at = [loc for loc, _ in _sampled_signals(config)] if config is not None else []
+    sampled_swept = any(tuple(p.split("."))[: len(loc)] == loc for p in paths for loc in sampled_at)
+
+    def _label(values: Mapping[str, Any]) -> str:
+        return ", ".join(f"{coord_names[p]}={_short(v)}" for p, v in values.items())
+
     for k, idx in enumerate(progress(combos) if progress else combos):
         values = {p: all_values[p][i] for p, i in idx.items()}
         data = copy.deepcopy(member_raw)
         for p, v in values.items():
             _set_path(data, p.split("."), v)
         try:
-            members.append(Member(k, values, root.model_validate(data, context=context)))
+            member = Member(k, values, root.model_validate(data, context=context))
+            members.append(member)
+            if sampled_swept:
+                spans = _sampled_span_problems(member.config)
+                spans = [p for p in spans if (tuple(p.loc), p.message) not in base_problems]
+                problems += [
+                    Problem(p.loc, f"{p.message} (in sweep member {_label(values)})") for p in spans
+                ]
         except ValidationError as e:
-            label = ", ".join(f"{coord_names[p]}={_short(v)}" for p, v in values.items())
+            label = _label(values)
             where = {p: (mode_of[p], i) for p, i in idx.items()}
             found = problems_from_validation_error(e, root, data)
             found = [p for p in found if (tuple(p.loc), p.message) not in base_problems]

@@ -8,6 +8,13 @@ column: a missing or unreadable file, a missing column (with the columns there a
 cell that is not a number, a NaN or infinite value, a time column that does not increase
 strictly, too few data rows.
 
+A data file is read within the limits of :mod:`jaxslip.cli.limits`: only a regular file
+(not ``/dev/zero`` or a FIFO) of at most ``JAXSLIP_MAX_DATA_MB``, with cells of at most
+``JAXSLIP_MAX_CSV_CELL`` characters. A message shows the file's own text (its column names,
+a bad cell) only when the file is a table of numbers (a header row and data rows with at
+least one column of numbers): naming a file that is no data file (``/etc/passwd``) never
+prints what it holds, only its name, line and column numbers.
+
 Two layers:
 
 * :func:`load_csv` reads the text into a :class:`CsvText` (header, rows with their line
@@ -36,6 +43,7 @@ import numpy as np
 from pydantic import PrivateAttr, ValidationInfo, model_serializer, model_validator
 
 from .config import StrictModel, Text, _fail_at
+from .limits import FileReadError, check_regular, limit, read_bounded
 
 __all__ = [
     "CsvText",
@@ -130,12 +138,52 @@ class CsvText:
     def error(self, message: str, **where: Any) -> DataFileError:
         return DataFileError(message, path=self.path, **where)
 
+    @functools.cached_property
+    def looks_like_data(self) -> bool:
+        """Whether the file is a table of numbers: at least one data row, and a column
+        whose every cell is a number. Only then may a message show the file's text."""
+        if not self.rows:
+            return False
+        for j in range(len(self.header)):
+            for _, cells in self.rows:
+                try:
+                    float(cells[j])
+                except (IndexError, ValueError):
+                    break
+            else:
+                return True
+        return False
+
+    def not_data_error(self, key: str | tuple[str | int, ...] = "file") -> DataFileError:
+        """The error for a file that is no table of numbers (it shows none of its text)."""
+        rows = len(self.rows)
+        why = (
+            "it has no data rows below its first line"
+            if not rows
+            else f"none of the columns of its {rows} data row{'s' * (rows != 1)} holds numbers only"
+        )
+        return self.error(
+            f"{self.path} is not a data file: expected a CSV table with a header row (here "
+            f"line {self.header_line}) naming its columns and rows of numbers below, but "
+            f"{why}",
+            line=self.header_line,
+            key=key,
+        )
+
+    def columns_text(self) -> str:
+        """``"columns are: a, b"`` (for a message), or a hint if the file is no data file."""
+        if not self.looks_like_data:
+            return "the file is not a CSV table of numbers"
+        return f"columns are: {', '.join(self.header)}"
+
     def index_of(self, column: str, key: str | tuple[str | int, ...] = "file") -> int:
         """Position of ``column`` in the header; a located error if absent or repeated."""
         hits = [j for j, h in enumerate(self.header) if h == column]
         if not hits:
+            if not self.looks_like_data:
+                raise self.not_data_error(key)
             raise self.error(
-                f"{self.path}: no column {column!r}; columns are: {', '.join(self.header)}",
+                f"{self.path}: no column {column!r}; {self.columns_text()}",
                 line=self.header_line,
                 column=column,
                 key=key,
@@ -168,8 +216,24 @@ class CsvText:
             keys: column name -> config key that names it (for :attr:`DataFileError.key`).
 
         Raises:
-            DataFileError: at the first problem, row by row, in the order of ``columns``.
+            DataFileError: at the first problem, row by row, in the order of ``columns``
+                (for a file that is no table of numbers, :meth:`not_data_error`).
         """
+        try:
+            return self._numeric(columns, time_column=time_column, min_rows=min_rows, keys=keys)
+        except DataFileError:
+            if not self.looks_like_data:
+                raise self.not_data_error() from None
+            raise
+
+    def _numeric(
+        self,
+        columns: Sequence[str] | None,
+        *,
+        time_column: str | None,
+        min_rows: int,
+        keys: Mapping[str, str | tuple[str | int, ...]] | None,
+    ) -> Table:
         keys = dict(keys or {})
         names = list(self.header if columns is None else columns)
         if time_column is not None and time_column not in names:
@@ -202,7 +266,8 @@ class CsvText:
                 try:
                     x = float(cell)
                 except ValueError:
-                    raise self.error(f"{where}: not a number: {cell!r}", **loc) from None
+                    shown = repr(cell) if len(cell) <= 40 else repr(cell[:37]) + "..."
+                    raise self.error(f"{where}: not a number: {shown}", **loc) from None
                 if not math.isfinite(x):
                     raise self.error(f"{where}: must be finite, got {cell}", **loc)
                 if col == time_column:
@@ -235,9 +300,11 @@ def _load_cached(path: Path, mtime_ns: int, size: int) -> CsvText:
     # Keyed on the file's modification time and size: a sweep validates the data section
     # once per member, and this reads the file once.
     try:
-        data = path.read_bytes()
+        data = read_bounded(path, "data_bytes")
     except FileNotFoundError:
         raise DataFileError(f"file not found: {path}", path=path) from None
+    except FileReadError as e:
+        raise DataFileError(str(e), path=path) from None
     except OSError as e:
         raise DataFileError(f"cannot read {path}: {e.strerror or e}", path=path) from None
     try:
@@ -245,11 +312,7 @@ def _load_cached(path: Path, mtime_ns: int, size: int) -> CsvText:
     except UnicodeDecodeError as e:
         line = data[: e.start].count(b"\n") + 1
         raise DataFileError(f"{path}:{line}: not UTF-8 text", path=path, line=line) from None
-    rows = [
-        (i, tuple(cells))
-        for i, cells in enumerate(csv.reader(text.splitlines()), 1)
-        if not _is_skipped(cells)
-    ]
+    rows = _csv_rows(path, text)
     if not rows:
         raise DataFileError(
             f"{path} is empty (expected a header row naming the columns)", path=path
@@ -267,6 +330,29 @@ def _load_cached(path: Path, mtime_ns: int, size: int) -> CsvText:
     return CsvText(path, sha256_of(data), names, header_line, tuple(data_rows))
 
 
+def _csv_rows(path: Path, text: str) -> list[tuple[int, tuple[str, ...]]]:
+    """``(line, cells)`` of every row that is no comment or blank line; a located
+    :class:`DataFileError` for a cell over ``JAXSLIP_MAX_CSV_CELL`` or a malformed line."""
+    max_cell = limit("csv_cell").value()
+    old = csv.field_size_limit(max_cell)
+    reader = csv.reader(text.splitlines())
+    rows = []
+    try:
+        for i, cells in enumerate(reader, 1):
+            if not _is_skipped(cells):
+                rows.append((i, tuple(cells)))
+    except csv.Error as e:
+        line = reader.line_num
+        if "field larger than field limit" in str(e):
+            why = f"a cell longer than {max_cell} characters ({limit('csv_cell').hint()})"
+        else:
+            why = f"not a CSV line ({e})"
+        raise DataFileError(f"{path}:{line}: {why}", path=path, line=line) from None
+    finally:
+        csv.field_size_limit(old)
+    return rows
+
+
 def load_csv(path: str | Path) -> CsvText:
     """Read a CSV file's header and data rows (see the module docstring).
 
@@ -276,13 +362,15 @@ def load_csv(path: str | Path) -> CsvText:
     """
     path = Path(path)
     try:
-        st = path.stat()
+        if path.is_dir():
+            raise DataFileError(f"cannot read {path}: it is a directory", path=path)
+        st = check_regular(path, "data_bytes")
     except FileNotFoundError:
         raise DataFileError(f"file not found: {path}", path=path) from None
+    except FileReadError as e:
+        raise DataFileError(str(e), path=path) from None
     except OSError as e:
         raise DataFileError(f"cannot read {path}: {e.strerror or e}", path=path) from None
-    if path.is_dir():
-        raise DataFileError(f"cannot read {path}: it is a directory", path=path)
     return _load_cached(path, st.st_mtime_ns, st.st_size)
 
 
@@ -378,7 +466,12 @@ class DataFile(StrictModel):
                         )
                     ],
                 )
-            table = self.read(text)
+            try:
+                table = self.read(text)
+            except DataFileError:
+                if not text.looks_like_data:  # its text is not shown: see the module doc
+                    raise text.not_data_error() from None
+                raise
         except DataFileError as e:
             loc = e.key if isinstance(e.key, tuple) else (e.key,)
             raise _fail_at("data", [(loc, f"{e}{suffix}", None)]) from None

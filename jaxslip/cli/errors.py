@@ -1,9 +1,11 @@
 """User-facing errors of the command-line layer.
 
-Every mistake a user can make (a bad config, a missing file, an unusable output folder)
-ends as a :class:`CliError`: the command prints its lines to stderr, without a
-traceback, and exits with status 2. Anything else that escapes is a genuine bug and
-keeps its traceback.
+Every mistake a user can make (a bad config, a missing file, an unusable output folder,
+an input over a limit) ends as a :class:`CliError`: the command prints its lines to
+stderr, without a traceback, and exits with status 2. A fault while running (an output
+that cannot be written: a read-only folder, a full disk) is a :class:`RunError`: one line
+naming the path, exit status 1. Anything else that escapes is a bug: ``jaxslip`` prints it
+on one line (exit status 1) and shows the traceback with ``--debug``.
 
 A :class:`ConfigError` holds one :class:`Problem` per mistake, each located by the
 dotted path of the offending field (``model.traction.mu_peak``, ``sweep.grid[...][1]``)
@@ -16,10 +18,22 @@ import dataclasses
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-__all__ = ["CliError", "ConfigError", "Problem", "UsageError", "dotted", "EXIT_USAGE"]
+__all__ = [
+    "CliError",
+    "ConfigError",
+    "EXIT_FAULT",
+    "EXIT_USAGE",
+    "Problem",
+    "RunError",
+    "UsageError",
+    "dotted",
+]
 
 EXIT_USAGE = 2
 """Exit status for any config or usage error."""
+
+EXIT_FAULT = 1
+"""Exit status for a fault while running (and for failed solves, see ``jaxslip --help``)."""
 
 Loc = tuple[str | int, ...]
 
@@ -83,6 +97,13 @@ class CliError(Exception):
 
 class UsageError(CliError):
     """A problem with the command line or the file system (missing file, bad ``--out``)."""
+
+
+class RunError(CliError):
+    """A fault while running, not caused by the config (an output that cannot be written):
+    reported on one line without traceback, exit status 1."""
+
+    exit_code = EXIT_FAULT
 
 
 class ConfigError(CliError):

@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import textwrap
+import traceback
 from collections.abc import Sequence
 
-from .errors import EXIT_USAGE, CliError
+from .errors import EXIT_FAULT, EXIT_USAGE, CliError
+from .limits import limits_help
 
 __all__ = ["main", "build_parser"]
 
@@ -15,8 +18,23 @@ _EXIT_STATUS = """\
 exit status:
   0  success
   1  the run finished but some member's solve failed (summary.json status "partial"
-     or "failed"; all outputs are still written), or a plot failed ("plots_error")
-  2  a config or usage error (each problem on one line of stderr, with its dotted path)
+     or "failed"; all outputs are still written), or a plot failed ("plots_error");
+     or a fault while running: an output that cannot be written (a read-only folder,
+     a full disk; one line naming the path), an internal error (one line; --debug
+     shows the traceback)
+  2  a config or usage error (each problem on one line of stderr, with its dotted path),
+     an input over a limit (see limits), an output folder in use by another run or
+     holding another config's results
+"""
+
+_OUT_DIR = """\
+the output folder:
+  A run locks DIR (DIR/.jaxslip.lock, removed when it ends): a second run into DIR is
+  refused while the first one writes. A DIR holding an earlier run's results is used
+  only for the same config (every key but name, description, executor and the plot
+  options): the run is repeated, or resumed where the kind can (the robot's sweep.zarr;
+  --resume says so explicitly). Another config's results are refused unless --force,
+  which first removes the earlier outputs (plots included).
 """
 
 _CONFIG_SHAPE = """\
@@ -91,7 +109,27 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     parser.add_argument("--version", action="version", version=f"jaxslip {__version__}")
+    debug_help = "show the traceback of an unexpected error (also: JAXSLIP_DEBUG=1)"
+    parser.add_argument("--debug", action="store_true", help=debug_help)
     sub = parser.add_subparsers(dest="command", metavar="{run,validate,diagnose,effects}")
+
+    def add_debug(p: argparse.ArgumentParser) -> None:
+        # Also after the command; SUPPRESS keeps a --debug given before it.
+        p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=debug_help)
+
+    def add_out_options(p: argparse.ArgumentParser) -> None:
+        group = p.add_mutually_exclusive_group()
+        group.add_argument(
+            "--force",
+            action="store_true",
+            help="DIR may hold another config's results: remove them first (plots included)",
+        )
+        group.add_argument(
+            "--resume",
+            action="store_true",
+            help="continue the earlier run of this same config in DIR (refused for another "
+            "config's results); the robot kind resumes its unfinished sweep chunks",
+        )
 
     run = sub.add_parser(
         "run",
@@ -116,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
             "it, and config.resolved.yaml records the file read (absolute path, sha256). A\n"
             "bad data file is an error naming the file, line, data row and column."
         ),
-        epilog=_EXIT_STATUS,
+        epilog=_OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
         formatter_class=fmt,
     )
     run.add_argument("config", metavar="CONFIG.yaml", help="the experiment config")
@@ -138,6 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
     )
+    add_out_options(run)
+    add_debug(run)
     run.set_defaults(handler=_run)
 
     validate = sub.add_parser(
@@ -148,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
             "build the models (so the models' own range checks run). Every problem is\n"
             "printed on its own line with the dotted path of its field."
         ),
-        epilog=_CONFIG_SHAPE + "\n" + _catalogue() + "\n" + _EXIT_STATUS,
+        epilog=_CONFIG_SHAPE + "\n" + _catalogue() + "\n" + limits_help() + "\n" + _EXIT_STATUS,
         formatter_class=fmt,
     )
     validate.add_argument("config", metavar="CONFIG.yaml", help="the experiment config")
@@ -161,6 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--data", metavar="PATH", help="data file replacing the config's data.file (as for run)"
     )
     validate.add_argument("--quiet", "-q", action="store_true", help="print nothing on success")
+    add_debug(validate)
     validate.set_defaults(handler=_validate)
 
     diag = sub.add_parser(
@@ -176,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
             "  rounds.jsonl  one line per finished screening round (kept if interrupted)\n"
             "  summary.json  named_effects, gap_before, gap_after, verdict, ..."
         ),
-        epilog=_EXIT_STATUS,
+        epilog=_OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
         formatter_class=fmt,
     )
     diag.add_argument("config", metavar="CONFIG.yaml", help="a config with experiment: diagnose")
@@ -192,6 +233,8 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument(
         "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
     )
+    add_out_options(diag)
+    add_debug(diag)
     diag.set_defaults(handler=_diagnose)
 
     effects = sub.add_parser(
@@ -204,6 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=fmt,
     )
     effects.add_argument("--json", action="store_true", help="print them as JSON")
+    add_debug(effects)
     effects.set_defaults(handler=_effects)
     return parser
 
@@ -232,7 +276,13 @@ def _run(args: argparse.Namespace) -> int:
     from .runner import Reporter, run_config
 
     return run_config(
-        args.config, args.out, Reporter(quiet=args.quiet), data=args.data, executor=args.executor
+        args.config,
+        args.out,
+        Reporter(quiet=args.quiet, debug=args.debug),
+        data=args.data,
+        executor=args.executor,
+        force=args.force,
+        resume=args.resume,
     )
 
 
@@ -248,7 +298,14 @@ def _diagnose(args: argparse.Namespace) -> int:
             f"{args.config}: experiment is {kind!r}; `jaxslip diagnose` runs configs with "
             "experiment: diagnose (use `jaxslip run` for the others)"
         )
-    return run_config(args.config, args.out, Reporter(quiet=args.quiet), executor=args.executor)
+    return run_config(
+        args.config,
+        args.out,
+        Reporter(quiet=args.quiet, debug=args.debug),
+        executor=args.executor,
+        force=args.force,
+        resume=args.resume,
+    )
 
 
 def _validate(args: argparse.Namespace) -> int:
@@ -273,7 +330,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``jaxslip`` console script; returns the exit status.
 
     Config and usage errors print one line per problem on stderr (no traceback) and
-    return 2; a run whose solves partly or wholly failed returns 1.
+    return 2; a run whose solves partly or wholly failed returns 1, and so does a fault
+    while running (an output that cannot be written: one line naming the path) or any
+    unexpected error (one line; ``--debug`` or ``JAXSLIP_DEBUG=1`` adds the traceback).
     """
     parser = build_parser()
     try:
@@ -287,15 +346,37 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_USAGE
+    debug = bool(getattr(args, "debug", False) or os.environ.get("JAXSLIP_DEBUG"))
+    args.debug = debug
     try:
         return args.handler(args)
     except CliError as e:
+        if debug:
+            traceback.print_exc()
         for line in e.lines():
             print(line, file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
         print("jaxslip: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # a fault, or a bug: one line, the traceback with --debug
+        if debug:
+            traceback.print_exc()
+        print(_fault_line(e, debug), file=sys.stderr)
+        return EXIT_FAULT
+
+
+def _fault_line(e: BaseException, debug: bool) -> str:
+    more = "" if debug else "; rerun with --debug for the traceback"
+    if isinstance(e, MemoryError):
+        return f"jaxslip: error: out of memory{more}"
+    if isinstance(e, OSError) and (e.filename is not None or e.filename2 is not None):
+        name = e.filename2 if e.filename2 is not None else e.filename
+        return f"jaxslip: error: {name}: {e.strerror or e}{more}"
+    text = " ".join(str(e).split())
+    if len(text) > 300:
+        text = text[:297] + "..."
+    return f"jaxslip: internal error: {type(e).__name__}: {text}{more}"
 
 
 if __name__ == "__main__":  # pragma: no cover

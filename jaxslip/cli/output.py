@@ -60,9 +60,12 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     removed and ``path`` is left as it was.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(
-        dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}"
-    )
+    try:
+        fd, tmp = tempfile.mkstemp(
+            dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{path.suffix}"
+        )
+    except OSError as e:  # name the file meant, not the temporary one
+        raise type(e)(e.errno, e.strerror, str(path)) from None
     os.close(fd)
     tmp_path = Path(tmp)
     os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes it private; use the usual mode
@@ -144,7 +147,10 @@ def write_zarr(dataset: Any, path: str | Path) -> None:
     The store is written beside ``path`` under a temporary name, then swapped in.
     """
     path = Path(path)
-    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    try:
+        tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"))
+    except OSError as e:  # name the store meant, not the temporary one
+        raise type(e)(e.errno, e.strerror, str(path)) from None
     os.chmod(tmp, 0o777 & ~_umask())
     old = None
     try:

@@ -3,27 +3,48 @@
 Order of work in :func:`run_config`, so that nothing is lost when a later stage fails:
 
 1. read and validate the config (every member), build and stack the models;
-2. check the output folder, write ``config.resolved.yaml``;
+2. check the output folder and lock it (:func:`lock_out_dir`); check what an earlier run
+   left there (:func:`check_out_dir`); write ``config.resolved.yaml``;
 3. solve; write ``trajectories.zarr`` and ``summary.json`` (atomically);
 4. draw the plots; a plotting failure is caught, reported on stderr and in
    ``summary.json`` (``plots_error``), and rewrites nothing else.
+
+**The output folder.** While a run writes into ``DIR`` it holds an exclusive lock on
+``DIR/.jaxslip.lock`` (``fcntl.flock``, released and removed when the run ends, also when
+it is killed: the kernel drops the lock); a second run into ``DIR`` is refused (exit
+status 2) before it writes anything. A folder holding an earlier run's results
+(``config.resolved.yaml``, ``summary.json``, ``trajectories.zarr``, ``sweep.zarr``) is
+used only for the *same* config (the same :meth:`~jaxslip.cli.experiments.base.Experiment.identity`:
+every key but the name, description, executor and plot options), which is run again, or
+resumed where the kind can (the robot's ``sweep.zarr``); ``--resume`` says that this is
+what is meant. Another config's results are refused, unless ``--force``, which first
+removes every output an earlier run wrote there (plots included). A file where the run
+writes a folder of the same name, or the reverse (``summary.json/``), is always refused.
+
+**Faults while running.** An output that cannot be written (a folder made read-only
+during the run, a full disk) ends the run with one line naming the path and exit status 1
+(:class:`~jaxslip.cli.errors.RunError`); whatever was written before stays.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime
+import errno
+import json
 import os
+import shutil
 import sys
 import tempfile
 import time
 import traceback
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any, TypeVar
 
 from .config import Plan, validate_config
-from .errors import UsageError
+from .errors import CliError, RunError, UsageError
+from .limits import read_bounded
 from .output import (
     atomic_path,
     atomic_write_json,
@@ -36,9 +57,12 @@ from .yaml_loader import load_yaml
 
 __all__ = [
     "Reporter",
+    "check_out_dir",
     "load_plan",
+    "lock_out_dir",
     "prepare_out_dir",
     "run_config",
+    "LOCK",
     "RESOLVED",
     "SUMMARY",
     "TRAJECTORIES",
@@ -47,6 +71,7 @@ __all__ = [
 RESOLVED = "config.resolved.yaml"
 SUMMARY = "summary.json"
 TRAJECTORIES = "trajectories.zarr"
+LOCK = ".jaxslip.lock"
 
 T = TypeVar("T")
 
@@ -59,10 +84,13 @@ class Reporter:
         stream: where to write (default ``sys.stderr``).
     """
 
-    def __init__(self, quiet: bool = False, stream: IO[str] | None = None):
+    def __init__(self, quiet: bool = False, stream: IO[str] | None = None, debug: bool = False):
         self.quiet = quiet
         self.stream = stream
+        self.debug = debug or bool(os.environ.get("JAXSLIP_DEBUG"))
         self.times: dict[str, float] = {}
+        self.current: str | None = None  # the stage running now
+        self.failed: str | None = None  # the stage an exception left
 
     @property
     def interactive(self) -> bool:
@@ -79,10 +107,15 @@ class Reporter:
         """Announce a stage, time it (into :attr:`times`, s) and report its duration."""
         self.info(f"{message} ...")
         start = time.perf_counter()
+        outer, self.current = self.current, name
         try:
             yield
+        except BaseException:
+            self.failed = self.failed or name  # the innermost stage that failed
+            raise
         finally:
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - start
+            self.current = outer
         self.info(f"  {name} done in {self.times[name]:.2f} s")
 
     def progress(self, items: Iterable[T], desc: str) -> Iterable[T]:
@@ -163,6 +196,213 @@ def prepare_out_dir(path: str | Path) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def lock_out_dir(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out`` (``out/.jaxslip.lock``) while the block runs.
+
+    Raises:
+        UsageError: another process holds it (``DIR is in use by another jaxslip run
+            (pid N)``), or the lock file cannot be made.
+    """
+    path = out / LOCK
+    fd = None
+    for _ in range(20):  # retried only if a finishing run removed the file meanwhile
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+        except OSError as e:
+            raise UsageError(
+                f"--out {out}: cannot create the lock file {path} ({e.strerror or e})"
+            ) from None
+        try:
+            import fcntl
+
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            try:
+                pid = os.read(fd, 32).decode("ascii", "replace").strip() or "unknown"
+            except OSError:
+                pid = "unknown"
+            os.close(fd)
+            raise UsageError(
+                f"{out} is in use by another jaxslip run (pid {pid}); wait for it to end, or "
+                "use another --out directory"
+            ) from None
+        except (ImportError, OSError) as e:  # no locking here (e.g. some network folders)
+            if isinstance(e, OSError) and e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP):
+                os.close(fd)
+                raise UsageError(f"--out {out}: cannot lock {path} ({e.strerror or e})") from None
+            break
+        try:
+            same = os.path.samestat(os.fstat(fd), os.stat(path))
+        except FileNotFoundError:
+            same = False
+        if same:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode())
+            break
+        os.close(fd)  # locked a file that a finishing run had just removed: again
+        fd = None
+    if fd is None:
+        raise UsageError(f"--out {out}: cannot lock {path} (it keeps being replaced)")
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(path)  # while still locked: a waiting run then retries a fresh file
+        os.close(fd)
+
+
+def _plain_names(value: Any) -> list[str]:
+    """File names (no folders, not hidden) in an old summary's entries."""
+    out: list[str] = []
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, str):
+            if v and v == Path(v).name and not v.startswith(".") and v not in (".", ".."):
+                out.append(v)
+        elif isinstance(v, Mapping):
+            stack.extend(v.values())
+        elif isinstance(v, list):
+            stack.extend(v)
+    return out
+
+
+def _old_summary(out: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads(read_bounded(out / SUMMARY, "data_bytes"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        out = []
+        for k in [*a, *(k for k in b if k not in a)]:
+            out += _differences(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return [] if a == b else [prefix or "<top level>"]
+
+
+def _output_names(plan: Plan, *, every_kind: bool) -> dict[str, bool]:
+    """The names this run writes in its folder (``every_kind``: that a run of any kind
+    writes) -> whether it is a folder."""
+    from .experiments import EXPERIMENTS
+
+    names = {RESOLVED: False, SUMMARY: False, TRAJECTORIES: True}
+    kinds = [e for _, e in EXPERIMENTS.items()] if every_kind else [type(plan.experiment)]
+    for exp in kinds:
+        if every_kind:
+            names.update({f"{p}.png": False for p in exp.plots})
+        names.update({f: f.endswith(".zarr") for f in exp.output_files})
+    names.update({f"{p}.png": False for p in plan.config.output.plots or []})
+    return names
+
+
+def check_out_dir(
+    plan: Plan, out: Path, *, force: bool = False, resume: bool = False, reporter: Reporter
+) -> None:
+    """Check what an earlier run left in ``out`` before anything is written there (see
+    the module docstring): refuse another config's results unless ``force`` (then remove
+    them), keep the same config's (it is run again, or resumed).
+
+    Raises:
+        UsageError: a name the run writes is taken by something of the other type (a
+            folder ``summary.json``), or ``out`` holds another config's (or an unknown
+            config's) results and ``force`` is not given.
+    """
+    for name, is_dir in _output_names(plan, every_kind=False).items():
+        p = out / name
+        if p.is_symlink() or not p.exists() or p.is_dir() == is_dir:
+            continue
+        have, want = ("a folder", "a file") if p.is_dir() else ("a file", "a folder")
+        raise UsageError(
+            f"--out {out}: {p} is {have}, where the run writes {want} of that name; move it "
+            "away or use another --out directory"
+        )
+    names = _output_names(plan, every_kind=True)
+    earlier = [n for n in names if n in (RESOLVED, SUMMARY) or names[n]]
+    earlier = [n for n in earlier if (out / n).exists()]
+    old_summary = _old_summary(out) if (out / SUMMARY).is_file() else None
+    if not earlier:
+        if resume:
+            reporter.info(f"--resume: {out} holds no earlier run; starting afresh")
+        return
+    old_plots = _old_plots(old_summary)
+    if force:
+        removed = []
+        for name in dict.fromkeys([*names, *old_plots]):
+            p = out / name
+            if p.is_symlink() or p.is_file():
+                p.unlink()
+            elif p.is_dir() and names.get(name):
+                shutil.rmtree(p)
+            else:
+                continue
+            removed.append(name)
+        reporter.info(f"--force: removed the earlier outputs in {out}: {', '.join(removed)}")
+        return
+    diff = None
+    why = f"{RESOLVED} is missing there"
+    if (out / RESOLVED).is_file():
+        from .yaml_loader import load_yaml
+
+        try:
+            old = load_yaml(out / RESOLVED)[0]
+        except CliError:
+            old, why = None, f"{RESOLVED} there cannot be read"
+        if isinstance(old, Mapping):
+            diff = _differences(plan.experiment.identity(plan.resolved()), _identity_of(old))
+        elif old is not None:
+            why = f"{RESOLVED} there is not a config"
+    hint = "use another --out directory, or --force to replace the outputs there"
+    if resume:
+        hint = f"--resume continues a run of the same config only; {hint}"
+    if diff is None:
+        raise UsageError(
+            f"--out {out} holds the outputs of an earlier run ({', '.join(earlier)}) of an "
+            f"unknown config ({why}); {hint}"
+        )
+    if diff:
+        shown = ", ".join(diff[:6]) + (f" (+{len(diff) - 6} more)" if len(diff) > 6 else "")
+        raise UsageError(
+            f"--out {out}: {RESOLVED} there belongs to a different config (differs in: "
+            f"{shown}); {hint}"
+        )
+    # The same config: its earlier plots that this run does not draw would be stale.
+    drawn = {f"{p}.png" for p in plan.config.output.plots or []}
+    for name in old_plots:
+        if name not in drawn and (out / name).is_file():
+            (out / name).unlink()
+
+
+def _old_plots(summary: Mapping[str, Any] | None) -> list[str]:
+    """The plot files (``NAME.png``, in ``out``) an earlier run's summary names."""
+    if not isinstance(summary, Mapping):
+        return []
+    files = summary.get("files")
+    names = _plain_names(files.get("plots") if isinstance(files, Mapping) else None)
+    names += _plain_names(summary.get("plots_requested"))
+    return [n for n in dict.fromkeys(names) if n.endswith(".png")]
+
+
+def _identity_of(old: Mapping[str, Any]) -> Any:
+    from .experiments import EXPERIMENTS
+    from .experiments.base import default_identity
+
+    kind = old.get("experiment")
+    if isinstance(kind, str) and kind in EXPERIMENTS:
+        return EXPERIMENTS[kind]().identity(old)
+    return default_identity(old)  # no kind: it differs anyway
+
+
+def _os_error_text(e: OSError) -> str:
+    name = e.filename2 if e.filename2 is not None else e.filename
+    what = e.strerror or str(e)
+    return f"{name}: {what}" if name is not None else what
+
+
 def _now() -> str:
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
 
@@ -220,12 +460,17 @@ def run_config(
     reporter: Reporter | None = None,
     data: str | Path | None = None,
     executor: str | None = None,
+    *,
+    force: bool = False,
+    resume: bool = False,
 ) -> int:
     """Run a config file and write its outputs into ``out_dir``.
 
     ``data`` (``--data``) replaces the config's data file; the resolved config records the
     file actually read (absolute path and sha256). ``executor`` (``--executor SPEC``, see
-    :func:`parse_executor`) replaces the config's ``executor`` section.
+    :func:`parse_executor`) replaces the config's ``executor`` section. ``force`` and
+    ``resume`` (``--force``, ``--resume``) say what to do with an earlier run's outputs
+    in ``out_dir`` (see :func:`check_out_dir`).
 
     Returns:
         The exit status: 0 when every member solved and every plot was drawn, 1 when some
@@ -234,12 +479,39 @@ def run_config(
 
     Raises:
         UsageError, ConfigError: before anything is solved or written (exit status 2).
+        RunError: an output could not be written (exit status 1); what was written before
+            stays.
     """
     reporter = reporter or Reporter()
+    if force and resume:
+        raise UsageError("--force and --resume exclude each other")
     started = _now()
     t_start = time.perf_counter()
     plan, prepared = load_plan(config_path, reporter, data, executor)
     out = prepare_out_dir(out_dir)
+    with lock_out_dir(out):
+        try:
+            check_out_dir(plan, out, force=force, resume=resume, reporter=reporter)
+            return _run_locked(plan, prepared, out, config_path, data, reporter, started, t_start)
+        except OSError as e:
+            failed = reporter.failed or reporter.current
+            stage = f" (stage {failed})" if failed else ""
+            raise RunError(
+                f"{_os_error_text(e)}{stage}; the run stopped, the outputs written before are "
+                f"kept in {out}"
+            ) from e
+
+
+def _run_locked(
+    plan: Plan,
+    prepared: Any,
+    out: Path,
+    config_path: str | Path,
+    data: str | Path | None,
+    reporter: Reporter,
+    started: str,
+    t_start: float,
+) -> int:
     # A kind may look at the folder before anything is written there (e.g. to resume a
     # sweep store, or to refuse one that a different config made): `open_out_dir`.
     open_out_dir = getattr(plan.experiment, "open_out_dir", None)
@@ -352,7 +624,7 @@ def run_config(
                         f"jaxslip: error: plot {error} (data and summary are written)",
                         file=sys.stderr,
                     )
-                    if os.environ.get("JAXSLIP_DEBUG"):
+                    if reporter.debug:
                         traceback.print_exc()
                 else:
                     summary["files"]["plots"].append(fname)
@@ -362,10 +634,19 @@ def run_config(
         if not st.ok:
             label = plan.label(plan.members[k])
             print(f"jaxslip: error: member {k} ({label}) failed: {st.result}", file=sys.stderr)
+    failed_plots = [f for f in plot_files if f not in summary["files"]["plots"]]
+    # The last line says how the run ended: success only if every solve and plot did.
+    outcome = status if not failed_plots else f"plots failed (solves: {status})"
     reporter.info(
-        f"{status}: {n - n_failed}/{n} members solved; outputs in {out} "
+        f"{outcome}: {n - n_failed}/{n} members solved; outputs in {out} "
         f"(total {summary['wall_time_s']['total']:.1f} s)"
     )
     if status != "success":
         print(f"jaxslip: {n_failed} of {n} member solves failed (status {status})", file=sys.stderr)
+    if failed_plots:
+        print(
+            f"jaxslip: error: {len(failed_plots)} of {len(plot_files)} plots failed "
+            f"({', '.join(failed_plots)}); the data and summary.json are written in {out}",
+            file=sys.stderr,
+        )
     return 0 if status == "success" and summary["plots_error"] is None else 1

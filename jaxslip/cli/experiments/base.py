@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -32,7 +33,7 @@ if TYPE_CHECKING:
     from ..config import ExperimentConfig, Plan
     from ..runner import Reporter
 
-__all__ = ["EXPERIMENTS", "Experiment", "MemberStatus", "RunResult"]
+__all__ = ["EXPERIMENTS", "Experiment", "MemberStatus", "RunResult", "default_identity"]
 
 EXPERIMENTS: Registry[type[Experiment]] = Registry("experiment kind")
 """Experiment kinds by name (the ``experiment:`` key of a config)."""
@@ -77,6 +78,18 @@ class RunResult:
     context: dict[str, Any] = dataclasses.field(default_factory=dict)
 
 
+def default_identity(resolved: Mapping[str, Any]) -> dict[str, Any]:
+    """A resolved config without ``name``, ``description``, ``executor`` and ``output``
+    (plots, dpi), as plain YAML data (as read back from a file)."""
+    import yaml
+
+    from ..output import dump_yaml
+
+    skip = ("name", "description", "executor", "output")
+    data = {k: v for k, v in resolved.items() if k not in skip}
+    return yaml.safe_load(dump_yaml(data)) or {}
+
+
 class Experiment(abc.ABC):
     """Base class of experiment kinds (see the module docstring).
 
@@ -92,6 +105,26 @@ class Experiment(abc.ABC):
     Config: ClassVar[type[ExperimentConfig]]
     sweepable: ClassVar[tuple[str, ...]] = ("model", "initial_state")
     plots: ClassVar[dict[str, str]] = {}
+    output_files: ClassVar[tuple[str, ...]] = ()
+    """Files (and stores) the kind writes into the output folder besides the runner's
+    (``config.resolved.yaml``, ``summary.json``, ``trajectories.zarr``, the plots);
+    ``jaxslip run --force`` removes them with the rest of an earlier run's outputs."""
+
+    def identity(self, resolved: Mapping[str, Any]) -> dict[str, Any]:
+        """The parts of a resolved config that decide the results: an output folder holding
+        results of a config with another identity is refused (``--force`` replaces them),
+        one of the same identity is run again or resumed. By default
+        :func:`default_identity`."""
+        return default_identity(resolved)
+
+    stored_per_save: ClassVar[int] = 16
+    """Values a member stores per save time (states and derived outputs), for the memory
+    estimate checked before the members are built (``JAXSLIP_MAX_MEMORY_MB``)."""
+
+    def stored_values_per_save(self, config: ExperimentConfig, n_members: int) -> int:
+        """Values per member and save time that the run keeps in memory (an estimate; by
+        default :attr:`stored_per_save`)."""
+        return self.stored_per_save
 
     def reserved_names(self, config: ExperimentConfig) -> set[str]:
         """Names of the dataset's variables, which swept-parameter coordinates must avoid."""

@@ -264,6 +264,8 @@ class _Prepared:
 class DiagnoseExperiment(Experiment):
     """The discrepancy workflow on measured runs (jaxslip.diagnose.diagnose)."""
 
+    output_files: ClassVar[tuple[str, ...]] = (REPORT, ROUNDS)
+
     name: ClassVar[str] = "diagnose"
     Config: ClassVar = DiagnoseConfig
     sweepable: ClassVar[tuple[str, ...]] = ()

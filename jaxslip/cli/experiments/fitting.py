@@ -63,6 +63,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -106,6 +107,7 @@ from ..config import (
 )
 from ..data import CsvText, DataFile, DataFileError, Table, sha256_of
 from ..errors import Loc, Problem
+from ..limits import FileReadError, check_regular
 from ..output import atomic_write_text
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from .robot import _OUTPUT_UNITS as _ROBOT_OUTPUT_UNITS
@@ -391,8 +393,8 @@ class FitCurveData(DataFile):
                 self.force_column, self.load_column = "force", "load"
             else:
                 raise DataFileError(
-                    f"{text.path}: no column 'mu' (nor 'force' and 'load'); columns are: "
-                    f"{', '.join(text.header)}; name them with data.mu_column, or "
+                    f"{text.path}: no column 'mu' (nor 'force' and 'load'); "
+                    f"{text.columns_text()}; name them with data.mu_column, or "
                     "data.force_column and data.load_column",
                     path=text.path,
                 )
@@ -1044,7 +1046,7 @@ class FitDynamicsData(DataFile):
                     f"{text.path}: no channel columns besides the time column "
                     f"{self.time_column!r}"
                     + (" and the input columns" if input_cols else "")
-                    + f"; columns are: {', '.join(text.header)}",
+                    + f"; {text.columns_text()}",
                     path=text.path,
                 )
         else:
@@ -1889,7 +1891,7 @@ class FitTirConfig(_FitConfig):
         problems = []
         for i, f in enumerate(self.tir_files):
             try:
-                tir = jaxslip.tir.read_tir(_tir_path(f))
+                tir = _read_tir_file(f)
                 jaxslip.tir.MagicFormula52.from_tir(tir)
                 kpumin = tir.number("KPUMIN")
             except (OSError, ValueError) as e:
@@ -1920,6 +1922,27 @@ def _tir_path(f: str) -> str:
     return jaxslip.tir.builtin_tir(f) if f in jaxslip.tir.BUILTIN_TIR_FILES else f
 
 
+def _read_tir_file(f: str) -> jaxslip.tir.TirFile:
+    """``jaxslip.tir.read_tir`` of a built-in name or a path, within the limits of
+    :mod:`jaxslip.cli.limits` (a regular file of at most ``JAXSLIP_MAX_DATA_MB``). A file
+    that does not parse as ``.tir`` is reported by line, never by what the line holds
+    (the path may name any file)."""
+    path = _tir_path(f)
+    if f not in jaxslip.tir.BUILTIN_TIR_FILES:
+        try:
+            check_regular(Path(path), "data_bytes")
+        except FileReadError as e:
+            raise ValueError(f"cannot read it: {str(e).removeprefix(path).strip()}") from None
+    try:
+        return jaxslip.tir.read_tir(path)
+    except jaxslip.tir.TirFormatError as e:
+        rest = str(e).removeprefix(str(path))
+        rest = re.sub(r"""(: )?['"].*$""", "", rest, flags=re.S)  # drop the line's text
+        m = re.match(r"^:(\d+): (.*)$", rest, flags=re.S)
+        why = f"line {m.group(1)}: {m.group(2)}" if m else rest.lstrip(": ")
+        raise ValueError(f"not a .tir file ({why})" if why else "not a .tir file") from None
+
+
 @dataclasses.dataclass
 class _TirPrepared:
     out: Path | None = None
@@ -1932,6 +1955,8 @@ TABLE_CSV = "fit_tir.csv"
 @EXPERIMENTS.register("fit_tir")
 class FitTirExperiment(Experiment):
     """Traction curves fitted to .tir files' Magic Formula Fx0 at several loads (tirfit)."""
+
+    output_files: ClassVar[tuple[str, ...]] = (TABLE_MD, TABLE_CSV)
 
     name: ClassVar[str] = "fit_tir"
     Config: ClassVar = FitTirConfig

@@ -519,6 +519,8 @@ class _OptPrepared:
 class LoaderOptimiseExperiment(Experiment):
     """Gradient-based choice of loader parameters against vibration and lift-off."""
 
+    output_files: ClassVar[tuple[str, ...]] = (HISTORY,)
+
     name: ClassVar[str] = "loader_optimise"
     Config: ClassVar = LoaderOptimiseConfig
     sweepable: ClassVar[tuple[str, ...]] = ()

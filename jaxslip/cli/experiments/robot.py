@@ -697,6 +697,8 @@ def _is_number(v: Any) -> bool:
 class RobotExperiment(Experiment):
     """Three-omni-wheel robot with slip in closed loop (Balakrishna & Ghosal Sec. V-VI)."""
 
+    output_files: ClassVar[tuple[str, ...]] = (SWEEP_STORE,)
+
     name: ClassVar[str] = "robot"
     Config: ClassVar = RobotConfig
     sweepable: ClassVar[tuple[str, ...]] = ("model", "controller", "reference", "initial_state")
@@ -856,6 +858,17 @@ class RobotExperiment(Experiment):
             error_dynamics=bool(ed),
             fingerprint={"experiment": self.name, "config": _identity(plan.resolved())},
         )
+
+    stored_per_save: ClassVar[int] = 32
+
+    def identity(self, resolved: Mapping[str, Any]) -> dict[str, Any]:
+        return _identity(resolved)
+
+    def stored_values_per_save(self, config: Any, n_members: int) -> int:
+        # Without trajectories only the per-member metrics are kept.
+        keep = config.output.keep_trajectories
+        keep = n_members <= KEEP_TRAJECTORIES_UP_TO if keep is None else keep
+        return self.stored_per_save if keep else 0
 
     # ---------------------------------------------------------------- resume
 

@@ -469,6 +469,7 @@ class SonarRatesExperiment(Experiment):
     them, true when every trial fired (``firings > 0`` in total) and every count is finite.
     """
 
+    output_files: ClassVar[tuple[str, ...]] = (RATES_MD,)
     name: ClassVar[str] = "sonar_rates"
     Config: ClassVar = SonarRatesConfig
     sweepable: ClassVar[tuple[str, ...]] = ()

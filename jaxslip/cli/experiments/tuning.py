@@ -367,6 +367,8 @@ def _history_row(k: int, rec: dict[str, Any], names: list[str]) -> dict[str, Any
 class TuneGainsExperiment(Experiment):
     """Gradient tuning of the robot's controller gains (optax through diffrax solves)."""
 
+    output_files: ClassVar[tuple[str, ...]] = (HISTORY_CSV,)
+
     name: ClassVar[str] = "tune_gains"
     Config: ClassVar = TuneGainsConfig
     sweepable: ClassVar[tuple[str, ...]] = ()

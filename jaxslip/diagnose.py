@@ -561,7 +561,7 @@ def _fit_one(
     return fit
 
 
-def _calibrate(setup: _Setup, num_free: int) -> dict[str, Any]:
+def _calibrate(setup: _Setup, num_free: int) -> DynamicsFit:
     """The baseline's parameters fitted alone (every effect absent), with a generous step
     budget: the start of the current model's refits."""
     fit = _fit_one(
@@ -569,7 +569,7 @@ def _calibrate(setup: _Setup, num_free: int) -> dict[str, Any]:
     )
     if fit is None:
         raise ValueError("the baseline fit failed: its start does not solve")
-    return dict(fit.values)
+    return fit
 
 
 def _polish(
@@ -948,7 +948,7 @@ def screen_effects(
     runs = _as_runs(model, ts, data, sigma, y0)
     setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
     nf = _num_free(setup, 1)
-    return _screen(setup, [], _calibrate(setup, nf), nf)
+    return _screen(setup, [], dict(_calibrate(setup, nf).values), nf)
 
 
 def _num_free(setup: _Setup, max_effects: int) -> int:
@@ -1185,12 +1185,21 @@ def diagnose(
     timings: dict[str, float] = {}
     ref = None
     t0 = time.perf_counter()
-    values = _calibrate(setup, nf)
+    calibrated = _calibrate(setup, nf)
+    values = dict(calibrated.values)
     timings["calibrate"] = time.perf_counter() - t0
     final = None
+    # A baseline already at the noise floor needs no screening: its round is the
+    # calibration alone (no candidate fitted).
+    cal = _record("baseline", calibrated, _gaps(setup, [calibrated])[0], None, setup)
+    skip = cal.at_noise_floor
     while True:
         t0 = time.perf_counter()
-        s = _screen(setup, current, values, nf, ref, prescreen)
+        s = (
+            Screening(baseline=cal, candidates=[])
+            if skip
+            else _screen(setup, current, values, nf, ref, prescreen)
+        )
         timings[f"round_{len(rounds) + 1}"] = time.perf_counter() - t0
         rounds.append(s)
         if on_round is not None:

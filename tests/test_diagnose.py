@@ -182,6 +182,9 @@ def test_diagnose_names_two_hidden_effects_one_after_the_other():
 def test_diagnose_no_false_positive(seed):
     d = dg.diagnose(_runs([], seed=seed), params=PARAMS, max_effects=2)
     assert d.named_effects == [] and d.status == "no_missing_effect", d.rounds[0].table()
+    # A calibrated baseline at the noise floor is not screened at all.
+    assert len(d.rounds) == 1 and d.rounds[0].candidates == []
+    assert "round_1" in d.timings and d.timings["round_1"] < 1.0
 
 
 @pytest.mark.slow

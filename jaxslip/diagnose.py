@@ -212,16 +212,34 @@ class Screening:
 
     @property
     def best(self) -> CandidateFit | None:
-        """The best candidate if it explains enough (see the module docstring)."""
-        ok = [c for c in self.candidates if c.usable]
-        if not ok:
-            return None
-        c = ok[0]
-        # Held-out gaps are not a per-round veto: with two effects missing, adding the
-        # first can worsen the held-out run while the other still distorts the calibration
-        # (measured: lag alone 99 -> 280 with rolling resistance also hidden). The final
-        # model must beat the baseline held out (see `diagnose`).
-        return c if c.delta_bic < -BIC_EVIDENCE else None
+        """The best candidate (lowest BIC) that explains enough (BIC below the current
+        model's by :data:`BIC_EVIDENCE`) and does not make the held-out gap worse.
+
+        A candidate that fits the training runs better but the held-out runs worse is
+        vetoed (:attr:`vetoed`), and the next one is considered: with two effects missing,
+        the first added can worsen the held-out run while the other still distorts the
+        calibration (measured: lag alone 99 -> 280 with rolling resistance also hidden),
+        and then the other one, which does not, is taken first."""
+        for c in self.candidates:
+            if not c.usable or not c.delta_bic < -BIC_EVIDENCE:
+                continue
+            if self._worsens_heldout(c):
+                continue
+            return c
+        return None
+
+    @property
+    def vetoed(self) -> list[CandidateFit]:
+        """Candidates that explain the training runs (BIC) but worsen the held-out gap."""
+        return [
+            c
+            for c in self.candidates
+            if c.usable and c.delta_bic < -BIC_EVIDENCE and self._worsens_heldout(c)
+        ]
+
+    def _worsens_heldout(self, c: CandidateFit) -> bool:
+        base, cand = self.baseline.gap_rms, c.gap_rms
+        return bool(np.isfinite(base) and np.isfinite(cand) and cand > base)
 
     @property
     def verdict(self) -> str:
@@ -270,7 +288,10 @@ class Diagnosis:
             model on the training runs (for ``"unnamed_effect"``, the final model is the
             one with the discovered terms, as are ``final_models``).
         verdict, status: one line, and ``"explained"`` / ``"no_missing_effect"`` /
-            ``"unnamed_effect"`` / ``"unexplained"``.
+            ``"unnamed_effect"`` / ``"partial"`` (effects found explain part of the
+            misfit, the rest is above the noise floor: they are *not* named, only
+            reported in ``named_effects`` as partial findings) / ``"unexplained"`` /
+            ``"stopped"`` (the ``max_time`` budget ran out; what was found so far).
         gap_before, gap_after: held-out gaps per channel (1 = noise).
         heldout: whether the gaps are on held-out runs (else on the training runs).
         suggestions: runs that would tell alike candidates apart.
@@ -1152,6 +1173,7 @@ def diagnose(
     on_round: Any = None,
     executor: Any = None,
     group_size: int | None = None,
+    max_time: float | None = None,
 ) -> Diagnosis:
     """Find the physical effects the model misses (see the module docstring).
 
@@ -1174,9 +1196,21 @@ def diagnose(
             :class:`jaxslip.sweeps.AbstractExecutor` (local processes, a Dask cluster), in
             groups of ``group_size`` (default: spread over its workers); the calibration,
             score tests and refits stay here. The result is the same as in-process.
+        max_time: a wall-clock budget in seconds (compilation included). It is checked
+            after the calibration and after each round (a round is not interrupted):
+            once it is spent, no further round starts and the diagnosis ends with status
+            ``"stopped"``, reporting what the finished rounds found.
     """
     if not (isinstance(max_effects, int) and max_effects >= 0):
         raise ValueError(f"max_effects must be a non-negative integer, got {max_effects!r}")
+    if max_time is not None and not (
+        isinstance(max_time, (int, float)) and math.isfinite(max_time) and max_time >= 0
+    ):
+        raise ValueError(f"max_time must be a non-negative number of seconds, got {max_time!r}")
+
+    def out_of_time() -> bool:
+        return max_time is not None and time.perf_counter() - t_start > max_time
+
     t_start = time.perf_counter()
     setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
     nf = _num_free(setup, max_effects)
@@ -1193,7 +1227,12 @@ def diagnose(
     # calibration alone (no candidate fitted).
     cal = _record("baseline", calibrated, _gaps(setup, [calibrated])[0], None, setup)
     skip = cal.at_noise_floor
+    stopped = False
+    latest = cal  # the current model's latest fit
     while True:
+        if not skip and out_of_time():
+            stopped, final = True, latest
+            break
         t0 = time.perf_counter()
         s = (
             Screening(baseline=cal, candidates=[])
@@ -1218,10 +1257,11 @@ def diagnose(
             best = _prune(setup, current, best, nf)
             timings[f"prune_{len(rounds)}"] = time.perf_counter() - t0
         values = dict(best.values)
+        latest = best
         if best.at_noise_floor or len(current) >= max_effects:
             final = best  # nothing left to look for: no further round
             break
-    baseline = rounds[0].baseline
+    baseline = rounds[0].baseline if rounds else cal
     named = []
     for i in current:
         e = setup.effects[i]
@@ -1242,8 +1282,11 @@ def diagnose(
         )
     unnamed = None
     status = "no_missing_effect" if not current else "explained"
-    if not final.at_noise_floor:
-        status = "unexplained"
+    if stopped:
+        status = "stopped"
+    elif not final.at_noise_floor:
+        # Effects that explain only part of the misfit are partial findings, not names.
+        status = "partial" if current else "unexplained"
         if sparse_fallback:
             t0 = time.perf_counter()
             unnamed = _sparse_terms(setup, current, final)
@@ -1293,7 +1336,7 @@ def diagnose(
         gap_after = unnamed["gap"]
     if current and final.gap_rms > baseline.gap_rms and status == "explained":
         status = "unexplained"  # better on the training runs, worse held out
-    verdict = _verdict(status, named, unnamed, final)
+    verdict = _verdict(status, named, unnamed, final, baseline, len(rounds))
     timings["total"] = time.perf_counter() - t_start
     return Diagnosis(
         named_effects=named,
@@ -1328,8 +1371,21 @@ def _relevant(alike, rounds):
     return out
 
 
-def _verdict(status, named, unnamed, final) -> str:
+def _verdict(status, named, unnamed, final, baseline, n_rounds) -> str:
     ids = ", ".join(n["label"] for n in named)
+    gaps = f"held-out gap {baseline.gap_rms:.3g} -> {final.gap_rms:.3g}"
+    if status == "stopped":
+        found = f"so far {ids} ({gaps})" if ids else "no effect so far"
+        return (
+            f"stopped: the time budget ran out after {n_rounds} round(s); {found}; the "
+            f"residuals are {'at' if final.at_noise_floor else 'above'} the noise floor"
+        )
+    if status == "partial":
+        return (
+            f"partial: {ids} explain part of the misfit ({gaps}), but the residuals are "
+            f"still above the noise floor (z = {final.noise_floor_z:.1f}); not named, "
+            "something else is missing (see the residual windows)"
+        )
     if status == "no_missing_effect":
         return "the baseline is at the noise floor: no missing effect found"
     if status == "explained":

@@ -205,3 +205,31 @@ def test_unnamed_effect_is_found_by_sparse_regression():
         data = {c: np.asarray(x) for c, x in runs_by_name[r].data.items()}
         err = [max(np.sqrt(np.mean((tr[c] - data[c]) ** 2)) for c in data) for tr in (got, base)]
         assert err[0] < 0.2 * err[1]
+
+
+def _row(effect, delta_bic, gap):
+    return dg.CandidateFit(effect, {}, {}, 100.0, 90, 100, 2, 0.0, delta_bic, 5.0, True, "ok",
+                           gap={"v": gap})  # fmt: skip
+
+
+def test_a_candidate_that_worsens_the_heldout_gap_is_vetoed():
+    base = _row("baseline", 0.0, 2.0)
+    worse = _row("quadratic_drag", -80.0, 2.5)  # best on training, worse held out
+    better = _row("rolling_resistance", -40.0, 1.2)
+    s = dg.Screening(baseline=base, candidates=[worse, better])
+    assert s.best is better and s.vetoed == [worse]
+    only_worse = dg.Screening(baseline=base, candidates=[worse, _row("x", -5.0, 1.0)])
+    assert only_worse.best is None and only_worse.vetoed == [worse]
+
+
+def test_max_time_ends_the_diagnosis_after_the_calibration():
+    # The screening test's model, data shapes and candidates: its compiled fits are reused.
+    run = measured([fx.RollingResistance(c_rr=0.03)])
+    runs = [dg.MeasuredRun("train", start(), run.ts, run.data, run.sigma)]
+    cands = pick(start(), "rolling_resistance", "quadratic_drag")
+    d = dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=0.0)
+    assert d.status == "stopped" and d.rounds == [] and d.named_effects == []
+    assert "time budget ran out after 0 round(s)" in d.verdict
+    assert not d.final.at_noise_floor and "round_1" not in d.timings
+    with pytest.raises(ValueError, match="max_time"):
+        dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=-1.0)

@@ -156,3 +156,36 @@ def test_config_diagnoses_both_hidden_effects(tmp_path, capsys):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-v"]))
+
+
+def test_a_killed_diagnosis_leaves_a_readable_summary(tmp_path, capsys, monkeypatch):
+    """summary.json is written (atomically, status running) after every round, so a
+    diagnosis killed in its second round leaves the first one readable."""
+    from jaxslip import diagnose as dg
+
+    def row(effect, delta_bic):
+        return dg.CandidateFit(effect, {}, {}, 100.0, 90, 100, 2, 0.0, delta_bic, 5.0, True,
+                               "ok", gap={"v": 2.0})  # fmt: skip
+
+    def killed(*args, on_round, **kwargs):
+        on_round(1, dg.Screening(baseline=row("baseline", 0.0), candidates=[row("x", -3.0)]))
+        raise KeyboardInterrupt  # the user's Ctrl-C, or a kill, in round 2
+
+    monkeypatch.setattr(dg, "diagnose", killed)
+    out = tmp_path / "out"
+    code, _, _ = run_cli(capsys, "diagnose", setup_dir(tmp_path), "--out", out, "-q")
+    assert code == 130
+    s = json.loads((out / SUMMARY).read_text())
+    assert s["status"] == "running" and "1 round(s) finished" in s["message"]
+    assert [r["round"] for r in s["rounds"]] == [1] and s["rounds"][0]["candidates"][0][
+        "model"
+    ] == "x"
+    assert (out / "rounds.jsonl").read_text().count("\n") == 1
+
+
+def test_max_time_flag_sets_the_budget(tmp_path):
+    from jaxslip.cli.runner import load_plan
+
+    plan, _ = load_plan(setup_dir(tmp_path), overrides={"max_time": 30.0})
+    assert plan.config.max_time == 30.0
+    assert load_plan(setup_dir(tmp_path))[0].config.max_time is None

@@ -233,6 +233,14 @@ def build_parser() -> argparse.ArgumentParser:
     diag.add_argument(
         "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
     )
+    diag.add_argument(
+        "--max-time",
+        type=float,
+        metavar="SECONDS",
+        help="a wall-clock budget (compilation included; replaces the config's max_time): "
+        "checked after the calibration and after each round, the diagnosis then ends with "
+        "status stopped and what it found so far",
+    )
     add_out_options(diag)
     add_debug(diag)
     diag.set_defaults(handler=_diagnose)
@@ -305,6 +313,7 @@ def _diagnose(args: argparse.Namespace) -> int:
         executor=args.executor,
         force=args.force,
         resume=args.resume,
+        overrides=None if args.max_time is None else {"max_time": args.max_time},
     )
 
 

@@ -46,6 +46,10 @@ _PACKAGES = (
 )
 
 
+SUMMARY = "summary.json"
+"""The run's summary file in its output folder."""
+
+
 def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)

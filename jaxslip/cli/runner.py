@@ -46,6 +46,7 @@ from .config import Plan, validate_config
 from .errors import CliError, RunError, UsageError
 from .limits import read_bounded
 from .output import (
+    SUMMARY,
     atomic_path,
     atomic_write_json,
     atomic_write_text,
@@ -69,7 +70,6 @@ __all__ = [
 ]
 
 RESOLVED = "config.resolved.yaml"
-SUMMARY = "summary.json"
 TRAJECTORIES = "trajectories.zarr"
 LOCK = ".jaxslip.lock"
 
@@ -133,6 +133,7 @@ def load_plan(
     reporter: Reporter | None = None,
     data: str | Path | None = None,
     executor: str | None = None,
+    overrides: dict[str, Any] | None = None,
 ) -> tuple[Plan, Any]:
     """Read and validate a config file and prepare its run (nothing is solved).
 
@@ -141,6 +142,9 @@ def load_plan(
         reporter: progress messages (default: quiet).
         data: a data file replacing the config's ``data.file`` (``--data``; relative to the
             current folder).
+        executor: ``--executor SPEC``, replacing the ``executor`` section.
+        overrides: top-level keys set from the command line (``--max-time`` sets
+            ``max_time``); validated as if the config had them.
 
     Returns:
         ``(plan, prepared)``: the validated :class:`~jaxslip.cli.config.Plan` and what the
@@ -159,6 +163,8 @@ def load_plan(
         raw, lines = load_yaml(path)
         if executor is not None:
             raw = _with_executor(raw, executor, path)
+        if overrides and isinstance(raw, dict):
+            raw = {**raw, **overrides}
         plan = validate_config(
             raw,
             source=path,
@@ -463,6 +469,7 @@ def run_config(
     *,
     force: bool = False,
     resume: bool = False,
+    overrides: dict[str, Any] | None = None,
 ) -> int:
     """Run a config file and write its outputs into ``out_dir``.
 
@@ -470,7 +477,8 @@ def run_config(
     file actually read (absolute path and sha256). ``executor`` (``--executor SPEC``, see
     :func:`parse_executor`) replaces the config's ``executor`` section. ``force`` and
     ``resume`` (``--force``, ``--resume``) say what to do with an earlier run's outputs
-    in ``out_dir`` (see :func:`check_out_dir`).
+    in ``out_dir`` (see :func:`check_out_dir`). ``overrides``: top-level config keys set
+    from the command line (see :func:`load_plan`).
 
     Returns:
         The exit status: 0 when every member solved and every plot was drawn, 1 when some
@@ -487,7 +495,7 @@ def run_config(
         raise UsageError("--force and --resume exclude each other")
     started = _now()
     t_start = time.perf_counter()
-    plan, prepared = load_plan(config_path, reporter, data, executor)
+    plan, prepared = load_plan(config_path, reporter, data, executor, overrides)
     out = prepare_out_dir(out_dir)
     with lock_out_dir(out):
         try:

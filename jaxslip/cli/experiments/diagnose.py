@@ -24,7 +24,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, model_validator
@@ -43,7 +43,7 @@ from ..config import (
     _fail_at,
 )
 from ..data import DATA_OVERRIDE
-from ..output import append_jsonl, atomic_write_text
+from ..output import SUMMARY, append_jsonl, atomic_write_json, atomic_write_text
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from .fitting import (
     FitDynamicsConfig,
@@ -102,6 +102,8 @@ class DiagnoseConfig(_FitConfig):
         solver: the ODE solve (default Rodas4, rtol 1e-8, forward mode).
         executor: where each round's candidate fits run (:class:`ExecutorConfig`:
             ``in_process``, the default; ``processes``; ``dask``); the result is the same.
+        max_time: a wall-clock budget in s (null: none), checked after the calibration
+            and after each round; then the diagnosis ends with status ``stopped``.
     """
 
     unused_keys: ClassVar = {"time": "each run's time span is its data's time column"}
@@ -120,6 +122,7 @@ class DiagnoseConfig(_FitConfig):
     prescreen: Integer(ge=1, le=100) | None = 5
     sparse_fallback: Flag() = True
     max_steps: Integer(ge=1, le=10_000) = 60
+    max_time: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
     solver: FitDynamicsSolverSection = Field(
         default_factory=lambda: FitDynamicsSolverSection.model_validate({})
     )
@@ -289,10 +292,25 @@ class DiagnoseExperiment(Experiment):
         cfg: DiagnoseConfig = plan.config  # type: ignore[assignment]
         rounds_path = None if prepared.out is None else prepared.out / ROUNDS
 
+        done: list[dict[str, Any]] = []
+
         def on_round(k: int, s: dg.Screening) -> None:
             reporter.info(f"round {k}: {s.verdict}")
-            if rounds_path is not None:
-                append_jsonl(rounds_path, _round_record(k, s))  # kept if interrupted
+            done.append(_round_record(k, s))
+            if prepared.out is not None:
+                append_jsonl(rounds_path, done[-1])  # kept if interrupted
+                # A readable summary at every round: a killed diagnosis leaves one.
+                atomic_write_json(
+                    prepared.out / SUMMARY,
+                    {
+                        "name": cfg.name,
+                        "experiment": self.name,
+                        "status": "running",
+                        "message": f"diagnosing: {k} round(s) finished (or interrupted after "
+                        "them); the last round's verdict: " + s.verdict,
+                        "rounds": done,
+                    },
+                )
 
         model0 = prepared.runs[0].model
         with reporter.stage(
@@ -315,6 +333,7 @@ class DiagnoseExperiment(Experiment):
                     max_steps=cfg.max_steps,
                     on_round=on_round,
                     executor=executor,
+                    max_time=cfg.max_time,
                 )
         data_vars, coords = {}, {"member": ("member", [0])}
         for run in prepared.runs:

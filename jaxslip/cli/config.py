@@ -92,6 +92,16 @@ __all__ = [
 # Errors raised from validators
 
 
+def config_differences(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Dotted paths where two plain config trees (mappings of values) differ."""
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        out = []
+        for k in [*a, *(k for k in b if k not in a)]:
+            out += config_differences(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return [] if a == b else [prefix or "<top level>"]
+
+
 def _fail(message: str) -> PydanticCustomError:
     # The message goes through the context so that braces in it are never parsed.
     return PydanticCustomError("config", "{message}", {"message": message})

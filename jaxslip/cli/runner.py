@@ -42,7 +42,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any, TypeVar
 
-from .config import Plan, validate_config
+from .config import Plan, config_differences, validate_config
 from .errors import CliError, RunError, UsageError
 from .limits import read_bounded
 from .output import (
@@ -282,15 +282,6 @@ def _old_summary(out: Path) -> dict[str, Any] | None:
     return data if isinstance(data, dict) else None
 
 
-def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, Mapping) and isinstance(b, Mapping):
-        out = []
-        for k in [*a, *(k for k in b if k not in a)]:
-            out += _differences(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
-        return out
-    return [] if a == b else [prefix or "<top level>"]
-
-
 def _output_names(plan: Plan, *, every_kind: bool) -> dict[str, bool]:
     """The names this run writes in its folder (``every_kind``: that a run of any kind
     writes) -> whether it is a folder."""
@@ -359,7 +350,7 @@ def check_out_dir(
         except CliError:
             old, why = None, f"{RESOLVED} there cannot be read"
         if isinstance(old, Mapping):
-            diff = _differences(plan.experiment.identity(plan.resolved()), _identity_of(old))
+            diff = config_differences(plan.experiment.identity(plan.resolved()), _identity_of(old))
         elif old is not None:
             why = f"{RESOLVED} there is not a config"
     hint = "use another --out directory, or --force to replace the outputs there"

@@ -95,6 +95,7 @@ from ..config import (
     _fail_at,
     _finite_number,
     _got,
+    config_differences,
     registry_field,
 )
 from ..errors import Problem, UsageError
@@ -671,15 +672,6 @@ def _identity(resolved: Mapping[str, Any]) -> dict[str, Any]:
     return yaml.safe_load(dump_yaml(data))  # plain YAML data, as read back from a file
 
 
-def _differences(a: Any, b: Any, prefix: str = "") -> list[str]:
-    if isinstance(a, Mapping) and isinstance(b, Mapping):
-        out = []
-        for k in [*a, *(k for k in b if k not in a)]:
-            out += _differences(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
-        return out
-    return [] if a == b else [prefix or "<top level>"]
-
-
 def _coord_values(values: list[Any]) -> np.ndarray:
     return np.asarray(values, dtype=np.float64)
 
@@ -894,7 +886,7 @@ class RobotExperiment(Experiment):
             except (OSError, yaml.YAMLError):
                 old = None
             if isinstance(old, Mapping):
-                diff = _differences(prepared.fingerprint["config"], _identity(old))
+                diff = config_differences(prepared.fingerprint["config"], _identity(old))
                 if diff:
                     shown = ", ".join(diff[:6]) + (
                         f" (+{len(diff) - 6} more)" if len(diff) > 6 else ""

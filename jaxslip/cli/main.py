@@ -128,7 +128,8 @@ def build_parser() -> argparse.ArgumentParser:
             "--resume",
             action="store_true",
             help="continue the earlier run of this same config in DIR (refused for another "
-            "config's results); the robot kind resumes its unfinished sweep chunks",
+            "config's results); the robot kind resumes its unfinished sweep chunks, the other "
+            "kinds (diagnose too) run again from the start",
         )
 
     run = sub.add_parser(
@@ -281,22 +282,26 @@ def _effects(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    return _run_command(args, data=args.data)
+
+
+def _run_command(args: argparse.Namespace, **options) -> int:
+    """``run_config`` with the options that ``run`` and ``diagnose`` share."""
     from .runner import Reporter, run_config
 
     return run_config(
         args.config,
         args.out,
         Reporter(quiet=args.quiet, debug=args.debug),
-        data=args.data,
         executor=args.executor,
         force=args.force,
         resume=args.resume,
+        **options,
     )
 
 
 def _diagnose(args: argparse.Namespace) -> int:
     from .errors import UsageError
-    from .runner import Reporter, run_config
     from .yaml_loader import load_yaml
 
     data = load_yaml(args.config)[0]
@@ -306,15 +311,8 @@ def _diagnose(args: argparse.Namespace) -> int:
             f"{args.config}: experiment is {kind!r}; `jaxslip diagnose` runs configs with "
             "experiment: diagnose (use `jaxslip run` for the others)"
         )
-    return run_config(
-        args.config,
-        args.out,
-        Reporter(quiet=args.quiet, debug=args.debug),
-        executor=args.executor,
-        force=args.force,
-        resume=args.resume,
-        overrides=None if args.max_time is None else {"max_time": args.max_time},
-    )
+    overrides = None if args.max_time is None else {"max_time": args.max_time}
+    return _run_command(args, overrides=overrides)
 
 
 def _validate(args: argparse.Namespace) -> int:

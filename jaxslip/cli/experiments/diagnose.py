@@ -284,6 +284,8 @@ class DiagnoseExperiment(Experiment):
 
     def open_out_dir(self, plan: Plan, prepared: _Prepared, out: Path) -> None:
         prepared.out = out
+        # A diagnosis cannot yet continue from its last round: it starts over, and its
+        # rounds file with it.
         (out / ROUNDS).unlink(missing_ok=True)
 
     def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:

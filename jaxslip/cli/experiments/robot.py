@@ -95,7 +95,6 @@ from ..config import (
     _fail_at,
     _finite_number,
     _got,
-    config_differences,
     registry_field,
 )
 from ..errors import Problem, UsageError
@@ -865,37 +864,17 @@ class RobotExperiment(Experiment):
     # ---------------------------------------------------------------- resume
 
     def open_out_dir(self, plan: Plan, prepared: _Prepared, out: Path) -> None:
-        """Check ``out`` for an earlier run before anything is written there.
-
-        A sweep store made by the same config is resumed; one made by a different config
-        is refused (exit status 2), before the earlier run's files are touched.
+        """Count what an earlier run's sweep store in ``out`` has done: a store made by the
+        same config is resumed. (One made by a different config never gets here: the
+        runner's ``check_out_dir`` compares this kind's :meth:`identity` of the two
+        configs first and refuses it, exit status 2.)
         """
         import xarray as xr
-        import yaml
-
-        from ..runner import RESOLVED
 
         prepared.out_dir = out
         store = out / SWEEP_STORE
         if not (store / "zarr.json").exists():
             return
-        resolved = out / RESOLVED
-        if resolved.is_file():
-            try:
-                old = yaml.safe_load(resolved.read_text(encoding="utf-8")) or {}
-            except (OSError, yaml.YAMLError):
-                old = None
-            if isinstance(old, Mapping):
-                diff = config_differences(prepared.fingerprint["config"], _identity(old))
-                if diff:
-                    shown = ", ".join(diff[:6]) + (
-                        f" (+{len(diff) - 6} more)" if len(diff) > 6 else ""
-                    )
-                    raise UsageError(
-                        f"--out {out}: {SWEEP_STORE} there belongs to a different config "
-                        f"(differs in: {shown}); use another --out directory, or remove "
-                        f"{store} to start afresh"
-                    )
         try:
             done = xr.open_zarr(store, consolidated=False)["done"].values
             prepared.done_before = int(np.count_nonzero(done))

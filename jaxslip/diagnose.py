@@ -211,35 +211,18 @@ class Screening:
     the best were then fitted in full)."""
 
     @property
-    def best(self) -> CandidateFit | None:
-        """The best candidate (lowest BIC) that explains enough (BIC below the current
-        model's by :data:`BIC_EVIDENCE`) and does not make the held-out gap worse.
-
-        A candidate that fits the training runs better but the held-out runs worse is
-        vetoed (:attr:`vetoed`), and the next one is considered: with two effects missing,
-        the first added can worsen the held-out run while the other still distorts the
-        calibration (measured: lag alone 99 -> 280 with rolling resistance also hidden),
-        and then the other one, which does not, is taken first."""
-        for c in self.candidates:
-            if not c.usable or not c.delta_bic < -BIC_EVIDENCE:
-                continue
-            if self._worsens_heldout(c):
-                continue
-            return c
-        return None
+    def contenders(self) -> list[CandidateFit]:
+        """The candidates that explain enough (BIC below the current model's by
+        :data:`BIC_EVIDENCE`), best first. Which of them is added is decided after each
+        is refitted to convergence (:func:`diagnose`: one that makes the held-out gap
+        worse is vetoed)."""
+        return [c for c in self.candidates if c.usable and c.delta_bic < -BIC_EVIDENCE]
 
     @property
-    def vetoed(self) -> list[CandidateFit]:
-        """Candidates that explain the training runs (BIC) but worsen the held-out gap."""
-        return [
-            c
-            for c in self.candidates
-            if c.usable and c.delta_bic < -BIC_EVIDENCE and self._worsens_heldout(c)
-        ]
-
-    def _worsens_heldout(self, c: CandidateFit) -> bool:
-        base, cand = self.baseline.gap_rms, c.gap_rms
-        return bool(np.isfinite(base) and np.isfinite(cand) and cand > base)
+    def best(self) -> CandidateFit | None:
+        """The best contender (lowest BIC), if any."""
+        c = self.contenders
+        return c[0] if c else None
 
     @property
     def verdict(self) -> str:
@@ -314,6 +297,9 @@ class Diagnosis:
     timings: dict[str, float]
     final_models: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False)
     baseline_models: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False)
+    vetoed: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    """Effects refused because, refitted, they made the held-out gap worse:
+    ``{round, effect, gap, current_gap}``."""
 
 
 def _short(path: str) -> str:
@@ -1228,6 +1214,7 @@ def diagnose(
     cal = _record("baseline", calibrated, _gaps(setup, [calibrated])[0], None, setup)
     skip = cal.at_noise_floor
     stopped = False
+    vetoed: list[dict[str, Any]] = []
     latest = cal  # the current model's latest fit
     while True:
         if not skip and out_of_time():
@@ -1244,18 +1231,29 @@ def diagnose(
         if on_round is not None:
             on_round(len(rounds), s)
         ref = s.baseline.bic
-        best = s.best
-        if s.baseline.at_noise_floor or best is None or len(current) >= max_effects:
+        if s.baseline.at_noise_floor or not s.contenders or len(current) >= max_effects:
             final = s.baseline
             break
-        current.append(setup.labels.index(best.effect))
+
+        def polish(c: CandidateFit, s=s) -> tuple[CandidateFit, list[int]]:
+            trial = [*current, setup.labels.index(c.effect)]
+            p = _polish(setup, trial, c, s.baseline.bic, nf)
+            if len(trial) > 1:
+                p = _prune(setup, trial, p, nf)  # may drop an earlier effect from trial
+            return p, trial
+
         t0 = time.perf_counter()
-        best = _polish(setup, current, best, s.baseline.bic, nf)
+        kept, rejected = _first_kept(s.contenders[:MAX_CONTENDERS], polish, s.baseline)
         timings[f"polish_{len(rounds)}"] = time.perf_counter() - t0
-        if len(current) > 1:
-            t0 = time.perf_counter()
-            best = _prune(setup, current, best, nf)
-            timings[f"prune_{len(rounds)}"] = time.perf_counter() - t0
+        vetoed += [
+            {"round": len(rounds), "effect": r.effect, "gap": r.gap_rms,
+             "current_gap": s.baseline.gap_rms}
+            for r in rejected
+        ]  # fmt: skip
+        if kept is None:  # every contender worsens the held-out runs
+            final = s.baseline
+            break
+        best, current[:] = kept
         values = dict(best.values)
         latest = best
         if best.at_noise_floor or len(current) >= max_effects:
@@ -1355,7 +1353,35 @@ def diagnose(
         timings=timings,
         final_models=tr_after,
         baseline_models=tr_before,
+        vetoed=vetoed,
     )
+
+
+MAX_CONTENDERS = 3
+"""Contenders of a round refitted, at most, before the round gives up (each costs a fit)."""
+
+
+def _worsens_heldout(current: CandidateFit, c: CandidateFit) -> bool:
+    base, cand = current.gap_rms, c.gap_rms
+    return bool(np.isfinite(base) and np.isfinite(cand) and cand > base)
+
+
+def _first_kept(contenders, polish, current: CandidateFit):
+    """The first contender whose converged refit (``polish(c) -> (fit, effects)``) does
+    not make the held-out gap worse than ``current``'s: ``((fit, effects) | None,
+    vetoed fits)``. A model that fits the training runs better but the held-out runs worse
+    is a wrong or overfitted effect. Judged after the refit, not on the round's batch
+    fits, which stop at ``max_steps``: with two effects missing, the first added can worsen
+    the held-out run while the other still distorts the calibration (measured: lag alone
+    99 -> 280 with rolling resistance also hidden), and then the other is taken first."""
+    vetoed = []
+    for c in contenders:
+        fit, effects = polish(c)
+        if _worsens_heldout(current, fit):
+            vetoed.append(fit)
+            continue
+        return (fit, effects), vetoed
+    return None, vetoed
 
 
 def _relevant(alike, rounds):

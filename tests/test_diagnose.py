@@ -213,13 +213,25 @@ def _row(effect, delta_bic, gap):
 
 
 def test_a_candidate_that_worsens_the_heldout_gap_is_vetoed():
+    # Judged on the converged refit of each contender, best first.
     base = _row("baseline", 0.0, 2.0)
-    worse = _row("quadratic_drag", -80.0, 2.5)  # best on training, worse held out
-    better = _row("rolling_resistance", -40.0, 1.2)
-    s = dg.Screening(baseline=base, candidates=[worse, better])
-    assert s.best is better and s.vetoed == [worse]
-    only_worse = dg.Screening(baseline=base, candidates=[worse, _row("x", -5.0, 1.0)])
-    assert only_worse.best is None and only_worse.vetoed == [worse]
+    worse = _row("quadratic_drag", -80.0, 1.8)  # batch fit: better held out...
+    better = _row("rolling_resistance", -40.0, 2.5)
+    s = dg.Screening(baseline=base, candidates=[worse, better, _row("x", -5.0, 1.0)])
+    assert s.contenders == [worse, better] and s.best is worse
+    refit = {"quadratic_drag": _row("quadratic_drag", -90.0, 2.6), "rolling_resistance":
+             _row("rolling_resistance", -45.0, 1.1)}  # fmt: skip
+    polished = []
+
+    def polish(c):
+        polished.append(c.effect)
+        return refit[c.effect], [c.effect]
+
+    (fit, effects), vetoed = dg._first_kept(s.contenders, polish, base)
+    assert fit is refit["rolling_resistance"] and effects == ["rolling_resistance"]
+    assert vetoed == [refit["quadratic_drag"]] and polished == ["quadratic_drag", effects[0]]
+    kept, vetoed = dg._first_kept([worse], polish, base)
+    assert kept is None and vetoed == [refit["quadratic_drag"]]
 
 
 def test_max_time_ends_the_diagnosis_after_the_calibration():

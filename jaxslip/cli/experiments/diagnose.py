@@ -452,6 +452,7 @@ def diagnosis_summary(d: dg.Diagnosis) -> dict[str, Any]:
             "verdict": d.verdict,
             "diagnosis_status": d.status,
             "named_effects": d.named_effects,
+            "vetoed_effects": d.vetoed,
             "unnamed_effect": d.unnamed,
             "gap_before": d.gap_before,
             "gap_after": d.gap_after,

@@ -55,6 +55,8 @@ def _fits_equal(allclose, a, b, rtol=1e-9):
         assert fa.cost == pytest.approx(fb.cost, rel=rtol)
 
 
+@pytest.mark.slow  # 43 s (three fit programs); the executors' map_shared, which carries the
+# fan-out, stays tested by default below, and fit_nested under test_diagnose's screening
 def test_multistart_fan_out_matches_one_program(run, allclose):
     start, ts, data, sigma = run
     kw = dict(params=PARAMS, starts=STARTS, sigma=sigma, config=CFG)

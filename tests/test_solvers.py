@@ -98,6 +98,8 @@ def test_robot_agrees_with_kvaerno5():
         np.testing.assert_allclose(sol.ys, ref.ys, rtol=1e-6, atol=1e-7)
 
 
+@pytest.mark.slow  # 25 s; a gradient through the default solve against finite differences:
+# test_single_wheel::test_gradient_wrt_mu_peak_matches_finite_differences
 def test_gradient_through_rodas5_matches_finite_difference():
     def final_x(mu):
         m = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=mu),

@@ -10,6 +10,34 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # solves with throw=False and reports failures through result statuses.
 os.environ.setdefault("EQX_ON_ERROR", "nan")
 
+
+def _cheaper_xla_codegen():
+    """XLA:CPU's legacy elemental emitters instead of its fusion emitters: the same
+    operations (the suite passes either way), compiled in about 30 % less time, which is
+    most of the suite's wall time. A jaxlib that no longer knows the flag aborts the process
+    at backend start, so it is tried once in a subprocess first; the xdist workers and the
+    suite's own subprocesses inherit the result. A user's own ``XLA_FLAGS`` are left alone.
+    """
+    flag = "--xla_cpu_use_fusion_emitters=false"
+    if "XLA_FLAGS" in os.environ or os.environ.get("JAXSLIP_TEST_XLA_PROBED"):
+        return
+    import subprocess
+    import sys
+
+    env = dict(os.environ, XLA_FLAGS=flag, JAX_PLATFORMS="cpu")
+    probe = subprocess.run(
+        [sys.executable, "-c", "import jax; jax.devices()"],
+        env=env,
+        capture_output=True,
+        timeout=120,
+    )
+    os.environ["JAXSLIP_TEST_XLA_PROBED"] = "1"
+    if probe.returncode == 0:
+        os.environ["XLA_FLAGS"] = flag
+
+
+_cheaper_xla_codegen()
+
 import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -31,11 +59,18 @@ def pytest_configure(config):
         where = str(cache.mkdir("jax"))
     if where.lower() == "none":
         return
-    os.environ["JAXSLIP_TEST_JAX_CACHE"] = where  # subprocesses of the suite inherit it
-    jax.config.update("jax_compilation_cache_dir", where)
-    # Small programs too: the suite compiles thousands of them, each 0.1-1 s.
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # Small programs too: the suite compiles thousands of them, each 0.1-1 s. Set as
+    # environment variables too, which JAX reads at import: the suite's subprocesses (the
+    # console-script tests) then reuse the programs that the in-process tests compiled.
+    settings = {
+        "jax_compilation_cache_dir": where,
+        "jax_persistent_cache_min_compile_time_secs": 0.1,
+        "jax_persistent_cache_min_entry_size_bytes": 0,
+    }
+    os.environ["JAXSLIP_TEST_JAX_CACHE"] = where
+    for name, value in settings.items():
+        jax.config.update(name, value)
+        os.environ[name.upper()] = str(value)
 
 
 def tree_allclose(a, b, *, rtol=1e-7, atol=1e-9) -> bool:

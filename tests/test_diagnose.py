@@ -235,11 +235,15 @@ def test_a_candidate_that_worsens_the_heldout_gap_is_vetoed():
 
 
 def test_max_time_ends_the_diagnosis_after_the_calibration():
-    # The screening test's model, data shapes and candidates: its compiled fits are reused.
+    # The screening test's model, data shapes, candidates, step budget (screen_effects'
+    # default of 100, so the calibration's budget is the same) and free slots (one effect):
+    # its compiled calibration is reused.
     run = measured([fx.RollingResistance(c_rr=0.03)])
     runs = [dg.MeasuredRun("train", start(), run.ts, run.data, run.sigma)]
     cands = pick(start(), "rolling_resistance", "quadratic_drag")
-    d = dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=0.0)
+    d = dg.diagnose(
+        runs, params=PARAMS, candidates=cands, max_time=0.0, max_steps=100, max_effects=1
+    )
     assert d.status == "stopped" and d.rounds == [] and d.named_effects == []
     assert "time budget ran out after 0 round(s)" in d.verdict
     assert not d.final.at_noise_floor and "round_1" not in d.timings

@@ -42,9 +42,11 @@ def test_no_effects_is_the_wheel_itself():
     aug = js.AugmentedWheel(base, ())
     y = jnp.array([0.1, 0.5, 0.2, 3.0])
     np.testing.assert_array_equal(aug.vector_field(0.7, y, None), base.vector_field(0.7, y, None))
-    ts = jnp.linspace(0, 2.5, 26)
-    a = js.simulate(aug, ts=ts, t1=2.5)
-    b = js.simulate(base, ts=ts, t1=2.5)
+    # The solve of test_actuator_lag_at_zero_is_exactly_absent's reference (one program).
+    cfg = js.SolverConfig(solver="Rodas4", rtol=1e-9, atol=1e-11)
+    ts = np.linspace(0.0, 1.0, 11)
+    a = js.simulate(aug, ts=ts, t1=1.0, config=cfg)
+    b = js.simulate(base, ts=ts, t1=1.0, config=cfg)
     np.testing.assert_allclose(a.ys, b.ys, rtol=1e-12, atol=1e-12)
 
 

@@ -64,7 +64,10 @@ def _equilibrium(m):
     return q, ct["N"], ct["centres"], cm_world, m.accelerations(0.0, y, drive=False)
 
 
-def random_states(model, n=6, seed=0):
+N_STATES = TS.shape[0]  # the state batches below have the save grid's length: one program
+
+
+def random_states(model, n=N_STATES, seed=0):
     """States near a ride: equilibrium plus random perturbations (some wheels airborne)."""
     rng = np.random.default_rng(seed)
     q = np.asarray(_equilibrium(model)[0])
@@ -76,15 +79,27 @@ def random_states(model, n=6, seed=0):
     return y0 + np.concatenate([dq, dqd], axis=1)
 
 
+def powers(model, ys, ts=None):
+    """Per state (at times ``ts``, s; default 0): dE/dt along the vector field (W), the
+    model's outputs (``N1``..``N4`` the normal forces, N) and the energy E (J). One compiled
+    program for every test below (the models share one structure, the batches one length).
+    """
+    ys = np.asarray(ys, np.float64)
+    ts = np.zeros(ys.shape[0]) if ts is None else np.asarray(ts, np.float64)
+    return _powers(model, jnp.asarray(ys), jnp.asarray(ts))
+
+
 @eqx.filter_jit
-def powers(model, ys):
-    """dE/dt along the vector field (W) and the sum of the normal forces (N), per state."""
+def _powers(model, ys, ts):
+    def one(t, y):
+        E, p = jax.jvp(model.energy, (y,), (model.vector_field(t, y, None),))
+        return p, model.outputs(t, y), E
 
-    def one(y):
-        p = jax.jvp(model.energy, (y,), (model.vector_field(0.0, y, None),))[1]
-        return p, jnp.sum(model.contact(0.0, y)["N"])
+    return jax.vmap(one)(ts, ys)
 
-    return jax.vmap(one)(jnp.asarray(ys))
+
+def normal_forces(out):
+    return np.stack([np.asarray(out[f"N{i}"]) for i in range(1, 5)], axis=-1)
 
 
 # ------------------------------------------------------------------ static equilibrium
@@ -155,9 +170,9 @@ def test_wheel_jacobians_match_finite_differences():
 def test_conservative_without_damping_and_friction():
     with jaxslip.float64_mode():
         m = conservative()
-        p, scale = (np.asarray(a) for a in powers(m, random_states(m)))
+        p, out, _ = powers(m, random_states(m))
     # Scale: the normal forces times 1 m/s.
-    np.testing.assert_allclose(p, 0.0, atol=1e-9 * scale.max())
+    np.testing.assert_allclose(p, 0.0, atol=1e-9 * normal_forces(out).sum(axis=1).max())
 
 
 @pytest.mark.parametrize(
@@ -168,7 +183,7 @@ def test_dissipative_with_damping_and_friction(lateral):
     curve = BiParametric(mu_max=0.6, s_kr=0.3) if lateral == "biparametric" else MagicFormula()
     with jaxslip.float64_mode():
         m = loader(alpha=0.0, lateral=curve)
-        p = np.asarray(powers(m, random_states(m, n=12, seed=3))[0])
+        p = np.asarray(powers(m, random_states(m, seed=3))[0])
     assert np.all(p <= 1e-9), p
     assert np.any(p < -1.0)
 
@@ -197,7 +212,7 @@ def test_energy_constant_along_a_conservative_ride(rides):
     m, sol, _ = rides["conservative"]
     assert bool(sol.ok)
     with jaxslip.float64_mode():
-        E = np.asarray(eqx.filter_jit(lambda mm, ys: jax.vmap(mm.energy)(ys))(m, sol.ys))
+        E = np.asarray(powers(m, sol.ys, sol.ts)[2])
         x = np.asarray(sol.ys[:, 0])
     assert x[-1] > 3.2  # it rolled onto the rough road
     np.testing.assert_allclose(E, E[0], rtol=2e-6)
@@ -219,8 +234,8 @@ def test_liftoff_and_landing_stay_finite(rides):
     assert bool(sol.ok)
     assert traces == 0  # same structure as the first ride: no recompilation
     with jaxslip.float64_mode():
-        out = eqx.filter_jit(lambda mm, s: mm.evaluate_outputs(s.ts, s.ys))(m, sol)
-    N = np.stack([np.asarray(out[f"N{i}"]) for i in range(1, 5)])
+        out = powers(m, sol.ys, sol.ts)[1]
+    N = normal_forces(out).T
     assert np.all(np.isfinite(np.asarray(sol.ys)))
     assert np.min(N) < 1.0  # a wheel left the ground ...
     off = N < 1.0
@@ -238,23 +253,18 @@ def test_gradients_match_finite_differences():
         base = loader()
         y = jnp.asarray(random_states(base, n=1, seed=7)[0])
 
-        @jax.jit
         def f(p):
             m = eqx.tree_at(lambda a: (a.c2, a.delta, a.ballast_mass), base, (p[0], p[1], p[2]))
             az, ay = m.seat_kinematics(y, m.vector_field(0.0, y, None))
             return jnp.stack([az, ay])
 
+        # The Jacobian and the six displaced points in one compiled program.
         p0 = jnp.asarray([1.383e6, 0.2, 300.0])
-        J = np.asarray(jax.jacfwd(f)(p0))
         steps = np.asarray([1e2, 1e-5, 1e-2])
-        fd = np.stack(
-            [
-                (np.asarray(f(p0.at[k].add(steps[k]))) - np.asarray(f(p0.at[k].add(-steps[k]))))
-                / (2 * steps[k])
-                for k in range(3)
-            ],
-            axis=-1,
-        )
+        pts = p0 + np.concatenate([np.diag(steps), -np.diag(steps)])
+        J, vals = jax.jit(lambda p, q: (jax.jacfwd(f)(p), jax.vmap(f)(q)))(p0, pts)
+        J, vals = np.asarray(J), np.asarray(vals)
+        fd = ((vals[:3] - vals[3:]) / (2 * steps[:, None])).T
     np.testing.assert_allclose(J, fd, rtol=1e-5, atol=1e-12)
 
 

@@ -247,17 +247,18 @@ def test_atomic_write_goes_through_a_temporary_file_in_the_same_folder(tmp_path,
 def test_console_script_run_subprocess(tmp_path):
     exe = os.path.join(os.path.dirname(sys.executable), "jaxslip")
     cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "jaxslip.cli.main"]
-    text = CONFIG.replace("[0.1, 0.8]", "[0.3]").replace("n_save: 11", "n_save: 5")
+    # The module's config: the subprocess finds the programs that run_dir compiled in JAX's
+    # persistent cache (the suite's cache folder, passed on through JAX_* variables).
     out = tmp_path / "out"
     proc = subprocess.run(
-        [*cmd, "run", str(write(tmp_path, text)), "--out", str(out)],
+        [*cmd, "run", str(write(tmp_path)), "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=300,
         env={**os.environ, "MPLBACKEND": "Agg"},
     )
     assert proc.returncode == 0, proc.stderr
-    assert "Traceback" not in proc.stderr and "success: 1/1 members solved" in proc.stderr
+    assert "Traceback" not in proc.stderr and "success: 2/2 members solved" in proc.stderr
     summary = json.loads((out / SUMMARY).read_text())
     assert summary["status"] == "success" and summary["files"]["plots"] == ["fig4.png"]
-    assert xr.open_zarr(out / TRAJECTORIES).sizes["time"] == 5
+    assert xr.open_zarr(out / TRAJECTORIES).sizes["time"] == 11

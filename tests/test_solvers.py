@@ -114,24 +114,28 @@ def test_gradient_through_rodas5_matches_finite_difference():
     np.testing.assert_allclose(g, fd, rtol=1e-4)
 
 
+def _damped_oscillator(t, y, mu):
+    return jnp.array([y[1], -(mu**2) * y[0] - 0.1 * y[1]])
+
+
 @pytest.mark.parametrize("solver", [pytest.param(Rodas4(), marks=pytest.mark.slow), Rodas5()])
 def test_vmapped_gradient_is_finite_when_members_finish_at_different_steps(solver):
     # Under vmap a member that has finished keeps being stepped (masked) with t1 == t0; the
     # solver must not divide by that zero step, or NaN leaks into reverse-mode gradients.
+    # (The vector field is a module-level function with mu as its args, so the members'
+    # one-by-one gradients share one compiled program.)
     def loss(mu):
-        def f(t, y, args):
-            return jnp.array([y[1], -(mu**2) * y[0] - 0.1 * y[1]])
-
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(f), solver, 0.0, 3.0, None, jnp.array([1.0, 0.0]),
-            stepsize_controller=diffrax.PIDController(rtol=1e-8, atol=1e-10),
+            diffrax.ODETerm(_damped_oscillator), solver, 0.0, 3.0, None, jnp.array([1.0, 0.0]),
+            args=mu, stepsize_controller=diffrax.PIDController(rtol=1e-8, atol=1e-10),
             saveat=diffrax.SaveAt(t1=True),
         )  # fmt: skip
         return jnp.sum(sol.ys**2)
 
     mus = jnp.array([1.0, 8.0])  # the fast oscillator needs many more steps
-    g_batch = jax.vmap(jax.grad(loss))(mus)
-    g_each = jnp.stack([jax.grad(loss)(m) for m in mus])
+    g_batch = jax.jit(jax.vmap(jax.grad(loss)))(mus)
+    grad_one = jax.jit(jax.grad(loss))
+    g_each = jnp.stack([grad_one(m) for m in mus])
     assert jnp.all(jnp.isfinite(g_batch)), g_batch
     np.testing.assert_allclose(g_batch, g_each, rtol=1e-10)
 

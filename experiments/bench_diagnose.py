@@ -148,6 +148,17 @@ def run_case(samples: int, runs: int, effect: str, seed: int) -> dict:
         "seed": seed,
         "status": d.status,
         "named": [n["id"] for n in d.named_effects],
+        "fitted": {
+            n["id"]: {p: v["value"] for p, v in n["parameters"].items()} for n in d.named_effects
+        },
+        "alternatives": {
+            n["id"]: [
+                {"id": a["id"], "parameters": a["parameters"], "chi2": a["prediction_chi2"]}
+                for a in n["alternatives"]
+            ]
+            for n in d.named_effects
+        },
+        "verdict": d.verdict,
         "gap_before": float(d.baseline.gap_rms),
         "gap_after": float(d.final.gap_rms),
         "wall_s": wall,
@@ -160,6 +171,14 @@ def run_case(samples: int, runs: int, effect: str, seed: int) -> dict:
     }
 
 
+def _names(r: dict) -> str:
+    out = []
+    for n in r["named"]:
+        alts = [a["id"] for a in r.get("alternatives", {}).get(n, [])]
+        out.append(" or ".join([n, *alts]))
+    return " + ".join(out)
+
+
 def table(rows: list[dict]) -> str:
     head = ("| samples/run | runs | hidden | verdict | gap before -> after | wall s | trace s "
             "| compile s | other s | peak MB | stages s |")  # fmt: skip
@@ -169,7 +188,7 @@ def table(rows: list[dict]) -> str:
         stages = ", ".join(f"{k} {v:.0f}" for k, v in r["stages"].items() if k != "total")
         lines.append(
             f"| {r['samples']} | {r['runs']} | {r['effect']} | {r['status']} "
-            f"{'+'.join(r['named'])} | {r['gap_before']:.2f} -> {r['gap_after']:.2f} "
+            f"{_names(r)} | {r['gap_before']:.2f} -> {r['gap_after']:.2f} "
             f"| {r['wall_s']:.0f} | {r['trace_s']:.0f} | {r['compile_s']:.0f} | {other:.0f} "
             f"| {r['peak_rss_mb']:.0f} | {stages} |"
         )

@@ -120,12 +120,18 @@ def run_case(vehicle: str, case: str, sparse: bool = True) -> dict:
     if unnamed:
         hit = d.status == "unnamed_effect" and not named
     else:
-        hit = sorted(named) == truth
+        # A hit: each hidden effect named, or in the ambiguity set reported with a named one.
+        sets = [{n["label"], *(a["label"] for a in n.get("alternatives", []))}
+                for n in d.named_effects]  # fmt: skip
+        hit = len(sets) == len(truth) and all(any(t in st for st in sets) for t in truth)
     return {
         "vehicle": vehicle,
         "case": case,
         "hidden": truth if not unnamed else ["unnamed: linear body damping"],
         "named": named,
+        "alternatives": {
+            n["label"]: [a["label"] for a in n.get("alternatives", [])] for n in d.named_effects
+        },
         "unnamed": None if d.unnamed is None else d.unnamed.get("formula"),
         "status": d.status,
         "hit": bool(hit),

@@ -261,7 +261,12 @@ class Diagnosis:
 
     Attributes:
         named_effects: the effects added, in order: ``{id, label, parameters: {name:
-            {value, standard_error}}}``.
+            {value, standard_error}}, description, excitation, alternatives}``;
+            ``alternatives`` lists the round's other effects whose fitted predictions on the
+            training runs are the named one's within :data:`EQUIVALENT_CHI2` (``{id,
+            label, parameters: {name: value}, description, excitation,
+            prediction_chi2}``): the runs cannot tell them apart, and a run that excites
+            what separates them (their ``excitation``) would.
         unnamed: the discovered terms when no named effect explained a structured
             residual (``None`` otherwise): ``{terms: [{term, coefficient,
             standard_error}], formula, gap}``.
@@ -274,7 +279,9 @@ class Diagnosis:
             ``"unnamed_effect"`` / ``"partial"`` (effects found explain part of the
             misfit, the rest is above the noise floor: they are *not* named, only
             reported in ``named_effects`` as partial findings) / ``"unexplained"`` /
-            ``"stopped"`` (the ``max_time`` budget ran out; what was found so far).
+            ``"stopped"`` (the ``max_time`` budget ran out; what was found so far) /
+            ``"ambiguous"`` (explained as for ``"explained"``, but a named effect has
+            alternatives that predict the runs equally: its entry's ``alternatives``).
         gap_before, gap_after: held-out gaps per channel (1 = noise).
         heldout: whether the gaps are on held-out runs (else on the training runs).
         suggestions: runs that would tell alike candidates apart.
@@ -806,6 +813,42 @@ def _alike(rows: list[CandidateFit], n_base: int) -> list[tuple[str, str, float]
     return out
 
 
+EQUIVALENT_CHI2 = BIC_EVIDENCE
+"""Two fits whose predictions on the training runs differ by less than this (the sum over
+samples of their squared difference in noise units) are one ambiguous finding: were one
+of them the truth, the runs would favour it over the other by a likelihood ratio of at
+most ``exp(EQUIVALENT_CHI2 / 2)``, less than strong evidence."""
+
+
+def _prediction_chi2(a: CandidateFit, b: CandidateFit) -> float:
+    """``sum(((pred_a - pred_b) / sigma)**2)`` over the training runs' samples: the
+    difference of the normalised residuals, in which the data cancel."""
+    ra, rb = np.asarray(a.fit.residuals), np.asarray(b.fit.residuals)
+    if ra.shape != rb.shape:
+        return math.inf
+    d = np.square(ra - rb)
+    return float(np.sum(d[np.isfinite(d)])) if np.isfinite(d).any() else math.inf
+
+
+def _equivalents(chosen: str, rows: list[CandidateFit]) -> list[tuple[CandidateFit, float]]:
+    """The round's other contenders whose predictions on the training runs are those of
+    ``chosen``'s fit within :data:`EQUIVALENT_CHI2` (judged on the round's fits, which
+    share one set of runs), with that distance, closest first."""
+    ref = next((c for c in rows if c.effect == chosen and c.fit is not None), None)
+    if ref is None:
+        return []
+    out = []
+    for c in rows:
+        if c.effect == chosen or c.fit is None or not c.usable:
+            continue
+        if c.delta_bic >= -BIC_EVIDENCE:
+            continue
+        d2 = _prediction_chi2(ref, c)
+        if d2 < EQUIVALENT_CHI2:
+            out.append((c, d2))
+    return sorted(out, key=lambda x: x[1])
+
+
 def _screen(
     setup: _Setup,
     current: list[int],
@@ -1215,6 +1258,7 @@ def diagnose(
     skip = cal.at_noise_floor
     stopped = False
     vetoed: list[dict[str, Any]] = []
+    alternatives: dict[str, list[tuple[CandidateFit, float]]] = {}
     latest = cal  # the current model's latest fit
     while True:
         if not skip and out_of_time():
@@ -1254,6 +1298,7 @@ def diagnose(
             final = s.baseline
             break
         best, current[:] = kept
+        alternatives[best.effect] = _equivalents(best.effect, s.candidates)
         values = dict(best.values)
         latest = best
         if best.at_noise_floor or len(current) >= max_effects:
@@ -1270,12 +1315,30 @@ def diagnose(
                 "value": float(np.asarray(final.values[path])),
                 "standard_error": float(np.asarray(final.standard_errors[path])),
             }
+        alts = []
+        for c, d2 in alternatives.get(setup.labels[i], []):
+            j = setup.labels.index(c.effect)
+            alts.append(
+                {
+                    "id": fx.effect_id(setup.effects[j]),
+                    "label": c.effect,
+                    "parameters": {
+                        p: float(np.asarray(c.values[f"effects.{j}.{p}"]))
+                        for p in type(setup.effects[j]).fitted_parameters()
+                    },
+                    "description": type(setup.effects[j]).description,
+                    "excitation": type(setup.effects[j]).excitation,
+                    "prediction_chi2": d2,
+                }
+            )
         named.append(
             {
                 "id": fx.effect_id(e),
                 "label": setup.labels[i],
                 "parameters": pars,
                 "description": type(e).description,
+                "excitation": type(e).excitation,
+                "alternatives": alts,
             }
         )
     unnamed = None
@@ -1334,6 +1397,8 @@ def diagnose(
         gap_after = unnamed["gap"]
     if current and final.gap_rms > baseline.gap_rms and status == "explained":
         status = "unexplained"  # better on the training runs, worse held out
+    if status == "explained" and any(n["alternatives"] for n in named):
+        status = "ambiguous"
     verdict = _verdict(status, named, unnamed, final, baseline, len(rounds))
     timings["total"] = time.perf_counter() - t_start
     return Diagnosis(
@@ -1397,6 +1462,14 @@ def _relevant(alike, rounds):
     return out
 
 
+def _finding(n: dict[str, Any]) -> str:
+    vals = n["parameters"]
+    txt = ", ".join(
+        f"{p}={_fmt(v['value'] if isinstance(v, dict) else v)}" for p, v in vals.items()
+    )
+    return f"{n['label']} ({txt})"
+
+
 def _verdict(status, named, unnamed, final, baseline, n_rounds) -> str:
     ids = ", ".join(n["label"] for n in named)
     gaps = f"held-out gap {baseline.gap_rms:.3g} -> {final.gap_rms:.3g}"
@@ -1416,6 +1489,23 @@ def _verdict(status, named, unnamed, final, baseline, n_rounds) -> str:
         return "the baseline is at the noise floor: no missing effect found"
     if status == "explained":
         return f"missing effect(s): {ids}; the residuals are at the noise floor"
+    if status == "ambiguous":
+        parts = []
+        for n in named:
+            if not n["alternatives"]:
+                parts.append(n["label"])
+                continue
+            options = [_finding(n)] + [_finding(a) for a in n["alternatives"]]
+            worst = max(a["prediction_chi2"] for a in n["alternatives"])
+            tell = "; ".join(f"{a['label']}: {a['excitation']}" for a in n["alternatives"])
+            parts.append(
+                f"one of {' or '.join(options)} (equivalent on these runs: their predictions "
+                f"differ by chi2 {worst:.2g} in noise units; what separates them: "
+                f"{n['label']}: {n['excitation']}; {tell})"
+            )
+        return (
+            f"ambiguous: missing effect(s) {'; '.join(parts)}; the residuals are at the noise floor"
+        )
     if status == "unnamed_effect":
         pre = f"named: {ids}; " if ids else ""
         return (

@@ -16,6 +16,8 @@ hook                    meaning (identity by default)
 ``curve(curve)``        the traction curve actually acting on the ground
 ``resistance(v, N)``    ``(F0, F1)``: a force opposing the motion ``F0 + F1 N`` (N, with
                         ``N`` the normal load) on the body, from its speed ``v`` (m/s)
+``wheel_moment(w,N,r)``  a moment (N m) resisting the wheel's rotation, from its rate
+                        ``w`` (rad/s), normal load ``N`` (N) and radius ``r`` (m)
 ``load_transfer()``     ``c`` (kg): the normal load grows by ``c a`` with the body's
                         acceleration ``a`` (m/s^2)
 ``measure(name, x)``    what a sensor reports for channel ``name`` of true value ``x``
@@ -58,6 +60,7 @@ __all__ = [
     "SensorBias",
     "SensorScale",
     "SlipScaledCurve",
+    "RollingResistanceMoment",
     "DiscoveredTerms",
     "effect_id",
     "list_effects",
@@ -138,6 +141,12 @@ class AbstractEffect(eqx.Module):
     def resistance(self, v, N) -> tuple[Any, Any]:
         return 0.0, 0.0
 
+    def wheel_moment(self, w, N, r):
+        """A moment resisting the wheel's rotation, N m (shape of ``w``), from the wheel
+        rate ``w`` (rad/s), its normal load ``N`` (N) and rolling radius ``r`` (m); it
+        enters the wheel's equation as ``J thetaddot = tau - r F - moment``."""
+        return 0.0
+
     def load_transfer(self):
         return 0.0
 
@@ -196,6 +205,33 @@ class RollingResistance(AbstractEffect):
 
     def resistance(self, v, N):
         return 0.0, self.c_rr * _smooth_sign(v, V_SMOOTH)
+
+
+@EFFECTS.register("rolling_resistance_moment")
+class RollingResistanceMoment(AbstractEffect):
+    """Rolling resistance written as a moment on the wheel, ``My = -f N r sign(w)`` (the
+    form of Pacejka's ``My``), where :class:`RollingResistance` writes it as a force on the
+    body. At a constant normal load it is the same torque as
+    :class:`CoulombDrivetrainFriction` with ``T_c = f N r``; it differs where the load
+    changes (load transfer, slopes, payload)."""
+
+    f: ScalarLike = param(0.02)
+
+    excitation: ClassVar[str] = (
+        "runs at several normal loads (payload, load transfer, slopes) at steady wheel "
+        "rates: at a constant load it is indistinguishable from Coulomb drivetrain friction"
+    )
+    description: ClassVar[str] = (
+        "rolling resistance as a wheel moment: -f * N * r * sign(wheel rate)"
+    )
+    neutral: ClassVar[dict[str, float]] = {"f": 0.0}
+    parameters: ClassVar[dict[str, str]] = {"f": "1: moment per unit normal load and radius"}
+
+    def __check_init__(self):
+        _check("RollingResistanceMoment", nonneg=("f",), f=self.f)
+
+    def wheel_moment(self, w, N, r):
+        return self.f * N * r * _smooth_sign(w, W_SMOOTH)
 
 
 @EFFECTS.register("viscous_bearing_friction")

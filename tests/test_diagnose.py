@@ -234,6 +234,41 @@ def test_a_candidate_that_worsens_the_heldout_gap_is_vetoed():
     assert kept is None and vetoed == [refit["quadratic_drag"]]
 
 
+def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
+    # Judged by the fits' predictions on the training runs (their normalised residuals
+    # differ by the prediction difference in noise units), not by a BIC margin.
+    import dataclasses
+    import types
+
+    rng = np.random.default_rng(0)
+    noise = rng.standard_normal((2, 200, 2))
+
+    def fitted(effect, delta_bic, shift):
+        fit = types.SimpleNamespace(residuals=noise + shift)
+        return dataclasses.replace(_row(effect, delta_bic, 1.0), fit=fit)
+
+    chosen = fitted("coulomb_drivetrain_friction", -900.0, 0.0)
+    twin = fitted("rolling_resistance_moment", -899.5, 0.01)  # chi2 apart: 800 * 1e-4
+    other = fitted("rolling_resistance", -700.0, 0.3)  # predicts differently: chi2 72
+    weak = fitted("quadratic_drag", -5.0, 0.0)  # predicts alike but explains nothing
+    rows = [chosen, twin, other, weak]
+    eq = dg._equivalents("coulomb_drivetrain_friction", rows)
+    assert [c.effect for c, _ in eq] == ["rolling_resistance_moment"]
+    assert eq[0][1] == pytest.approx(800 * 1e-4)
+    assert dg._prediction_chi2(chosen, other) == pytest.approx(800 * 0.09)
+    # A BIC margin far beyond the evidence threshold does not separate alike predictions.
+    far = fitted("rolling_resistance_moment", -300.0, 0.01)
+    assert [c.effect for c, _ in dg._equivalents(chosen.effect, [chosen, far])] == [far.effect]
+    named = [{"label": "coulomb_drivetrain_friction", "parameters": {"T_c": {"value": 0.176}},
+              "excitation": "reversals", "alternatives": [{"label": "rolling_resistance_moment",
+              "parameters": {"f": 0.0299}, "excitation": "several loads",
+              "prediction_chi2": 0.08}]}]  # fmt: skip
+    v = dg._verdict("ambiguous", named, None, chosen, chosen, 1)
+    assert v.startswith("ambiguous")
+    assert "coulomb_drivetrain_friction (T_c=0.176) or rolling_resistance_moment (f=0.0299)" in v
+    assert "several loads" in v and "reversals" in v
+
+
 def test_max_time_ends_the_diagnosis_after_the_calibration():
     # The screening test's model, data shapes, candidates, step budget (screen_effects'
     # default of 100, so the calibration's budget is the same) and free slots (one effect):

@@ -59,6 +59,12 @@ def test_no_effects_is_the_wheel_itself():
         (fx.GroundSlope(angle=0.05, mass=2.0), -G * np.sin(0.05), 0.0),
         (fx.ViscousBearingFriction(b=0.01), 0.0, -0.01 * (1 / 0.3) / 0.09),
         (fx.CoulombDrivetrainFriction(T_c=0.1), 0.0, -0.1 * np.tanh((1 / 0.3) / 0.01) / 0.09),
+        # My = f N r on the wheel (N = 2 G, r = 0.3, J = 0.09).
+        (
+            fx.RollingResistanceMoment(f=0.03),
+            0.0,
+            -0.03 * 2.0 * G * 0.3 * np.tanh((1 / 0.3) / 0.01) / 0.09,
+        ),  # fmt: skip
     ],
 )
 def test_forces_and_torques_by_hand(effect, dv, dw):
@@ -203,6 +209,28 @@ def test_robot_with_no_effects_is_the_robot():
     assert aug.state_names == base.state_names
 
 
+def test_rolling_resistance_moment_is_coulomb_friction_at_constant_load_only():
+    # At a constant normal load the moment f N r is a Coulomb torque T_c = f N r ...
+    base = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=0.8), torque=js.Constant(1.0))
+    y = [0.0, 0.5, 0.0, 2.5]  # slipping forward
+    T_c = 0.03 * 2.0 * G * 0.3
+    d_moment = rate([fx.RollingResistanceMoment(f=0.03)], y, base=base)
+    d_coulomb = rate([fx.CoulombDrivetrainFriction(T_c=T_c)], y, base=base)
+    np.testing.assert_allclose(d_moment, d_coulomb, rtol=1e-12)
+    # ... but it follows the load where the load changes (here by load transfer), the
+    # Coulomb torque does not.
+    lt = fx.LoadTransfer(k=0.3, mass=2.0)
+    m = js.AugmentedWheel(base, (lt, fx.RollingResistanceMoment(f=0.03)))
+    N = float(m.outputs(0.7, jnp.asarray(y))["normal_load"])
+    assert abs(N - 2.0 * G) > 0.1
+    d_moment = rate([lt, fx.RollingResistanceMoment(f=0.03)], y, base=base)
+    d_coulomb = rate([lt, fx.CoulombDrivetrainFriction(T_c=T_c)], y, base=base)
+    d_none = rate([lt], y, base=base)
+    np.testing.assert_allclose(d_moment[3] - d_none[3], -0.03 * N * 0.3 * np.tanh(2.5 / 0.01)
+                               / 0.09, rtol=1e-9)  # fmt: skip
+    assert abs(d_moment[3] - d_coulomb[3]) > 1e-3
+
+
 def test_robot_resistances_by_hand():
     base = robot()
     V = jnp.array([0.8, 0.3, 0.2])
@@ -225,6 +253,13 @@ def test_robot_resistances_by_hand():
     f = -50.0 * G * np.sin(0.05)
     want = np.array([f * np.cos(0.4), -f * np.sin(0.4), 0.0]) / M
     np.testing.assert_allclose(sl.vector_field(0.0, y, None)[3:6] - d0[3:6], want, rtol=1e-12)
+    # Rolling resistance as a moment on each wheel: f N_i r sign(w_i), on the wheel rates.
+    mo = js.AugmentedOmniRobot(base, (fx.RollingResistanceMoment(f=0.02),))
+    w = np.asarray(base.wheel_rates(y))
+    J = np.broadcast_to(np.asarray(base.wheel_inertia), (3,))
+    want = -0.02 * N * 0.1 * np.tanh(w / fx.W_SMOOTH) / J
+    got = np.asarray(mo.vector_field(0.0, y, None))[-3:] - d0[-3:]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
 
 
 @pytest.mark.slow

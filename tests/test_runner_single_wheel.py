@@ -244,6 +244,9 @@ def test_atomic_write_goes_through_a_temporary_file_in_the_same_folder(tmp_path,
     assert json.loads((tmp_path / SUMMARY).read_text()) == {"x": None, "y": 2.0}
 
 
+@pytest.mark.slow  # 19 s (a new process imports and traces everything again); by default
+# the console script is run in a subprocess by test_cli's validate test and `run` in process
+# by run_dir here
 def test_console_script_run_subprocess(tmp_path):
     exe = os.path.join(os.path.dirname(sys.executable), "jaxslip")
     cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "jaxslip.cli.main"]

@@ -285,7 +285,8 @@ class OmniRobot(AbstractOmniPlant):
             rates.append(e.drive_rate(tau, ze))
             tau = e.drive(tau, w, ze)  # in the order listed: command -> ... -> wheel
             i += 3 * e.num_states
-        thetaddot = (tau - r * F) / jnp.broadcast_to(self.wheel_inertia, (3,))  # eq. (11)
+        moment = sum(e.wheel_moment(w, N, r) for e in effects) + jnp.zeros(3)
+        thetaddot = (tau - r * F - moment) / jnp.broadcast_to(self.wheel_inertia, (3,))  # (11)
         angle_rates = [w] if self.wheel_angles else []
         dy = jnp.concatenate([self.pose_rate(yr), Vdot, *angle_rates, thetaddot, *rates])
         signals = {"torques": tau, "slips": lam, "traction": F, "resistance": resist}

@@ -145,8 +145,9 @@ class SingleWheel(AbstractVehicleModel):
             rates.append(e.drive_rate(tau, ze))
             tau = e.drive(tau, w, ze)  # in the order listed: command -> ... -> wheel
             i += e.num_states
+        moment = sum(e.wheel_moment(w, N, r) for e in effects) + 0.0
         dy = jnp.concatenate(
-            [jnp.stack([v, (F - resist) / M, w, (tau - F * r) / self.inertia]), *rates]
+            [jnp.stack([v, (F - resist) / M, w, (tau - F * r - moment) / self.inertia]), *rates]
         )  # eq. (2)-(3) plus resistances
         signals = {"torque": tau, "normal_load": N, "slip": lam, "mu": mu,
                    "traction_force": F, "resistance": resist, "radius": r}  # fmt: skip

@@ -346,7 +346,7 @@ class DiagnoseExperiment(Experiment):
                 for which, tr in (("baseline", d.baseline_models), ("final", d.final_models)):
                     y = tr[run.name]["measured"][c]
                     data_vars[f"{run.name}_{c}_{which}"] = (("member", tdim), np.asarray(y)[None])
-        ok = d.status in ("explained", "no_missing_effect", "unnamed_effect")
+        ok = d.status in ("explained", "ambiguous", "no_missing_effect", "unnamed_effect")
         data_vars["status"] = (("member",), np.asarray([0 if ok else 1]))
         ds = xr.Dataset(data_vars, coords=coords)
         ds.attrs.update(name=cfg.name, experiment=self.name)
@@ -503,6 +503,13 @@ def render_report(name: str, d: dg.Diagnosis, runs: list[dg.MeasuredRun]) -> str
                 for p, v in n["parameters"].items()
             )
             lines.append(f"- **{n['label']}** ({n['description']}): {pars}")
+            for a in n.get("alternatives", []):
+                apars = ", ".join(f"{p} = {v:.5g}" for p, v in a["parameters"].items())
+                lines.append(
+                    f"  - *or* **{a['label']}** ({a['description']}): {apars}; the two "
+                    f"predict these runs alike (chi2 {a['prediction_chi2']:.2g} in noise "
+                    f"units); to tell them apart: {a['excitation']}"
+                )
     else:
         lines.append("- none")
     if d.unnamed is not None:

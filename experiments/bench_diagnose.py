@@ -5,9 +5,9 @@ wheel of Balakrishna & Ghosal (eq. (1)-(4), the eq. (23) curve written piecewise
 jaxslip's sum of ramps) in NumPy, integrated by SciPy's LSODA at rtol 1e-9, driven by a
 torque that changes at every sample (trapezoids, pulses past the traction peak, reversals
 and a slow chirp, logged at 100 Hz), with 1 % white noise on v and thetadot. A hidden
-effect can be switched on: ``lag`` (a first-order actuator, T = 0.08 s) or ``moment``
-(rolling resistance written as a moment on the wheel, ``My = -f N r``, as in Pacejka's My;
-the library writes it as a body force).
+effect can be switched on: ``lag`` (a first-order actuator, T = 0.08 s), ``moment``
+(rolling resistance written as a moment on the wheel, ``My = -f N r``, as in Pacejka's My)
+or ``clip`` (a hard torque limit at 3.5 N m, the drive's current limit).
 
 Each case runs in a fresh process (compilation included, as a user pays it) and reports
 the wall time, the peak resident memory, the diagnosis' own stage timings, and the split
@@ -93,6 +93,8 @@ def generate(n: int, effect: str, seed: int):
         v, w, tau_m = y
         tau_in = np.interp(t, ts, tau_cmd)
         tau = tau_m if effect == "lag" else tau_in
+        if effect == "clip":
+            tau = min(max(tau, -3.5), 3.5)
         F = mu_eq23(slip(v, w)) * N_LOAD
         moment = 0.0
         if effect == "moment":  # resists the wheel's rotation (smooth sign at rest)
@@ -199,7 +201,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--samples", type=int, nargs="+", default=[500, 2000])
     ap.add_argument("--runs", type=int, nargs="+", default=[3])
-    ap.add_argument("--effects", nargs="+", default=["none"], choices=["none", "lag", "moment"])
+    ap.add_argument("--effects", nargs="+", default=["none"], choices=["none", "lag", "moment", "clip"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--case", nargs=4, metavar=("SAMPLES", "RUNS", "EFFECT", "SEED"),
                     help=argparse.SUPPRESS)  # fmt: skip

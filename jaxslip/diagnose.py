@@ -12,8 +12,8 @@ the physics it misses:
    is added to the current model and fitted together with the baseline's parameters,
    through the ODE (:func:`jaxslip.identify.fit_nested`). All candidates live in one
    *superset* model that carries every effect, each held where it is absent (its
-   ``neutral`` value; torque saturation at ``1e3`` times the largest command, actuator lag
-   at ``T = 0``, which is exactly no lag), so the candidate fits are sub-models of one
+   ``neutral`` value; torque saturation and limit at ``1e3`` times the largest command,
+   actuator lag at ``T = 0``, which is exactly no lag), so the candidate fits are sub-models of one
    model and run as one vmapped, once-compiled program. A score test at the current model
    (one forward-mode Jacobian w.r.t. every effect parameter) picks the most promising
    ``prescreen`` candidates for the full fit. They are ranked by the Bayesian information
@@ -340,8 +340,8 @@ def _max_command(model) -> float:
 def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]:
     """Every library effect applicable to ``model``, at the values a candidate fit starts
     from: neutral where the effect has one (then the candidate starts at the baseline),
-    else 0.8 times the largest command (torque saturation) or 20 ms (actuator lag); sensor
-    effects once per measured channel; masses set to the model's."""
+    else 0.8 times the largest command (torque saturation and limit) or 20 ms (actuator
+    lag); sensor effects once per measured channel; masses set to the model's."""
     robot = isinstance(model, OmniRobot)
     out = []
     for name in fx.EFFECTS.names():
@@ -350,7 +350,7 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
             continue  # not modelled for the robot
         kw = {"mass": model.mass} if "mass" in cls.parameters else {}
         kw.update(cls.neutral)
-        if cls is fx.TorqueSaturation:
+        if cls in (fx.TorqueSaturation, fx.TorqueLimit):
             kw["tau_max"] = 0.8 * _max_command(model)
         if cls is fx.ActuatorLag:
             kw["T"] = 0.02
@@ -365,6 +365,8 @@ def _absent(e: fx.AbstractEffect, max_command: float) -> dict[str, float]:
     """Values at which ``e`` is absent (or indistinguishable from absent)."""
     if isinstance(e, fx.TorqueSaturation):
         return {"tau_max": 1e3 * max_command}  # tanh(1e-3) = 1e-3 (1 - 3e-7)
+    if isinstance(e, fx.TorqueLimit):
+        return {"tau_max": 1e3 * max_command}  # never reached: exactly absent
     if isinstance(e, fx.ActuatorLag):
         return {"T": 0.0}  # exactly no lag (and no stiff mode)
     return {p: type(e).neutral[p] for p in type(e).fitted_parameters()}
@@ -388,6 +390,7 @@ def _typical(e: fx.AbstractEffect, model, data) -> dict[str, float]:
         return {"bias": 0.01 * max(rms, 1e-6), "scale_error": 0.01}
     return {
         "c_rr": 0.01,
+        "f": 0.01,
         "b": 0.01 * tau / max(speed, 1e-3),
         "T_c": 0.01 * tau,
         "delta": 0.01,
@@ -660,7 +663,7 @@ def _scores(setup: _Setup, current: list[int], current_values: dict[str, Any]) -
 def _finalists(setup: _Setup, current: list[int], values: dict, prescreen: int | None):
     """The candidates to fit in full this round: all (``prescreen`` None or at least their
     number), else the ``prescreen`` best by score plus those that start away from absent
-    (saturation, lag: their score at absent says nothing). Always the same count (padded
+    (saturation, limit, lag: their score at absent says nothing). Always the same count (padded
     with ``None``, a copy of the current model), so every round reuses one program."""
     n = len(setup.effects)
     forced = [i for i in range(n) if setup.start_differs(i)]
@@ -1216,8 +1219,9 @@ def diagnose(
         sparse_fallback: regress a structured residual that no named effect explains on a
             library of terms (:class:`~jaxslip.effects.DiscoveredTerms`).
         prescreen: fit in full only this many candidates per round, the best by the score
-            test at the current model (plus torque saturation and actuator lag, whose score
-            at their absent values says nothing); ``None`` fits every candidate.
+            test at the current model (plus torque saturation, torque limit and actuator
+            lag, whose score at their absent values says nothing); ``None`` fits every
+            candidate.
         config: the solve (default Rodas4, rtol 1e-8, forward mode).
         max_steps: Levenberg-Marquardt steps per candidate fit.
         on_round: called as ``on_round(k, screening)`` after each round (to save it).

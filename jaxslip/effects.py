@@ -61,6 +61,7 @@ __all__ = [
     "SensorScale",
     "SlipScaledCurve",
     "RollingResistanceMoment",
+    "TorqueLimit",
     "DiscoveredTerms",
     "effect_id",
     "list_effects",
@@ -290,6 +291,28 @@ class TorqueSaturation(AbstractEffect):
 
     def drive(self, tau, w, z):
         return self.tau_max * jnp.tanh(tau / self.tau_max)
+
+
+@EFFECTS.register("torque_limit")
+class TorqueLimit(AbstractEffect):
+    """A hard limit on the actuator's torque: the command clipped at ``+-tau_max`` (a
+    drive's current limit), where :class:`TorqueSaturation` bends smoothly (``tanh``)
+    before its limit."""
+
+    tau_max: ScalarLike = param(1.0)
+
+    excitation: ClassVar[str] = (
+        "commands above the limit: a clip holds the torque flat at tau_max and passes "
+        "smaller commands unchanged, where a smooth saturation already bends below it"
+    )
+    description: ClassVar[str] = "hard actuator torque limit: the command clipped at +-tau_max"
+    parameters: ClassVar[dict[str, str]] = {"tau_max": "N m: torque limit"}
+
+    def __check_init__(self):
+        _check("TorqueLimit", positive=("tau_max",), tau_max=self.tau_max)
+
+    def drive(self, tau, w, z):
+        return jnp.clip(tau, -self.tau_max, self.tau_max)
 
 
 @EFFECTS.register("actuator_lag")

@@ -209,6 +209,19 @@ def test_robot_with_no_effects_is_the_robot():
     assert aug.state_names == base.state_names
 
 
+def test_torque_limit_clips_where_saturation_bends():
+    lim, sat = fx.TorqueLimit(tau_max=2.0), fx.TorqueSaturation(tau_max=2.0)
+    tau = jnp.array([-5.0, -1.0, 0.5, 1.9, 2.5])
+    np.testing.assert_array_equal(lim.drive(tau, 0.0, None), [-2.0, -1.0, 0.5, 1.9, 2.0])
+    assert float(sat.drive(jnp.asarray(1.9), 0.0, None)) < 1.5  # tanh bends well below
+    base = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=0.8), torque=js.Constant(3.0))
+    d = rate([fx.TorqueLimit(tau_max=2.0)], ROLLING, base=base)
+    d0 = rate([], ROLLING, base=base)
+    np.testing.assert_allclose(d[3] - d0[3], (2.0 - 3.0) / 0.09, rtol=1e-12)
+    with pytest.raises(ValueError, match="TorqueLimit.tau_max"):
+        fx.TorqueLimit(tau_max=0.0)
+
+
 def test_rolling_resistance_moment_is_coulomb_friction_at_constant_load_only():
     # At a constant normal load the moment f N r is a Coulomb torque T_c = f N r ...
     base = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=0.8), torque=js.Constant(1.0))

@@ -201,7 +201,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--samples", type=int, nargs="+", default=[500, 2000])
     ap.add_argument("--runs", type=int, nargs="+", default=[3])
-    ap.add_argument("--effects", nargs="+", default=["none"], choices=["none", "lag", "moment", "clip"])
+    ap.add_argument(
+        "--effects", nargs="+", default=["none"], choices=["none", "lag", "moment", "clip"]
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--case", nargs=4, metavar=("SAMPLES", "RUNS", "EFFECT", "SEED"),
                     help=argparse.SUPPRESS)  # fmt: skip

@@ -340,8 +340,9 @@ def _max_command(model) -> float:
 def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]:
     """Every library effect applicable to ``model``, at the values a candidate fit starts
     from: neutral where the effect has one (then the candidate starts at the baseline),
-    else 0.8 times the largest command (torque saturation and limit) or 20 ms (actuator
-    lag); sensor effects once per measured channel; masses set to the model's."""
+    else the multiple of the largest command in the effect's ``command_scaled`` (0.8 for
+    torque saturation and limit) or 20 ms (actuator lag); sensor effects once per measured
+    channel; masses set to the model's."""
     robot = isinstance(model, OmniRobot)
     out = []
     for name in fx.EFFECTS.names():
@@ -350,8 +351,8 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
             continue  # not modelled for the robot
         kw = {"mass": model.mass} if "mass" in cls.parameters else {}
         kw.update(cls.neutral)
-        if cls in (fx.TorqueSaturation, fx.TorqueLimit):
-            kw["tau_max"] = 0.8 * _max_command(model)
+        for p, (start, _) in cls.command_scaled.items():
+            kw[p] = start * _max_command(model)
         if cls is fx.ActuatorLag:
             kw["T"] = 0.02
         if cls.kind == "sensor":
@@ -363,10 +364,8 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
 
 def _absent(e: fx.AbstractEffect, max_command: float) -> dict[str, float]:
     """Values at which ``e`` is absent (or indistinguishable from absent)."""
-    if isinstance(e, fx.TorqueSaturation):
-        return {"tau_max": 1e3 * max_command}  # tanh(1e-3) = 1e-3 (1 - 3e-7)
-    if isinstance(e, fx.TorqueLimit):
-        return {"tau_max": 1e3 * max_command}  # never reached: exactly absent
+    if type(e).command_scaled:
+        return {p: absent * max_command for p, (_, absent) in type(e).command_scaled.items()}
     if isinstance(e, fx.ActuatorLag):
         return {"T": 0.0}  # exactly no lag (and no stiff mode)
     return {p: type(e).neutral[p] for p in type(e).fitted_parameters()}

@@ -100,6 +100,9 @@ class AbstractEffect(eqx.Module):
         body_level: a force on the whole body (drag, slope) rather than at each wheel
             (rolling resistance): on a multi-wheel body it acts through :meth:`body_force`.
         excitation: what a run must do to excite the effect (for identifiability reports).
+        command_scaled: parameters with no neutral value that scale with the largest
+            commanded torque: ``{name: (start, absent)}``, the multiples of it at which a
+            screening fit starts and at which the effect is (numerically) absent.
 
     Drivetrain hooks and states act per actuator: on the robot ``tau`` and ``w`` have shape
     ``(3,)`` and an effect's states are ``num_states`` per wheel.
@@ -114,6 +117,7 @@ class AbstractEffect(eqx.Module):
     fixed: ClassVar[tuple[str, ...]] = ()
     neutral: ClassVar[dict[str, float]] = {}
     excitation: ClassVar[str] = ""
+    command_scaled: ClassVar[dict[str, tuple[float, float]]] = {}
 
     @classmethod
     def fitted_parameters(cls) -> tuple[str, ...]:
@@ -285,6 +289,8 @@ class TorqueSaturation(AbstractEffect):
     excitation: ClassVar[str] = "commands near and above the actuator's limit"
     description: ClassVar[str] = "actuator torque saturation at +-tau_max (smooth tanh)"
     parameters: ClassVar[dict[str, str]] = {"tau_max": "N m: saturation torque"}
+    # Absent at 1000x the largest command: tanh(1e-3) = 1e-3 (1 - 3e-7).
+    command_scaled: ClassVar[dict[str, tuple[float, float]]] = {"tau_max": (0.8, 1e3)}
 
     def __check_init__(self):
         _check("TorqueSaturation", positive=("tau_max",), tau_max=self.tau_max)
@@ -307,6 +313,7 @@ class TorqueLimit(AbstractEffect):
     )
     description: ClassVar[str] = "hard actuator torque limit: the command clipped at +-tau_max"
     parameters: ClassVar[dict[str, str]] = {"tau_max": "N m: torque limit"}
+    command_scaled: ClassVar[dict[str, tuple[float, float]]] = {"tau_max": (0.8, 1e3)}
 
     def __check_init__(self):
         _check("TorqueLimit", positive=("tau_max",), tau_max=self.tau_max)

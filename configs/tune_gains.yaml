@@ -10,8 +10,9 @@
 # torques, large slip) without tracking better, so the optimum is interior.
 #
 # Start: kp = 0.5 1/s^2, kv = 5 1/s (sluggish, over-damped). Adam on log gains, 40
-# evaluations x 3 members = 120 simulations (each with its adjoint). The grid section runs
-# the same loss on a 32 x 32 log grid (1024 points x 3 members = 3072 simulations) to compare:
+# evaluations x 3 members = 120 simulations (each with its forward-mode tangents). The grid
+# section runs the same loss on a 32 x 32 log grid (1024 points x 3 members = 3072
+# simulations) to compare:
 # summary.json's grid block has both losses, both simulation counts and their ratios.
 name: tune_gains
 description: model-based gains tuned by gradient over mu_peak 0.15 / 0.2 / 0.3, vs a 32x32 grid

@@ -115,7 +115,7 @@ def generate(n: int, effect: str, seed: int):
 # ------------------------------------------------------------------ one case
 
 
-def run_case(samples: int, runs: int, effect: str, seed: int) -> dict:
+def run_case(samples: int, runs: int, effect: str, seed: int, group_size: int = 0) -> dict:
     import collections
 
     import jax
@@ -141,13 +141,19 @@ def run_case(samples: int, runs: int, effect: str, seed: int) -> dict:
         measured.append(dg.MeasuredRun(f"run{k}", start, ts, data, sigma, role=role))
     t_gen = time.perf_counter() - t0
     t0 = time.perf_counter()
-    d = dg.diagnose(measured, params=["curve.mu_peak"])
+    # group_size 0: each round's candidate fits in one vmapped program; G: in groups of G,
+    # one after another, through the program of the calibration and the refits (G = 1).
+    from jaxslip.sweeps import InProcessExecutor
+
+    grouped = {"executor": InProcessExecutor(), "group_size": group_size} if group_size else {}
+    d = dg.diagnose(measured, params=["curve.mu_peak"], **grouped)
     wall = time.perf_counter() - t0
     return {
         "samples": samples,
         "runs": runs,
         "effect": effect,
         "seed": seed,
+        "group_size": group_size,
         "status": d.status,
         "named": [n["id"] for n in d.named_effects],
         "fitted": {
@@ -205,13 +211,19 @@ def main() -> None:
         "--effects", nargs="+", default=["none"], choices=["none", "lag", "moment", "clip"]
     )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--case", nargs=4, metavar=("SAMPLES", "RUNS", "EFFECT", "SEED"),
+    ap.add_argument(
+        "--group-size",
+        type=int,
+        default=0,
+        help="candidate fits per program (0: a round's fits in one program)",
+    )
+    ap.add_argument("--case", nargs=5, metavar=("SAMPLES", "RUNS", "EFFECT", "SEED", "GROUP"),
                     help=argparse.SUPPRESS)  # fmt: skip
     ap.add_argument("--out", type=Path, default=RESULTS / "bench_diagnose.jsonl")
     args = ap.parse_args()
     if args.case:
-        s, r, e, seed = args.case
-        print(json.dumps(run_case(int(s), int(r), e, int(seed))))
+        s, r, e, seed, g = args.case
+        print(json.dumps(run_case(int(s), int(r), e, int(seed), int(g))))
         return
     args.out.parent.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -219,7 +231,7 @@ def main() -> None:
         for runs in args.runs:
             for samples in args.samples:
                 cmd = [sys.executable, __file__, "--case", str(samples), str(runs), effect,
-                       str(args.seed)]  # fmt: skip
+                       str(args.seed), str(args.group_size)]  # fmt: skip
                 t0 = time.perf_counter()
                 proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
                 if proc.returncode != 0:

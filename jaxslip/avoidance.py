@@ -95,6 +95,7 @@ class AvoidanceLaw(eqx.Module):
             a_max=self.a_max,
         )
 
+    @eqx.filter_jit
     def command(
         self,
         pose: Float[Array, 3],

@@ -67,6 +67,7 @@ from .models.augmented import AugmentedOmniRobot, AugmentedWheel
 from .models.omni_robot import OmniRobot
 from .models.single_wheel import SingleWheel
 from .simulation import SolverConfig, simulate_batch, stack_models
+from .sweeps import InProcessExecutor
 
 __all__ = [
     "BIC_EVIDENCE",
@@ -915,6 +916,13 @@ def _setup(runs, params, candidates, config, max_steps, executor=None, group_siz
     # at exp(-inf), is exactly absent). Every fit passes the values it holds.
     if isinstance(params, str):
         params = [params]
+    if executor is None:
+        # The candidate fits one after another, each through the program of the
+        # calibration and the refits (a batch of one; the step budget is traced), rather
+        # than one vmapped program per round: on 3 runs of 2000 samples with a hidden lag
+        # this saved a 16 s compilation and ran the round as fast (134 s against 160 s),
+        # since a vmapped Levenberg-Marquardt runs every member to the slowest one's steps.
+        executor, group_size = InProcessExecutor(), (group_size or 1)
     return _Setup(
         wrap,
         effects,
@@ -992,8 +1000,10 @@ def screen_effects(
         y0: the baseline's initial state (the effects' own states are appended).
         config: the solve (default forward mode, Rodas4 at rtol 1e-8).
         max_steps: Levenberg-Marquardt steps per fit.
-        executor, group_size: run the candidate fits as tasks of an executor (see
-            :func:`jaxslip.identify.fit_nested`).
+        executor, group_size: run the candidate fits as tasks of an executor, in groups of
+            ``group_size`` sub-models vmapped together (see
+            :func:`jaxslip.identify.fit_nested`); default: here, one fit after another
+            through one compiled program.
     """
     if not isinstance(model, (SingleWheel, OmniRobot)):
         raise TypeError(f"model must be a SingleWheel or an OmniRobot, got {type(model).__name__}")
@@ -1228,6 +1238,8 @@ def diagnose(
             :class:`jaxslip.sweeps.AbstractExecutor` (local processes, a Dask cluster), in
             groups of ``group_size`` (default: spread over its workers); the calibration,
             score tests and refits stay here. The result is the same as in-process.
+            Default: here, one fit after another (``group_size`` 1) through the one
+            compiled program that the calibration and the refits use as well.
         max_time: a wall-clock budget in seconds (compilation included). It is checked
             after the calibration and after each round (a round is not interrupted):
             once it is spent, no further round starts and the diagnosis ends with status

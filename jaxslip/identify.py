@@ -538,8 +538,52 @@ def _dense_jvp(f):
     return g
 
 
+class _Budgeted(optx.AbstractLeastSquaresSolver):
+    """``solver`` stopped after ``budget`` steps (result ``nonlinear_max_steps_reached``),
+    with the budget a traced integer: optimistix's own ``max_steps`` is static, so fits that
+    differ only in their step budget (a screening batch and a converged refit) would
+    otherwise each compile their own program (measured: 7-15 s each for the wheel)."""
+
+    solver: optx.AbstractLeastSquaresSolver
+    budget: jax.Array
+
+    @property
+    def rtol(self):
+        return self.solver.rtol
+
+    @property
+    def atol(self):
+        return self.solver.atol
+
+    @property
+    def norm(self):
+        return self.solver.norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        inner = self.solver.init(fn, y, args, options, f_struct, aux_struct, tags)
+        return inner, jnp.zeros((), jnp.int32)
+
+    def step(self, fn, y, args, options, state, tags):
+        inner, k = state
+        y, inner, aux = self.solver.step(fn, y, args, options, inner, tags)
+        return y, (inner, k + 1), aux
+
+    def terminate(self, fn, y, args, options, state, tags):
+        inner, k = state
+        done, result = self.solver.terminate(fn, y, args, options, inner, tags)
+        spent = k >= self.budget
+        result = optx.RESULTS.where(
+            spent & jnp.invert(done), optx.RESULTS.nonlinear_max_steps_reached, result
+        )
+        return done | spent, result
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return self.solver.postprocess(fn, y, aux, args, options, state[0], tags, result)
+
+
 def _lm_core(problem, z0, solver, max_steps, jac_mode):
-    """Levenberg-Marquardt from ``z0``; returns the optimum, the optimistix result and step
+    """Levenberg-Marquardt from ``z0`` (``max_steps`` a traced integer: see
+    :class:`_Budgeted`); returns the optimum, the optimistix result and step
     count, and, at the optimum, all residuals and their Jacobian w.r.t. ``z``, and the
     residuals at the start.
 
@@ -550,13 +594,13 @@ def _lm_core(problem, z0, solver, max_steps, jac_mode):
     are they recomputed."""
     sol = optx.least_squares(
         problem.residuals,
-        solver,
+        _Budgeted(solver, jnp.asarray(max_steps, jnp.int32)),
         z0,
         options={"jac": jac_mode},
-        max_steps=max_steps,
+        max_steps=None,
         throw=False,
     )
-    f_info = getattr(sol.state, "f_info", None)
+    f_info = getattr(sol.state[0], "f_info", None)
     if isinstance(f_info, optx.FunctionInfo.ResidualJac):
         r, jac = f_info.residual, f_info.jac.as_matrix()
     else:  # pragma: no cover - optimistix versions without the state field
@@ -621,7 +665,7 @@ class _NestedGroup:
                 (jnp.asarray(free_idx), jnp.asarray(z_fixed)),
             )
             outs = _lm_solve_nested(
-                problem, jnp.asarray(z0s), self.solver, self.max_steps, self.jac_mode
+                problem, jnp.asarray(z0s), self.solver, jnp.asarray(self.max_steps), self.jac_mode
             )
             z, res, *rest = outs
             return (np.asarray(z), np.asarray(res._value), *(np.asarray(x) for x in rest))
@@ -1041,7 +1085,7 @@ def fit_dynamics(
     z0 = jnp.asarray(np.concatenate([prep.z0_theta, np.zeros((prep.n_seg - 1) * ns)]))
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
-    out = _lm_solve(problem, z0, solver, max_steps, jac_mode)
+    out = _lm_solve(problem, z0, solver, jnp.asarray(max_steps), jac_mode)
     return _finish(prep, problem, *out)
 
 
@@ -1178,7 +1222,7 @@ def fit_nested(
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
     N = len(subsets)
     if executor is None or (isinstance(executor, InProcessExecutor) and group_size is None):
-        outs = _lm_solve_nested(problem, jnp.asarray(z0s), solver, max_steps, jac_mode)
+        outs = _lm_solve_nested(problem, jnp.asarray(z0s), solver, jnp.asarray(max_steps), jac_mode)
         per = [
             [outs[0][j], jax.tree.map(lambda x, j=j: x[j], outs[1])]
             + [np.asarray(x)[j] for x in outs[2:]]

@@ -48,6 +48,7 @@ class Constant(AbstractSignal):
 
     value: ScalarLike = param(0.0)
 
+    @eqx.filter_jit
     def __call__(self, t):
         return jnp.asarray(self.value) + 0.0 * jnp.asarray(t)
 
@@ -66,6 +67,7 @@ class Step(AbstractSignal):
     before: ScalarLike = param(0.0)
     after: ScalarLike = param(1.0)
 
+    @eqx.filter_jit
     def __call__(self, t):
         return jnp.where(jnp.asarray(t) < self.t_step, self.before, self.after)
 
@@ -100,6 +102,7 @@ class Trapezoid(AbstractSignal):
         if hold is not None and hold.dtype != object and not np.all(hold >= 0):
             raise ValueError(f"Trapezoid.t_hold must be >= 0, got {hold.tolist()}")
 
+    @eqx.filter_jit
     def __call__(self, t):
         t = jnp.asarray(t)
         t1 = self.t_start + self.t_rise
@@ -150,6 +153,7 @@ class Sampled(AbstractSignal):
         if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(vs))):
             raise ValueError("Sampled.times and Sampled.values must be finite")
 
+    @eqx.filter_jit
     def __call__(self, t):
         t = jnp.clip(jnp.asarray(t), self.times[0], self.times[-1])
         if self.method == "linear":

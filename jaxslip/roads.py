@@ -57,6 +57,7 @@ class AbstractRoad(eqx.Module):
     def height(self, x: ArrayLike, track: ArrayLike) -> Float[Array, ...]:
         """Height of the road surface, m, at world ``x`` (m) on ``track`` (0 or 1)."""
 
+    @eqx.filter_jit
     def height_and_slope(
         self, x: ArrayLike, track: ArrayLike
     ) -> tuple[Float[Array, ...], Float[Array, ...]]:
@@ -68,6 +69,7 @@ class AbstractRoad(eqx.Module):
 class FlatRoad(AbstractRoad):
     """A smooth, level road: ``h = 0`` on both tracks."""
 
+    @eqx.filter_jit
     def height(self, x, track):
         return jnp.zeros_like(jnp.asarray(x, dtype=float))
 
@@ -113,6 +115,7 @@ class SumOfSinesRoad(AbstractRoad):
         a, b = bump(u), bump(1.0 - u)
         return a / (a + b)
 
+    @eqx.filter_jit
     def height(self, x, track):
         x = jnp.asarray(x, dtype=float)
         track = jnp.asarray(track)

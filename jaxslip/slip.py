@@ -29,6 +29,7 @@ fitted ones under ``-m slow``).
 
 from __future__ import annotations
 
+import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
@@ -40,6 +41,7 @@ DEFAULT_SLIP_EPS = 0.01
 """Default slip regularisation, rad/s (see the module docstring)."""
 
 
+@eqx.filter_jit
 def wheel_slip(
     omega_ground: ArrayLike, omega_wheel: ArrayLike, eps: ArrayLike = DEFAULT_SLIP_EPS
 ) -> Float[Array, ...]:
@@ -69,6 +71,7 @@ def wheel_slip(
     return diff / smooth_abs(y, eps)  # eq. (1)
 
 
+@eqx.filter_jit
 def longitudinal_slip(
     v_x: ArrayLike, omega: ArrayLike, radius: ArrayLike, eps: ArrayLike = DEFAULT_SLIP_EPS
 ) -> Float[Array, ...]:
@@ -97,6 +100,7 @@ def longitudinal_slip(
     return (rolling - v_x) / (r * smooth_abs(omega, eps))  # eq. (16)
 
 
+@eqx.filter_jit
 def lateral_slip(
     v_z: ArrayLike, omega: ArrayLike, radius: ArrayLike, eps: ArrayLike = DEFAULT_SLIP_EPS
 ) -> Float[Array, ...]:

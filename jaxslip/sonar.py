@@ -345,6 +345,7 @@ def circle_cone_range(
     return jnp.where(r > 0, best, _BIG)
 
 
+@eqx.filter_jit  # called directly on a scene: one program, not one per operation
 def true_ranges(ring: SonarRing, world: World, pose: Float[ArrayLike, 3]) -> Float[Array, " N"]:
     """Range of each sensor's first detectable echo, m, shape ``(N,)`` (``1e6``: none).
 
@@ -355,6 +356,7 @@ def true_ranges(ring: SonarRing, world: World, pose: Float[ArrayLike, 3]) -> Flo
     return 0.5 * jnp.diagonal(L)
 
 
+@eqx.filter_jit  # called directly on a scene: one program, not one per operation
 def critical_paths(ring: SonarRing, world: World, pose: Float[ArrayLike, 3]) -> Float[Array, "N N"]:
     """Critical-path lengths ``L[x, y]`` (m) from sensor ``x``'s burst to sensor ``y``
     through the shortest detectable reflection, shape ``(N, N)``; ``1e6`` where none.
@@ -619,6 +621,7 @@ def lookback_periods(ring: SonarRing, T_p_min: float, max_wait: float = 0.0) -> 
     return int(math.ceil(reach / T_p_min)) + 1
 
 
+@eqx.filter_jit  # called directly on a scene: one program, not one per operation
 def simulate_firings(
     key: PRNGKeyArray,
     ring: SonarRing,
@@ -718,6 +721,7 @@ class TrialStats(eqx.Module):
     foreign: Float[Array, ""]
 
 
+@eqx.filter_jit  # called directly on a scene: one program, not one per operation
 def trial_stats(trace: SonarTrace, T_wind: ScalarLike, skip: int = 2) -> TrialStats:
     """Counts over the periods ``skip:`` (the first readings have no predecessor)."""
     sl = slice(skip, None)

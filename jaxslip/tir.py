@@ -777,6 +777,7 @@ class MagicFormula52(eqx.Module):
     # ---------------------------------------------------------------- public forces
 
     @float64_entry
+    @eqx.filter_jit
     def fx0(self, kappa: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0) -> Float[Array, ...]:
         """Pure longitudinal force ``Fx0``, N, eq. (4.E9)-(4.E18).
 
@@ -792,6 +793,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, self._fx0(k, f, g, dfz))
 
     @float64_entry
+    @eqx.filter_jit
     def fy0(self, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0) -> Float[Array, ...]:
         """Pure lateral force ``Fy0``, N, eq. (4.E19)-(4.E28) (MF 5.2 camber terms).
 
@@ -806,6 +808,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, self._fy0(a, f, g, dfz, fz0p)[0])
 
     @float64_entry
+    @eqx.filter_jit
     def fx(
         self, kappa: ArrayLike, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0
     ) -> Float[Array, ...]:
@@ -821,6 +824,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, self._gxa(k, a, g, dfz) * self._fx0(k, f, g, dfz))  # (4.E50)
 
     @float64_entry
+    @eqx.filter_jit
     def fy(
         self, kappa: ArrayLike, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0
     ) -> Float[Array, ...]:
@@ -835,6 +839,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, gyk * fy0 + svyk)  # (4.E58)
 
     @float64_entry
+    @eqx.filter_jit
     def forces(
         self, kappa: ArrayLike, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0
     ) -> tuple[Float[Array, ...], Float[Array, ...]]:
@@ -842,6 +847,7 @@ class MagicFormula52(eqx.Module):
         return self.fx(kappa, alpha, fz, gamma), self.fy(kappa, alpha, fz, gamma)
 
     @float64_entry
+    @eqx.filter_jit
     def mu_x(self, kappa: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0) -> Float[Array, ...]:
         """Longitudinal adhesion coefficient ``Fx0 / Fz``, dimensionless.
 

@@ -62,6 +62,7 @@ class AbstractTractionCurve(eqx.Module):
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         """Adhesion coefficient ``mu`` (dimensionless) at longitudinal ``slip``, elementwise."""
 
+    @eqx.filter_jit
     def combined(
         self, slip_long: ArrayLike, slip_lat: ArrayLike
     ) -> tuple[Float[Array, ...], Float[Array, ...]]:
@@ -138,6 +139,7 @@ class PiecewiseLinear(AbstractTractionCurve):
         # Sum of ramps: odd in lambda, equal to eq. (23) on each of its three pieces.
         return a * lam - (a + b) * (h(lam - lp) - h(-lam - lp)) + b * (h(lam - 1.0) - h(-lam - 1.0))
 
+    @eqx.filter_jit
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         return self._evaluate(slip, ramp)  # eq. (23)
 
@@ -180,6 +182,7 @@ class SmoothPiecewiseLinear(AbstractTractionCurve):
     def _as_piecewise(self) -> PiecewiseLinear:
         return PiecewiseLinear(self.mu_peak, self.lambda_peak, self.full_slip_ratio)
 
+    @eqx.filter_jit
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         return self._as_piecewise()._evaluate(slip, lambda x: smooth_ramp(x, self.width))
 
@@ -209,6 +212,7 @@ class BiParametric(AbstractTractionCurve):
     def __check_init__(self):
         check_positive(type(self).__name__, mu_max=self.mu_max, s_kr=self.s_kr)
 
+    @eqx.filter_jit
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         s = jnp.asarray(slip)
         mu1 = 4.0 * self.mu_max * self.s_kr  # eq. (18)
@@ -244,6 +248,7 @@ class MagicFormula(AbstractTractionCurve):
     def __check_init__(self):
         check_positive(type(self).__name__, B=self.B, C=self.C, D=self.D)
 
+    @eqx.filter_jit
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         x = jnp.asarray(slip) + self.shift_h
         bx = self.B * x
@@ -294,6 +299,7 @@ class Burckhardt(AbstractTractionCurve):
             allowed = ", ".join(sorted(BURCKHARDT_SURFACES))
             raise ValueError(f"unknown surface {surface!r}; allowed: {allowed}") from None
 
+    @eqx.filter_jit
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         s = jnp.asarray(slip)
         u = jnp.abs(s)
@@ -341,6 +347,7 @@ class Dugoff(AbstractTractionCurve):
     def __check_init__(self):
         check_positive(type(self).__name__, mu=self.mu, cx=self.cx, cy=self.cy)
 
+    @eqx.filter_jit
     def combined(self, slip_long: ArrayLike, slip_lat: ArrayLike):
         sx = jnp.asarray(slip_long)
         sy = jnp.asarray(slip_lat)
@@ -352,6 +359,7 @@ class Dugoff(AbstractTractionCurve):
         f = jnp.where(big, 1.0, L * (2.0 - L))
         return ax * f, ay * f
 
+    @eqx.filter_jit
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         return self.combined(slip, jnp.zeros_like(jnp.asarray(slip)))[0]
 

@@ -110,7 +110,37 @@ def pytest_collection_finish(session):
         module.start_float32_process()
 
 
+_JAX_TIMES: dict = {}
+
+
+def _record_jax_time(event, duration, **kw):
+    """Tracing, lowering and XLA compilation seconds per test and per program."""
+    kind = event.rsplit("/", 1)[-1].split("_")[0]  # jaxpr / backend
+    if kind not in ("jaxpr", "backend"):
+        return
+    name = str(kw.get("fun_name", "?"))
+    test = os.environ.get("PYTEST_CURRENT_TEST", "?").split(" ")[0]
+    for key in (("test", test), ("program", name)):
+        row = _JAX_TIMES.setdefault(key[0], {}).setdefault(key[1], [0, 0.0, 0.0])
+        row[0] += 1
+        row[1 if event.endswith("trace_duration") else 2] += duration
+
+
+if os.environ.get("JAXSLIP_TEST_JAX_TIMES"):
+    # JAXSLIP_TEST_JAX_TIMES=DIR writes one JSON per worker: where the suite's JAX time goes
+    # (per test and per program: [compiles, trace s, lower + compile s]).
+    jax.monitoring.register_event_duration_secs_listener(_record_jax_time)
+
+
 def pytest_sessionfinish(session):
+    where = os.environ.get("JAXSLIP_TEST_JAX_TIMES")
+    if where and _JAX_TIMES:
+        import json
+
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        os.makedirs(where, exist_ok=True)
+        with open(os.path.join(where, f"{worker}.json"), "w") as f:
+            json.dump(_JAX_TIMES, f)
     module = _precision_module(session)
     proc = getattr(module, "_PROCESS", None)
     if proc is not None and proc.poll() is None:

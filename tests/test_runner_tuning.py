@@ -112,7 +112,7 @@ def test_shipped_config_validates(capsys):
             "tune.scenarios.mu_peak.high",
             "missing",
         ),
-        ("solver: {adjoint: forward}\n", "solver.adjoint", "reverse-mode"),
+        ("solver: {adjoint: sideways}\n", "solver.adjoint", "forward"),
         (
             "tune:\n  scenarios: {mu_peak: [0.1, 0.2], lambda_peak: [0.1]}\n",
             "tune.scenarios.lambda_peak",

@@ -1,5 +1,7 @@
 """Gain tuning by gradient (jaxslip.tune_gains): gradients, positivity, masking, risk."""
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -101,10 +103,11 @@ def test_tracking_loss_by_hand():
 # Gradients
 
 
-def _fd_check(curve_cls, gains=(1.0, 2.0)):
+def _fd_check(curve_cls, gains=(1.0, 2.0), adjoint="forward"):
     m = closed_loop(curve_cls, js.ModelBased(kp=gains[0], kv=gains[1]))
     scen = {MU: [0.15, 0.3]}
-    prob = tuning.make_problem(m, scenarios=scen, y0=rest, **RUN)
+    cfg = dataclasses.replace(tuning.DEFAULT_CONFIG, adjoint=adjoint)
+    prob = tuning.make_problem(m, scenarios=scen, y0=rest, config=cfg, **RUN)
     opt = tuning.make_optimizer("adam")
     z = jnp.zeros(2)
     _, _, info = tuning._step(prob, opt, z, opt.init(z), jnp.asarray(0.1))
@@ -125,14 +128,16 @@ def _fd_check(curve_cls, gains=(1.0, 2.0)):
 SLOW = pytest.mark.slow
 
 
-@SLOW  # 80 s (a reverse-mode and a tight forward compile); by default the gradient through
-# the Rodas5 solve is checked against finite differences in test_solvers, and the tuning
-# gradient's use (the loss falls) below
+@SLOW  # 60-80 s each (a differentiated and a tight forward compile); by default the gradient
+# through the Rodas5 solve is checked against finite differences in test_solvers, and the
+# tuning gradient's use (the loss falls) below
+@pytest.mark.parametrize("adjoint", ["forward", "recursive_checkpoint"])
 @pytest.mark.parametrize("curve_cls", [js.SmoothPiecewiseLinear, js.PiecewiseLinear])
-def test_tuning_gradient_matches_tight_central_difference(curve_cls):
-    # The default tuning solve (Rodas5, rtol 1e-8) must give gradients within 1% of the
-    # sensitivity of a much tighter solve, for both gains.
-    g, fd = _fd_check(curve_cls)
+def test_tuning_gradient_matches_tight_central_difference(curve_cls, adjoint):
+    # The default tuning solve (Rodas5, rtol 1e-8; forward mode by default, reverse mode on
+    # request) must give gradients within 1% of the sensitivity of a much tighter solve,
+    # for both gains.
+    g, fd = _fd_check(curve_cls, adjoint=adjoint)
     np.testing.assert_array_less(np.abs(g - fd), 0.01 * np.abs(fd))
 
 
@@ -210,7 +215,6 @@ def test_failed_member_is_masked_and_named():
         sol = js.simulate(mm, rest(mm), t1=RUN["t1"], n_save=RUN["n_save"], config=cfg)
         steps.append(int(sol.num_steps))
     assert steps[0] < steps[1], steps
-    import dataclasses
 
     budget = dataclasses.replace(cfg, max_steps=(steps[0] + steps[1]) // 2)
     r = tuning.tune_gains(m, scenarios={MU: mus}, y0=rest, steps=2, config=budget, **RUN)
@@ -234,8 +238,6 @@ def test_errors():
         tuning.make_problem(m, params=["controller.kd"])
     with pytest.raises(ValueError, match="same number of members"):
         tuning.make_problem(m, scenarios={MU: [0.1, 0.2], "plant.mass": [50.0]})
-    with pytest.raises(ValueError, match="adjoint 'forward'"):
-        tuning.make_problem(m, config=js.SolverConfig(adjoint="forward"))
     with pytest.raises(ValueError, match="unknown optax optimiser"):
         tuning.tune_gains(m, optimizer="adamm")
     with pytest.raises(ValueError, match="learning_rate"):
@@ -258,7 +260,6 @@ def test_errors():
 
 @pytest.mark.slow
 def test_every_member_failing_stops_with_status_failed_and_finite_gains():
-    import dataclasses
 
     m = closed_loop()
     starved = dataclasses.replace(tuning.DEFAULT_CONFIG, max_steps=3)

@@ -55,6 +55,7 @@ class AbstractVehicleModel(eqx.Module):
     def __call__(self, t: ArrayLike, y: Float[Array, " s"], args: PyTree = None):
         return self.vector_field(t, y, args)
 
+    @eqx.filter_jit  # called on a solution directly: one program, not one per operation
     def evaluate_outputs(
         self, ts: Float[Array, " n"], ys: Float[Array, "n s"]
     ) -> dict[str, Float[Array, " n"]]:

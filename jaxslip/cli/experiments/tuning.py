@@ -293,9 +293,15 @@ class GridSection(StrictModel):
 
 class _TuneSolverSection(KindSolverSection):
     """The solver, defaulting for this kind to Rodas5 at rtol 1e-8, atol 1e-10 with the
-    reverse-mode ``recursive_checkpoint`` adjoint: gradients within 1% of the true ones."""
+    ``forward`` adjoint (one tangent per gain; ``recursive_checkpoint`` for tens of
+    gains): gradients within 1% of the true ones."""
 
-    defaults: ClassVar[dict[str, Any]] = {"name": "Rodas5", "rtol": 1e-8, "atol": 1e-10}
+    defaults: ClassVar[dict[str, Any]] = {
+        "name": "Rodas5",
+        "rtol": 1e-8,
+        "atol": 1e-10,
+        "adjoint": "forward",
+    }
 
 
 class TuneGainsConfig(ClosedLoopConfig):

@@ -13,8 +13,9 @@ the physics it misses:
    through the ODE (:func:`jaxslip.identify.fit_nested`). All candidates live in one
    *superset* model that carries every effect, each held where it is absent (its
    ``neutral`` value; torque saturation and limit at ``1e3`` times the largest command,
-   actuator lag at ``T = 0``, which is exactly no lag), so the candidate fits are sub-models of one
-   model and run as one vmapped, once-compiled program. A score test at the current model
+   actuator lag at ``T = 0``, which is exactly no lag), so the candidate fits are sub-models
+   of one model and run one after another through one compiled program (the calibration's
+   and the refits' as well; the step budget is traced). A score test at the current model
    (one forward-mode Jacobian w.r.t. every effect parameter) picks the most promising
    ``prescreen`` candidates for the full fit. They are ranked by the Bayesian information
    criterion of the normalised residuals on the training runs::

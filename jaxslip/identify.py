@@ -592,6 +592,7 @@ def _lm_core(problem, z0, solver, max_steps, jac_mode):
     compiling one costs as much as the whole Levenberg-Marquardt program (10-20 s for the
     robot). Only if the solver's state does not carry them (another optimistix version)
     are they recomputed."""
+    TRACE_COUNTS["lm"] += 1
     sol = optx.least_squares(
         problem.residuals,
         _Budgeted(solver, jnp.asarray(max_steps, jnp.int32)),
@@ -624,8 +625,9 @@ def _residuals_and_jac(problem, z_full):
     return _value_and_jac(f, z_full, problem.forward_jac())
 
 
-TRACE_COUNTS = {"fit_nested": 0}
-"""Traces of the vmapped nested-fit program (tests check that a second call reuses it)."""
+TRACE_COUNTS = {"fit_nested": 0, "lm": 0}
+"""Traces of the vmapped nested-fit program and of any Levenberg-Marquardt fit (tests check
+that a second call, with another step budget too, reuses its program)."""
 
 
 @eqx.filter_jit

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import jaxslip as js
+from jaxslip import identify
 from jaxslip.identify import fit_dynamics
 from jaxslip.models import OmniRobot, SingleWheel
 
@@ -73,6 +74,15 @@ def test_single_wheel_recovers_traction(wheel_data, method):
     )
     print(fit.summary())
     _check(fit, TRUE)
+    if method == "single":
+        # The step budget is traced: a fit with another budget reuses the compiled program
+        # and stops after that many steps.
+        n = identify.TRACE_COUNTS["lm"]
+        short = fit_dynamics(
+            start, ts, data, params=PARAMS, sigma=sigma, config=CFG, max_steps=1
+        )  # fmt: skip
+        assert identify.TRACE_COUNTS["lm"] == n
+        assert short.num_steps == 1 and not short.success, short.status
     if method == "multiple":
         assert fit.n_segments == 8 and fit.continuity_defect < 1e-2
 

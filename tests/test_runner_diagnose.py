@@ -125,8 +125,10 @@ def test_diagnose_takes_an_executor(tmp_path):
 
 @pytest.mark.slow
 def test_small_diagnosis_end_to_end(tmp_path, capsys):
-    """Hidden rolling resistance + actuator lag (the config data); one effect allowed:
-    the stronger is named, the report and the saved rounds are written."""
+    """Hidden rolling resistance + actuator lag (the config data); one effect allowed: no
+    single effect brings the residuals to the noise floor, so the verdict is partial (never
+    a forced name): the lag is reported as a partial finding, the part it explains; the
+    report and the saved rounds are written."""
     cfg = setup_dir(tmp_path)
     out = tmp_path / "out"
     code, _, err = run_cli(capsys, "diagnose", cfg, "--out", out, "--quiet")
@@ -134,8 +136,10 @@ def test_small_diagnosis_end_to_end(tmp_path, capsys):
     s = json.loads((out / SUMMARY).read_text())
     for key in ("named_effects", "gap_before", "gap_after", "verdict", "rounds"):
         assert key in s
-    assert [n["id"] for n in s["named_effects"]] == ["rolling_resistance"]
-    assert s["gap_after"]["v"] < s["gap_before"]["v"] / 10
+    assert [n["id"] for n in s["named_effects"]] == ["actuator_lag"], s["verdict"]
+    assert s["verdict"].startswith("partial: actuator_lag explain part of the misfit")
+    (lag,) = [c for c in s["rounds"][0]["candidates"] if c["model"] == "actuator_lag"]
+    assert max(lag["gap"].values()) < max(s["gap_before"].values()) / 3
     assert (out / "report.md").read_text().startswith("# Diagnosis: diag_test")
     rounds = (out / "rounds.jsonl").read_text().splitlines()
     assert len(rounds) == len(s["rounds"]) and json.loads(rounds[0])["round"] == 1

@@ -1497,7 +1497,8 @@ def _verdict(status, named, unnamed, final, baseline, n_rounds) -> str:
         )
     if status == "partial":
         return (
-            f"partial: {ids} explain part of the misfit ({gaps}), but the residuals are "
+            f"partial: {ids} {'explains' if len(named) == 1 else 'explain'} part of the "
+            f"misfit ({gaps}), but the residuals are "
             f"still above the noise floor (z = {final.noise_floor_z:.1f}); not named, "
             "something else is missing (see the residual windows)"
         )

@@ -284,3 +284,12 @@ def test_max_time_ends_the_diagnosis_after_the_calibration():
     assert not d.final.at_noise_floor and "round_1" not in d.timings
     with pytest.raises(ValueError, match="max_time"):
         dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=-1.0)
+
+
+def test_partial_verdict_says_what_is_explained_and_that_it_is_not_named():
+    base, part = _row("baseline", 0.0, 50.0), _row("actuator_lag", -900.0, 15.0)
+    v = dg._verdict("partial", [{"label": "actuator_lag"}], None, part, base, 1)
+    assert v.startswith("partial: actuator_lag explains part of the misfit (held-out gap 50 -> 15)")
+    assert "not named" in v and "above the noise floor" in v
+    two = [{"label": "actuator_lag"}, {"label": "rolling_resistance"}]
+    assert "rolling_resistance explain part" in dg._verdict("partial", two, None, part, base, 2)

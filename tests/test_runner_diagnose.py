@@ -137,7 +137,7 @@ def test_small_diagnosis_end_to_end(tmp_path, capsys):
     for key in ("named_effects", "gap_before", "gap_after", "verdict", "rounds"):
         assert key in s
     assert [n["id"] for n in s["named_effects"]] == ["actuator_lag"], s["verdict"]
-    assert s["verdict"].startswith("partial: actuator_lag explain part of the misfit")
+    assert s["verdict"].startswith("partial: actuator_lag explains part of the misfit")
     (lag,) = [c for c in s["rounds"][0]["candidates"] if c["model"] == "actuator_lag"]
     assert max(lag["gap"].values()) < max(s["gap_before"].values()) / 3
     assert (out / "report.md").read_text().startswith("# Diagnosis: diag_test")

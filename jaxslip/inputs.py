@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ._compiled import compiled
 from ._fields import ScalarLike, check_positive, concrete_value, param
 from ._registry import Registry
 
@@ -48,7 +49,7 @@ class Constant(AbstractSignal):
 
     value: ScalarLike = param(0.0)
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, t):
         return jnp.asarray(self.value) + 0.0 * jnp.asarray(t)
 
@@ -67,7 +68,7 @@ class Step(AbstractSignal):
     before: ScalarLike = param(0.0)
     after: ScalarLike = param(1.0)
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, t):
         return jnp.where(jnp.asarray(t) < self.t_step, self.before, self.after)
 
@@ -102,7 +103,7 @@ class Trapezoid(AbstractSignal):
         if hold is not None and hold.dtype != object and not np.all(hold >= 0):
             raise ValueError(f"Trapezoid.t_hold must be >= 0, got {hold.tolist()}")
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, t):
         t = jnp.asarray(t)
         t1 = self.t_start + self.t_rise
@@ -153,7 +154,7 @@ class Sampled(AbstractSignal):
         if not (np.all(np.isfinite(ts)) and np.all(np.isfinite(vs))):
             raise ValueError("Sampled.times and Sampled.values must be finite")
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, t):
         t = jnp.clip(jnp.asarray(t), self.times[0], self.times[-1])
         if self.method == "linear":

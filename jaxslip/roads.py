@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ._compiled import compiled
 from ._fields import ScalarLike, check_positive, param
 
 __all__ = [
@@ -57,7 +58,7 @@ class AbstractRoad(eqx.Module):
     def height(self, x: ArrayLike, track: ArrayLike) -> Float[Array, ...]:
         """Height of the road surface, m, at world ``x`` (m) on ``track`` (0 or 1)."""
 
-    @eqx.filter_jit
+    @compiled
     def height_and_slope(
         self, x: ArrayLike, track: ArrayLike
     ) -> tuple[Float[Array, ...], Float[Array, ...]]:
@@ -69,7 +70,7 @@ class AbstractRoad(eqx.Module):
 class FlatRoad(AbstractRoad):
     """A smooth, level road: ``h = 0`` on both tracks."""
 
-    @eqx.filter_jit
+    @compiled
     def height(self, x, track):
         return jnp.zeros_like(jnp.asarray(x, dtype=float))
 
@@ -115,7 +116,7 @@ class SumOfSinesRoad(AbstractRoad):
         a, b = bump(u), bump(1.0 - u)
         return a / (a + b)
 
-    @eqx.filter_jit
+    @compiled
     def height(self, x, track):
         x = jnp.asarray(x, dtype=float)
         track = jnp.asarray(track)

@@ -29,10 +29,10 @@ fitted ones under ``-m slow``).
 
 from __future__ import annotations
 
-import equinox as eqx
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float
 
+from ._compiled import compiled
 from ._numerics import smooth_abs
 
 __all__ = ["DEFAULT_SLIP_EPS", "wheel_slip", "longitudinal_slip", "lateral_slip"]
@@ -41,7 +41,7 @@ DEFAULT_SLIP_EPS = 0.01
 """Default slip regularisation, rad/s (see the module docstring)."""
 
 
-@eqx.filter_jit
+@compiled
 def wheel_slip(
     omega_ground: ArrayLike, omega_wheel: ArrayLike, eps: ArrayLike = DEFAULT_SLIP_EPS
 ) -> Float[Array, ...]:
@@ -71,7 +71,7 @@ def wheel_slip(
     return diff / smooth_abs(y, eps)  # eq. (1)
 
 
-@eqx.filter_jit
+@compiled
 def longitudinal_slip(
     v_x: ArrayLike, omega: ArrayLike, radius: ArrayLike, eps: ArrayLike = DEFAULT_SLIP_EPS
 ) -> Float[Array, ...]:
@@ -100,7 +100,7 @@ def longitudinal_slip(
     return (rolling - v_x) / (r * smooth_abs(omega, eps))  # eq. (16)
 
 
-@eqx.filter_jit
+@compiled
 def lateral_slip(
     v_z: ArrayLike, omega: ArrayLike, radius: ArrayLike, eps: ArrayLike = DEFAULT_SLIP_EPS
 ) -> Float[Array, ...]:

@@ -84,6 +84,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ._compiled import compiled
 from ._fields import ScalarLike, check_positive, concrete_value, param
 from ._numerics import safe_div
 from ._precision import float64_entry
@@ -777,7 +778,7 @@ class MagicFormula52(eqx.Module):
     # ---------------------------------------------------------------- public forces
 
     @float64_entry
-    @eqx.filter_jit
+    @compiled
     def fx0(self, kappa: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0) -> Float[Array, ...]:
         """Pure longitudinal force ``Fx0``, N, eq. (4.E9)-(4.E18).
 
@@ -793,7 +794,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, self._fx0(k, f, g, dfz))
 
     @float64_entry
-    @eqx.filter_jit
+    @compiled
     def fy0(self, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0) -> Float[Array, ...]:
         """Pure lateral force ``Fy0``, N, eq. (4.E19)-(4.E28) (MF 5.2 camber terms).
 
@@ -808,7 +809,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, self._fy0(a, f, g, dfz, fz0p)[0])
 
     @float64_entry
-    @eqx.filter_jit
+    @compiled
     def fx(
         self, kappa: ArrayLike, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0
     ) -> Float[Array, ...]:
@@ -824,7 +825,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, self._gxa(k, a, g, dfz) * self._fx0(k, f, g, dfz))  # (4.E50)
 
     @float64_entry
-    @eqx.filter_jit
+    @compiled
     def fy(
         self, kappa: ArrayLike, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0
     ) -> Float[Array, ...]:
@@ -839,7 +840,7 @@ class MagicFormula52(eqx.Module):
         return self._weighted(w, gyk * fy0 + svyk)  # (4.E58)
 
     @float64_entry
-    @eqx.filter_jit
+    @compiled
     def forces(
         self, kappa: ArrayLike, alpha: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0
     ) -> tuple[Float[Array, ...], Float[Array, ...]]:
@@ -847,7 +848,7 @@ class MagicFormula52(eqx.Module):
         return self.fx(kappa, alpha, fz, gamma), self.fy(kappa, alpha, fz, gamma)
 
     @float64_entry
-    @eqx.filter_jit
+    @compiled
     def mu_x(self, kappa: ArrayLike, fz: ArrayLike, gamma: ArrayLike = 0.0) -> Float[Array, ...]:
         """Longitudinal adhesion coefficient ``Fx0 / Fz``, dimensionless.
 

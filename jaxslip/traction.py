@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from ._compiled import compiled
 from ._fields import (
     ScalarLike,
     check_in_closed_range,
@@ -62,7 +63,7 @@ class AbstractTractionCurve(eqx.Module):
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         """Adhesion coefficient ``mu`` (dimensionless) at longitudinal ``slip``, elementwise."""
 
-    @eqx.filter_jit
+    @compiled
     def combined(
         self, slip_long: ArrayLike, slip_lat: ArrayLike
     ) -> tuple[Float[Array, ...], Float[Array, ...]]:
@@ -139,7 +140,7 @@ class PiecewiseLinear(AbstractTractionCurve):
         # Sum of ramps: odd in lambda, equal to eq. (23) on each of its three pieces.
         return a * lam - (a + b) * (h(lam - lp) - h(-lam - lp)) + b * (h(lam - 1.0) - h(-lam - 1.0))
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         return self._evaluate(slip, ramp)  # eq. (23)
 
@@ -182,7 +183,7 @@ class SmoothPiecewiseLinear(AbstractTractionCurve):
     def _as_piecewise(self) -> PiecewiseLinear:
         return PiecewiseLinear(self.mu_peak, self.lambda_peak, self.full_slip_ratio)
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         return self._as_piecewise()._evaluate(slip, lambda x: smooth_ramp(x, self.width))
 
@@ -212,7 +213,7 @@ class BiParametric(AbstractTractionCurve):
     def __check_init__(self):
         check_positive(type(self).__name__, mu_max=self.mu_max, s_kr=self.s_kr)
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         s = jnp.asarray(slip)
         mu1 = 4.0 * self.mu_max * self.s_kr  # eq. (18)
@@ -248,7 +249,7 @@ class MagicFormula(AbstractTractionCurve):
     def __check_init__(self):
         check_positive(type(self).__name__, B=self.B, C=self.C, D=self.D)
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         x = jnp.asarray(slip) + self.shift_h
         bx = self.B * x
@@ -299,7 +300,7 @@ class Burckhardt(AbstractTractionCurve):
             allowed = ", ".join(sorted(BURCKHARDT_SURFACES))
             raise ValueError(f"unknown surface {surface!r}; allowed: {allowed}") from None
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         s = jnp.asarray(slip)
         u = jnp.abs(s)
@@ -347,7 +348,7 @@ class Dugoff(AbstractTractionCurve):
     def __check_init__(self):
         check_positive(type(self).__name__, mu=self.mu, cx=self.cx, cy=self.cy)
 
-    @eqx.filter_jit
+    @compiled
     def combined(self, slip_long: ArrayLike, slip_lat: ArrayLike):
         sx = jnp.asarray(slip_long)
         sy = jnp.asarray(slip_lat)
@@ -359,7 +360,7 @@ class Dugoff(AbstractTractionCurve):
         f = jnp.where(big, 1.0, L * (2.0 - L))
         return ax * f, ay * f
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, slip: ArrayLike) -> Float[Array, ...]:
         return self.combined(slip, jnp.zeros_like(jnp.asarray(slip)))[0]
 

@@ -460,3 +460,24 @@ def test_full_slip_ratio_bounds_keep_the_peak_at_lambda_peak():
         c = PiecewiseLinear(mu_peak=0.5, full_slip_ratio=ratio)
         s = np.linspace(0, 1, 10001)
         assert np.asarray(c(s)).max() == pytest.approx(float(c.peak()[1]), rel=1e-14)
+
+
+def test_direct_calls_compile_once_per_shape_not_per_value():
+    # Curves are compiled programs for direct calls; a Python float is traced, so calling
+    # the curve at many scalar slips (a plotting loop) compiles once.
+    c = jaxslip.SmoothPiecewiseLinear(mu_peak=0.7, lambda_peak=0.12)
+    compiles = []
+
+    def listen(event, _duration, **_kw):
+        if event.endswith("backend_compile_duration"):
+            compiles.append(event)
+
+    first = float(c(0.05))
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        values = [float(c(s)) for s in (0.1, 0.2, 0.3, -0.4)]
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    assert compiles == []
+    np.testing.assert_allclose(values, np.asarray(c(jnp.asarray([0.1, 0.2, 0.3, -0.4]))))
+    assert first == pytest.approx(float(c(jnp.asarray(0.05))))

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, PRNGKeyArray
 
+from ._compiled import compiled
 from ._fields import ScalarLike, check_positive, param
 from ._precision import float64_entry
 from .models.omni_robot import OmniRobot, rotation
@@ -95,7 +96,7 @@ class AvoidanceLaw(eqx.Module):
             a_max=self.a_max,
         )
 
-    @eqx.filter_jit
+    @compiled
     def command(
         self,
         pose: Float[Array, 3],

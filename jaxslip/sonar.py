@@ -75,6 +75,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Bool, Float, PRNGKeyArray
 
+from ._compiled import compiled
 from ._fields import ScalarLike, check_positive, concrete_value, param
 from ._precision import float64_entry
 
@@ -345,7 +346,7 @@ def circle_cone_range(
     return jnp.where(r > 0, best, _BIG)
 
 
-@eqx.filter_jit  # called directly on a scene: one program, not one per operation
+@compiled
 def true_ranges(ring: SonarRing, world: World, pose: Float[ArrayLike, 3]) -> Float[Array, " N"]:
     """Range of each sensor's first detectable echo, m, shape ``(N,)`` (``1e6``: none).
 
@@ -356,7 +357,7 @@ def true_ranges(ring: SonarRing, world: World, pose: Float[ArrayLike, 3]) -> Flo
     return 0.5 * jnp.diagonal(L)
 
 
-@eqx.filter_jit  # called directly on a scene: one program, not one per operation
+@compiled
 def critical_paths(ring: SonarRing, world: World, pose: Float[ArrayLike, 3]) -> Float[Array, "N N"]:
     """Critical-path lengths ``L[x, y]`` (m) from sensor ``x``'s burst to sensor ``y``
     through the shortest detectable reflection, shape ``(N, N)``; ``1e6`` where none.
@@ -621,7 +622,7 @@ def lookback_periods(ring: SonarRing, T_p_min: float, max_wait: float = 0.0) -> 
     return int(math.ceil(reach / T_p_min)) + 1
 
 
-@eqx.filter_jit  # called directly on a scene: one program, not one per operation
+@compiled
 def simulate_firings(
     key: PRNGKeyArray,
     ring: SonarRing,
@@ -721,7 +722,7 @@ class TrialStats(eqx.Module):
     foreign: Float[Array, ""]
 
 
-@eqx.filter_jit  # called directly on a scene: one program, not one per operation
+@compiled
 def trial_stats(trace: SonarTrace, T_wind: ScalarLike, skip: int = 2) -> TrialStats:
     """Counts over the periods ``skip:`` (the first readings have no predecessor)."""
     sl = slice(skip, None)

@@ -66,6 +66,7 @@ import optax
 from jaxtyping import Array, ArrayLike, Float
 
 from . import identify as _identify
+from ._compiled import compiled
 from ._fields import concrete_value, param
 from ._precision import float64_entry
 from .models.closed_loop import ClosedLoop
@@ -143,7 +144,7 @@ class TrackingLoss(eqx.Module):
             "effort": jnp.mean(jnp.sum(tau**2, axis=0)),
         }
 
-    @eqx.filter_jit
+    @compiled
     def __call__(self, model: ClosedLoop, ts, ys) -> tuple[Float[Array, ""], dict]:
         p = self.parts(model, ts, ys)
         total = (

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
+from .._compiled import compiled
 from .._registry import Registry
 
 __all__ = ["AbstractVehicleModel", "VEHICLE_MODELS"]
@@ -55,7 +56,7 @@ class AbstractVehicleModel(eqx.Module):
     def __call__(self, t: ArrayLike, y: Float[Array, " s"], args: PyTree = None):
         return self.vector_field(t, y, args)
 
-    @eqx.filter_jit  # called on a solution directly: one program, not one per operation
+    @compiled
     def evaluate_outputs(
         self, ts: Float[Array, " n"], ys: Float[Array, "n s"]
     ) -> dict[str, Float[Array, " n"]]:

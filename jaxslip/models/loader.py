@@ -101,6 +101,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
+from .._compiled import compiled
 from .._fields import ScalarLike, check_in_closed_range, check_positive, param
 from .._numerics import smooth_abs, smooth_ramp, smooth_sign
 from ..roads import AbstractRoad, FlatRoad
@@ -448,7 +449,7 @@ class BackhoeLoader(AbstractVehicleModel):
 
     # ---------------------------------------------------------------- kinematics
 
-    @eqx.filter_jit
+    @compiled
     def wheel_centres(self, q: Float[ArrayLike, " 9"]) -> Float[Array, "4 3"]:
         """World positions of the wheel centres ``O_1 .. O_4``, m (eq. (2)-(6))."""
         q = jnp.asarray(q)
@@ -465,7 +466,7 @@ class BackhoeLoader(AbstractVehicleModel):
         body = jnp.where(jnp.asarray(_FRONT)[:, None] > 0, front, rear)
         return q[:3] + body @ R.T
 
-    @eqx.filter_jit
+    @compiled
     def wheel_jacobians(self, q: Float[ArrayLike, " 9"]) -> Float[Array, "4 3 9"]:
         """``d O_i / d q`` (eq. (7)-(10)) by ``jax.jacfwd``: wheel-centre velocities are
         ``J_i qdot``, m/s."""

@@ -17,15 +17,16 @@ from jaxslip.cli.runner import RESOLVED, SUMMARY, TRAJECTORIES
 CONFIGS = Path(__file__).parent.parent / "configs"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
-# Tiny: 1 seed x 4 rooms x 6 periods at two periods (the compile dominates).
+# 1 seed x 24 rooms x 20 periods at two periods: the shapes of test_sonar's sweep, so its
+# compiled Monte Carlo is reused (through JAX's persistent cache across workers).
 RATES = """\
 name: tiny_rates
 experiment: sonar_rates
 ring: {n_sensors: 24, beam_width_deg: 25.0, max_range: 3.0}
 noise: {noise_rate: 0.5, foreign_exposure: 0.1}
 timing: {T_p: [0.5, 0.05], T_delta: 1.0e-3, stride: 7}
-room: {n_poles: 6, pole_diameter: [0.008, 0.1]}
-monte_carlo: {seeds: [0], trials: 4, periods: 6}
+room: {n_poles: 12, pole_diameter: [0.008, 0.1]}
+monte_carlo: {seeds: [0], trials: 24, periods: 20}
 output: {plots: [rates], dpi: 30}
 """
 
@@ -76,7 +77,7 @@ def test_shipped_configs_validate(name):
         (("T_delta: 1.0e-3", "T_delta: 0"), "timing.T_delta", "> 0"),
         (("stride: 7", "stride: 6"), "timing.stride", "coprime"),
         (("stride: 7", "T_wait_a: [0.0, 0.001]"), "timing.T_wait_a", "24 values"),
-        (("trials: 4", "trials: 1"), "monte_carlo.trials", ">= 2"),
+        (("trials: 24", "trials: 1"), "monte_carlo.trials", ">= 2"),
         (
             ("pole_diameter: [0.008, 0.1]", "pole_diameter: [0.1, 0.008]"),
             "room.pole_diameter",

@@ -27,8 +27,10 @@ def vdp_reference():
 def test_order_of_convergence(solver, order, vdp_reference):
     errs, dense = [], []
     for n in (20, 40, 80, 160):
+        # dt0 as an array: the four step sizes share one compiled solve (a Python float is
+        # static under filter_jit).
         sol = diffrax.diffeqsolve(
-            diffrax.ODETerm(_vdp), solver, 0.0, 2.0, 2.0 / n, jnp.array([2.0, 0.0]),
+            diffrax.ODETerm(_vdp), solver, 0.0, 2.0, jnp.asarray(2.0 / n), jnp.array([2.0, 0.0]),
             saveat=diffrax.SaveAt(ts=jnp.array([0.75, 2.0])),
         )  # fmt: skip
         ys = np.asarray(sol.ys)
@@ -133,14 +135,17 @@ def test_vmapped_gradient_is_finite_when_members_finish_at_different_steps(solve
         return jnp.sum(sol.ys**2)
 
     mus = jnp.array([1.0, 8.0])  # the fast oscillator needs many more steps
-    g_batch = jax.jit(jax.vmap(jax.grad(loss)))(mus)
-    grad_one = jax.jit(jax.grad(loss))
-    g_each = jnp.stack([grad_one(m) for m in mus])
+    batched = jax.jit(jax.vmap(jax.grad(loss)))
+    g_batch = batched(mus)
+    # Each member alone: a batch of two identical members finishes both at the same step, so
+    # nothing is masked, and it reuses the batch's compiled gradient.
+    g_each = jnp.stack([batched(jnp.stack([m, m]))[0] for m in mus])
     assert jnp.all(jnp.isfinite(g_batch)), g_batch
     np.testing.assert_allclose(g_batch, g_each, rtol=1e-10)
 
 
-@pytest.mark.parametrize("cls", [Rodas4, Rodas5])
+# Rodas4 slow (6.6 s): the scan is the same code for both tableaux; Rodas5 checks it by default.
+@pytest.mark.parametrize("cls", [pytest.param(Rodas4, marks=pytest.mark.slow), Rodas5])
 def test_scanned_stages_equal_unrolled_stages(cls):
     # The stage loop as a lax.scan (the default, for compile time) is the same method.
     def f(t, y, args):

@@ -630,9 +630,12 @@ class BackhoeLoader(AbstractVehicleModel):
 
     # ---------------------------------------------------------------- equilibrium, outputs
 
+    @compiled
     def static_equilibrium(self, iterations: int = 12) -> Float[Array, " 9"]:
         """Coordinates ``q`` at rest on the road at ``x = 0`` with the drive disengaged:
         Newton's method on ``(z, roll, pitch, psi1)``, the others zero."""
+        # Compiled: called eagerly (the default initial state of every solve), the loop's
+        # body is a new closure each call, so JAX would compile it again every time.
         idx = jnp.array([2, 3, 4, 6])
         w = self.static_wheel_loads()
         z0 = self.r2 + self.h2 - w[1] / self.c2

@@ -170,7 +170,10 @@ def test_fit_curve_identifiability_warning(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------------------
-# fit_dynamics: the shipped config on every 4th sample of its data (via --data)
+# fit_dynamics: the shipped config on a copy of its data (via --data). All 401 samples: the
+# fit then has the shapes of test_identify's wheel fit (same model, solver and parameters),
+# so one of the two files compiles the Levenberg-Marquardt program and the other finds it
+# in JAX's persistent cache.
 
 
 def reduced_csv(src: Path, dst: Path, step: int) -> Path:
@@ -185,7 +188,7 @@ def reduced_csv(src: Path, dst: Path, step: int) -> Path:
 @pytest.fixture(scope="module")
 def dynamics_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fit_dynamics")
-    reduced = reduced_csv(CONFIGS / "data" / "wheel_run.csv", tmp / "reduced.csv", 4)
+    reduced = reduced_csv(CONFIGS / "data" / "wheel_run.csv", tmp / "reduced.csv", 1)
     out = tmp / "out"
     code = main(
         [
@@ -215,11 +218,11 @@ def test_fit_dynamics_recovers_the_traction_curve(dynamics_run):
         assert m["fit"]["start"][p] == pytest.approx(1.5 * v)  # the config starts 50 % off
     assert m["metrics"]["cost"] < 0.1 * m["metrics"]["initial_cost"]
     assert set(m["fit"]["rmse"]) == {"v", "thetadot"}
-    assert s["time"]["n_save"] == 101 and s["time"]["t1_s"] == 2.5  # the data's time span
+    assert s["time"]["n_save"] == 401 and s["time"]["t1_s"] == 2.5  # the data's time span
     assert s["solver"]["ode"]["name"] == "Rodas4" and s["solver"]["method"] == "single"
     assert (out / "fit.png").read_bytes()[:8] == PNG_MAGIC
     ds = xr.open_zarr(out / TRAJECTORIES)
-    assert ds.sizes["time"] == 101
+    assert ds.sizes["time"] == 401
     for name in ("data_v", "data_thetadot", "v", "thetadot", "slip", "start_v"):
         assert name in ds
     rms = float(np.sqrt(np.mean((ds["v"].values[0] - ds["data_v"].values) ** 2)))

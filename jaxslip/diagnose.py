@@ -48,8 +48,11 @@ floor); with no held-out run it is computed on the training runs (and says so).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import os
+import re
 import time
 import warnings
 from collections.abc import Mapping, Sequence
@@ -78,6 +81,7 @@ __all__ = [
     "Round",
     "Screening",
     "candidate_effects",
+    "diagnosis_fingerprint",
     "candidate_label",
     "diagnose",
     "residual_windows",
@@ -1216,6 +1220,8 @@ def diagnose(
     executor: Any = None,
     group_size: int | None = None,
     max_time: float | None = None,
+    checkpoint: str | os.PathLike | None = None,
+    resume: bool = False,
 ) -> Diagnosis:
     """Find the physical effects the model misses (see the module docstring).
 
@@ -1244,8 +1250,20 @@ def diagnose(
         max_time: a wall-clock budget in seconds (compilation included). It is checked
             after the calibration and after each round (a round is not interrupted):
             once it is spent, no further round starts and the diagnosis ends with status
-            ``"stopped"``, reporting what the finished rounds found.
+            ``"stopped"``, reporting what the finished rounds found. With ``resume``, it
+            counts from this call.
+        checkpoint: a file where the diagnosis keeps its state (pickled, written
+            atomically) after the calibration, after each round's screening and after each
+            round's decision, so that a killed diagnosis can continue; it is removed when
+            the diagnosis finishes. Only load checkpoints you wrote: a pickle can run code.
+        resume: continue from ``checkpoint`` if it holds the state of a diagnosis of the
+            same runs and settings (see :func:`diagnosis_fingerprint`): the finished rounds
+            are not repeated (``on_round`` is called again for each of them first) and the
+            result is the uninterrupted diagnosis'. A missing, unreadable or foreign
+            checkpoint starts afresh, with a warning for the last two.
     """
+    if resume and checkpoint is None:
+        raise ValueError("resume=True needs the checkpoint file to resume from")
     if not (isinstance(max_effects, int) and max_effects >= 0):
         raise ValueError(f"max_effects must be a non-negative integer, got {max_effects!r}")
     if max_time is not None and not (
@@ -1259,40 +1277,65 @@ def diagnose(
     t_start = time.perf_counter()
     setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
     nf = _num_free(setup, max_effects)
-    rounds: list[Screening] = []
-    current: list[int] = []
-    timings: dict[str, float] = {}
-    ref = None
-    t0 = time.perf_counter()
-    calibrated = _calibrate(setup, nf)
-    values = dict(calibrated.values)
-    timings["calibrate"] = time.perf_counter() - t0
-    final = None
-    # A baseline already at the noise floor needs no screening: its round is the
-    # calibration alone (no candidate fitted).
-    cal = _record("baseline", calibrated, _gaps(setup, [calibrated])[0], None, setup)
-    skip = cal.at_noise_floor
-    stopped = False
-    vetoed: list[dict[str, Any]] = []
-    alternatives: dict[str, list[tuple[CandidateFit, float]]] = {}
-    latest = cal  # the current model's latest fit
-    while True:
-        if not skip and out_of_time():
-            stopped, final = True, latest
-            break
-        t0 = time.perf_counter()
-        s = (
-            Screening(baseline=cal, candidates=[])
-            if skip
-            else _screen(setup, current, values, nf, ref, prescreen)
+    store = None
+    if checkpoint is not None:
+        key = diagnosis_fingerprint(
+            runs,
+            params=params,
+            candidates=candidates,
+            max_effects=max_effects,
+            sparse_fallback=sparse_fallback,
+            prescreen=prescreen,
+            config=config,
+            max_steps=max_steps,
         )
-        timings[f"round_{len(rounds) + 1}"] = time.perf_counter() - t0
-        rounds.append(s)
-        if on_round is not None:
-            on_round(len(rounds), s)
-        ref = s.baseline.bic
+        store = _Checkpoint(os.fspath(checkpoint), key)
+    st = store.load() if (store is not None and resume) else None
+    if st is None:
+        timings: dict[str, float] = {}
+        t0 = time.perf_counter()
+        calibrated = _calibrate(setup, nf)
+        timings["calibrate"] = time.perf_counter() - t0
+        # A baseline already at the noise floor needs no screening: its round is the
+        # calibration alone (no candidate fitted).
+        cal = _record("baseline", calibrated, _gaps(setup, [calibrated])[0], None, setup)
+        st = _LoopState(
+            cal=cal,
+            values=dict(calibrated.values),
+            latest=cal,  # the current model's latest fit
+            skip=cal.at_noise_floor,
+            timings=timings,
+        )
+        if store is not None:
+            store.save(st)
+    else:
+        st.timings["resumed_after_round"] = float(len(st.rounds))
+        if on_round is not None:  # the restored rounds, so a caller's record is whole
+            for k, s in enumerate(st.rounds, start=1):
+                on_round(k, s)
+    rounds, current, timings, cal = st.rounds, st.current, st.timings, st.cal
+    while st.final is None:
+        if st.pending is None:
+            if not st.skip and out_of_time():
+                st.stopped, st.final = True, st.latest
+                break
+            t0 = time.perf_counter()
+            s = (
+                Screening(baseline=cal, candidates=[])
+                if st.skip
+                else _screen(setup, current, st.values, nf, st.ref, prescreen)
+            )
+            timings[f"round_{len(rounds) + 1}"] = time.perf_counter() - t0
+            rounds.append(s)
+            st.pending = s
+            if store is not None:
+                store.save(st)
+            if on_round is not None:
+                on_round(len(rounds), s)
+        s = st.pending
+        st.ref = s.baseline.bic
         if s.baseline.at_noise_floor or not s.contenders or len(current) >= max_effects:
-            final = s.baseline
+            st.final = s.baseline
             break
 
         def polish(c: CandidateFit, s=s) -> tuple[CandidateFit, list[int]]:
@@ -1305,21 +1348,27 @@ def diagnose(
         t0 = time.perf_counter()
         kept, rejected = _first_kept(s.contenders[:MAX_CONTENDERS], polish, s.baseline)
         timings[f"polish_{len(rounds)}"] = time.perf_counter() - t0
-        vetoed += [
+        st.vetoed += [
             {"round": len(rounds), "effect": r.effect, "gap": r.gap_rms,
              "current_gap": s.baseline.gap_rms}
             for r in rejected
         ]  # fmt: skip
         if kept is None:  # every contender worsens the held-out runs
-            final = s.baseline
+            st.final = s.baseline
             break
         best, current[:] = kept
-        alternatives[best.effect] = _equivalents(best.effect, s.candidates)
-        values = dict(best.values)
-        latest = best
+        st.alternatives[best.effect] = _equivalents(best.effect, s.candidates)
+        st.values = dict(best.values)
+        st.latest = best
+        st.pending = None
         if best.at_noise_floor or len(current) >= max_effects:
-            final = best  # nothing left to look for: no further round
+            st.final = best  # nothing left to look for: no further round
             break
+        if store is not None:
+            store.save(st)
+    if store is not None:
+        store.save(st)
+    final, stopped, vetoed, alternatives = st.final, st.stopped, st.vetoed, st.alternatives
     baseline = rounds[0].baseline if rounds else cal
     named = []
     for i in current:
@@ -1417,6 +1466,8 @@ def diagnose(
         status = "ambiguous"
     verdict = _verdict(status, named, unnamed, final, baseline, len(rounds))
     timings["total"] = time.perf_counter() - t_start
+    if store is not None:
+        store.remove()
     return Diagnosis(
         named_effects=named,
         unnamed=unnamed,
@@ -1436,6 +1487,136 @@ def diagnose(
         baseline_models=tr_before,
         vetoed=vetoed,
     )
+
+
+@dataclasses.dataclass
+class _LoopState:
+    """What :func:`diagnose` knows between rounds: enough to continue it elsewhere.
+    ``pending`` is the last round's screening while its contenders are being decided."""
+
+    cal: CandidateFit
+    values: dict[str, Any]
+    latest: CandidateFit
+    skip: bool
+    timings: dict[str, float]
+    rounds: list[Screening] = dataclasses.field(default_factory=list)
+    current: list[int] = dataclasses.field(default_factory=list)
+    ref: float | None = None
+    vetoed: list[dict[str, Any]] = dataclasses.field(default_factory=list)
+    alternatives: dict[str, list[tuple[CandidateFit, float]]] = dataclasses.field(
+        default_factory=dict
+    )
+    pending: Screening | None = None
+    final: CandidateFit | None = None
+    stopped: bool = False
+
+
+_CHECKPOINT_FORMAT = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class _Checkpoint:
+    """A diagnosis' :class:`_LoopState` in a file, tagged with its inputs' fingerprint."""
+
+    path: str
+    key: str
+
+    def save(self, state: _LoopState) -> None:
+        import cloudpickle
+
+        tmp = f"{self.path}.tmp-{os.getpid()}"
+        with open(tmp, "wb") as f:
+            cloudpickle.dump(
+                {"format": _CHECKPOINT_FORMAT, "fingerprint": self.key, "state": state}, f
+            )
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)  # a kill leaves the old checkpoint or the new one
+
+    def load(self) -> _LoopState | None:
+        import pickle
+
+        if not os.path.exists(self.path):
+            return None
+        try:
+            with open(self.path, "rb") as f:
+                saved = pickle.load(f)
+        except Exception as e:  # noqa: BLE001 - any unreadable file: start afresh
+            warnings.warn(
+                f"checkpoint {self.path} cannot be read ({type(e).__name__}: {e}); the "
+                "diagnosis starts afresh",
+                stacklevel=3,
+            )
+            return None
+        if not isinstance(saved, dict) or saved.get("format") != _CHECKPOINT_FORMAT:
+            warnings.warn(
+                f"checkpoint {self.path} is not one this version writes; the diagnosis "
+                "starts afresh",
+                stacklevel=3,
+            )
+            return None
+        if saved.get("fingerprint") != self.key:
+            warnings.warn(
+                f"checkpoint {self.path} belongs to a diagnosis of other runs or settings; "
+                "the diagnosis starts afresh",
+                stacklevel=3,
+            )
+            return None
+        return saved["state"]
+
+    def remove(self) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(self.path)
+
+
+def _hash_tree(h, tree) -> None:
+    """Feed a pytree's structure (memory addresses removed) and leaf values to ``h``."""
+    leaves, treedef = jax.tree.flatten(tree, is_leaf=lambda x: x is None)
+    h.update(re.sub(r" at 0x[0-9a-f]+", "", str(treedef)).encode())
+    for x in leaves:
+        if isinstance(x, (str, bool, int, float, type(None))):
+            h.update(repr(x).encode())
+        else:
+            try:
+                a = np.asarray(x)
+            except Exception:  # noqa: BLE001 - an opaque leaf: its type only
+                h.update(type(x).__qualname__.encode())
+                continue
+            if a.dtype == object:
+                h.update(type(x).__qualname__.encode())
+                continue
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(np.ascontiguousarray(a).tobytes())
+
+
+def diagnosis_fingerprint(
+    runs: Sequence[MeasuredRun],
+    *,
+    params: Sequence[str],
+    candidates: Sequence[fx.AbstractEffect] | None = None,
+    max_effects: int = 2,
+    sparse_fallback: bool = True,
+    prescreen: int | None = 5,
+    config: SolverConfig | None = None,
+    max_steps: int = 40,
+) -> str:
+    """A SHA-256 of everything that decides a :func:`diagnose` result: the runs (names,
+    roles, times, data, noise levels, initial states, the models and their inputs), the
+    parameters, the candidates and the settings. A checkpoint resumes only a diagnosis
+    with the same fingerprint."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for r in runs:
+        h.update(f"run {r.name} {r.role}".encode())
+        _hash_tree(h, (r.model, r.ts, dict(r.data), dict(r.sigma), r.y0))
+    h.update(repr(list(params)).encode())
+    if candidates is None:
+        h.update(b"library")
+    else:
+        _hash_tree(h, list(candidates))
+    h.update(repr((max_effects, sparse_fallback, prescreen, max_steps, config)).encode())
+    return h.hexdigest()
 
 
 MAX_CONTENDERS = 3

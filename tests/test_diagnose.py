@@ -1,5 +1,7 @@
 """Screening candidate effects against a run with a hidden effect (jaxslip.diagnose)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -284,6 +286,52 @@ def test_max_time_ends_the_diagnosis_after_the_calibration():
     assert not d.final.at_noise_floor and "round_1" not in d.timings
     with pytest.raises(ValueError, match="max_time"):
         dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=-1.0)
+
+
+def test_a_killed_diagnosis_resumes_from_its_checkpoint_to_the_same_result(tmp_path):
+    # The max_time test's problem (its compiled calibration); one round, one effect.
+    run = measured([fx.RollingResistance(c_rr=0.03)])
+    runs = [dg.MeasuredRun("train", start(), run.ts, run.data, run.sigma)]
+    kw = dict(
+        params=PARAMS,
+        candidates=pick(start(), "rolling_resistance", "quadratic_drag"),
+        max_steps=100,
+        max_effects=1,
+    )
+    ck = tmp_path / "diagnosis.ckpt"
+
+    class Killed(Exception):
+        pass
+
+    def kill(k, s):  # the process dies once round 1's screening is done (and saved)
+        raise Killed
+
+    with pytest.raises(Killed):
+        dg.diagnose(runs, checkpoint=ck, on_round=kill, **kw)
+    assert ck.is_file()
+    seen = []
+    d = dg.diagnose(runs, checkpoint=ck, resume=True, on_round=lambda k, s: seen.append(k), **kw)
+    assert seen == [1]  # the restored round is reported again, not screened again
+    assert d.timings["resumed_after_round"] == 1.0 and "calibrate" in d.timings
+    assert not ck.exists()  # removed once the diagnosis finished
+    whole = dg.diagnose(runs, **kw)
+    assert d.status == whole.status == "explained" and d.verdict == whole.verdict
+    assert d.named_effects == whole.named_effects
+    assert d.gap_after == whole.gap_after and d.gap_before == whole.gap_before
+    assert len(d.rounds) == len(whole.rounds) == 1
+
+    # Another diagnosis' checkpoint (other runs) is not resumed: a warning, then afresh.
+    with pytest.raises(Killed):
+        dg.diagnose(runs, checkpoint=ck, on_round=kill, **kw)
+    other = [dataclasses.replace(runs[0], data={c: 1.01 * x for c, x in run.data.items()})]
+    assert dg.diagnosis_fingerprint(other, **kw) != dg.diagnosis_fingerprint(runs, **kw)
+    with pytest.warns(UserWarning, match="other runs or settings"), pytest.raises(Killed):
+        dg.diagnose(other, checkpoint=ck, resume=True, on_round=kill, **kw)
+    ck.write_bytes(b"not a pickle")
+    with pytest.warns(UserWarning, match="cannot be read"), pytest.raises(Killed):
+        dg.diagnose(runs, checkpoint=ck, resume=True, on_round=kill, **kw)
+    with pytest.raises(ValueError, match="checkpoint"):
+        dg.diagnose(runs, resume=True, **kw)
 
 
 def test_partial_verdict_says_what_is_explained_and_that_it_is_not_named():

@@ -158,10 +158,6 @@ def test_config_diagnoses_both_hidden_effects(tmp_path, capsys):
     assert max(s["gap_after"].values()) < 1.5
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(pytest.main([__file__, "-v"]))
-
-
 def test_a_killed_diagnosis_leaves_a_readable_summary(tmp_path, capsys, monkeypatch):
     """summary.json is written (atomically, status running) after every round, so a
     diagnosis killed in its second round leaves the first one readable."""
@@ -193,3 +189,51 @@ def test_max_time_flag_sets_the_budget(tmp_path):
     plan, _ = load_plan(setup_dir(tmp_path), overrides={"max_time": 30.0})
     assert plan.config.max_time == 30.0
     assert load_plan(setup_dir(tmp_path))[0].config.max_time is None
+
+
+@pytest.mark.slow  # about 3 min: two diagnoses of two rounds and a killed one; the fast
+# test of the same behaviour is test_diagnose's resume from a checkpoint
+def test_a_diagnosis_killed_in_its_second_round_resumes_to_the_same_result(tmp_path, capsys):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    cfg = setup_dir(tmp_path, **{"max_effects: 1": "max_effects: 2"})
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "jaxslip.cli.main", "diagnose", str(cfg), "--out", str(out), "-q"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+    try:
+        deadline = time.monotonic() + 400
+        while not (out / "rounds.jsonl").is_file() and proc.poll() is None:
+            assert time.monotonic() < deadline, "no round finished within 400 s"
+            time.sleep(0.2)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        os.kill(proc.pid, signal.SIGKILL)  # in round 1's refit or round 2's screening
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stderr.close()
+    assert (out / "diagnosis.ckpt").is_file()
+    assert json.loads((out / SUMMARY).read_text())["status"] == "running"
+    code, _, err = run_cli(capsys, "diagnose", cfg, "--out", out, "--resume")
+    assert "continuing the unfinished diagnosis" in err
+    whole = tmp_path / "whole"
+    code_whole, _, _ = run_cli(capsys, "diagnose", cfg, "--out", whole, "-q")
+    assert code == code_whole
+    a, b = (json.loads((d / SUMMARY).read_text()) for d in (out, whole))
+    assert a["verdict"] == b["verdict"] and a["named_effects"] == b["named_effects"]
+    assert a["gap_after"] == b["gap_after"] and a["status"] == b["status"]
+    assert len(a["rounds"]) == len(b["rounds"]) >= 1
+    assert (out / "rounds.jsonl").read_text() == (whole / "rounds.jsonl").read_text()
+    assert not (out / "diagnosis.ckpt").exists()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(pytest.main([__file__, "-v"]))

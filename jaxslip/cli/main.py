@@ -128,8 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
             "--resume",
             action="store_true",
             help="continue the earlier run of this same config in DIR (refused for another "
-            "config's results); the robot kind resumes its unfinished sweep chunks, the other "
-            "kinds (diagnose too) run again from the start",
+            "config's results); the robot kind resumes its unfinished sweep chunks, diagnose "
+            "continues after its last finished round (from diagnosis.ckpt), the other kinds "
+            "run again from the start",
         )
 
     run = sub.add_parser(
@@ -216,7 +217,10 @@ def build_parser() -> argparse.ArgumentParser:
             "files of `jaxslip run`:\n"
             "  report.md     verdict, gaps before/after, rounds, windows, identifiability\n"
             "  rounds.jsonl  one line per finished screening round (kept if interrupted)\n"
-            "  summary.json  named_effects, gap_before, gap_after, verdict, ..."
+            "  summary.json  named_effects, gap_before, gap_after, verdict, ...; while the\n"
+            "                diagnosis runs, status running and the finished rounds\n"
+            "  diagnosis.ckpt  the state after the last finished step, while unfinished:\n"
+            "                a rerun on the same DIR (or --resume) continues from it"
         ),
         epilog=_OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
         formatter_class=fmt,

@@ -10,7 +10,11 @@ no named effect does, regresses the residual dynamics on a library of terms.
 
 Outputs besides the runner's: ``report.md`` (verdict, gaps, rounds, windows,
 identifiability), ``rounds.jsonl`` (one line per finished screening round: a crash keeps
-what was done) and the plots ``fit``, ``residuals``, ``ranking``, ``conditions``.
+what was done) and the plots ``fit``, ``residuals``, ``ranking``, ``conditions``. While a
+diagnosis is unfinished, ``diagnosis.ckpt`` holds its state after the last finished step
+(the library's ``checkpoint``): a rerun of the same config on the same folder (or
+``--resume``) continues from there and gives the uninterrupted result; ``--force`` removes
+it.
 ``summary.json`` carries ``named_effects`` (ids in the order added, fitted parameters and
 standard errors), ``gap_before``, ``gap_after`` (held-out RMS of ``(model - data) /
 sigma`` per channel; 1 is the noise floor), ``verdict`` and the rest of the diagnosis.
@@ -60,6 +64,7 @@ __all__ = ["DiagnoseConfig", "DiagnoseExperiment", "DiagnoseRun"]
 
 REPORT = "report.md"
 ROUNDS = "rounds.jsonl"
+CHECKPOINT = "diagnosis.ckpt"
 
 
 class DiagnoseRun(StrictModel):
@@ -267,7 +272,7 @@ class _Prepared:
 class DiagnoseExperiment(Experiment):
     """The discrepancy workflow on measured runs (jaxslip.diagnose.diagnose)."""
 
-    output_files: ClassVar[tuple[str, ...]] = (REPORT, ROUNDS)
+    output_files: ClassVar[tuple[str, ...]] = (REPORT, ROUNDS, CHECKPOINT)
 
     name: ClassVar[str] = "diagnose"
     Config: ClassVar = DiagnoseConfig
@@ -284,8 +289,7 @@ class DiagnoseExperiment(Experiment):
 
     def open_out_dir(self, plan: Plan, prepared: _Prepared, out: Path) -> None:
         prepared.out = out
-        # A diagnosis cannot yet continue from its last round: it starts over, and its
-        # rounds file with it.
+        # Rewritten from the start: a resumed diagnosis reports its restored rounds again.
         (out / ROUNDS).unlink(missing_ok=True)
 
     def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
@@ -315,6 +319,9 @@ class DiagnoseExperiment(Experiment):
                 )
 
         model0 = prepared.runs[0].model
+        checkpoint = None if prepared.out is None else prepared.out / CHECKPOINT
+        if checkpoint is not None and checkpoint.is_file():
+            reporter.info(f"continuing the unfinished diagnosis in {checkpoint}")
         with reporter.stage(
             "diagnose",
             f"diagnosing {len(prepared.runs)} runs ({sum(r.role == 'train' for r in prepared.runs)}"
@@ -336,6 +343,8 @@ class DiagnoseExperiment(Experiment):
                     on_round=on_round,
                     executor=executor,
                     max_time=cfg.max_time,
+                    checkpoint=checkpoint,
+                    resume=checkpoint is not None,
                 )
         data_vars, coords = {}, {"member": ("member", [0])}
         for run in prepared.runs:

@@ -80,8 +80,10 @@ __all__ = [
     "MeasuredRun",
     "Round",
     "Screening",
+    "LocalChange",
     "candidate_effects",
     "diagnosis_fingerprint",
+    "fit_local_change",
     "candidate_label",
     "diagnose",
     "residual_windows",
@@ -287,7 +289,9 @@ class Diagnosis:
             reported in ``named_effects`` as partial findings) / ``"unexplained"`` /
             ``"stopped"`` (the ``max_time`` budget ran out; what was found so far) /
             ``"ambiguous"`` (explained as for ``"explained"``, but a named effect has
-            alternatives that predict the runs equally: its entry's ``alternatives``).
+            alternatives that predict the runs equally: its entry's ``alternatives``) /
+            ``"local_effect"`` (no effect of the library: a change of the ground in time
+            windows of the runs explains them, see ``local_changes``).
         gap_before, gap_after: held-out gaps per channel (1 = noise).
         heldout: whether the gaps are on held-out runs (else on the training runs).
         suggestions: runs that would tell alike candidates apart.
@@ -313,6 +317,12 @@ class Diagnosis:
     vetoed: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     """Effects refused because, refitted, they made the held-out gap worse:
     ``{round, effect, gap, current_gap}``."""
+    local_changes: list[LocalChange] = dataclasses.field(default_factory=list)
+    """When no global effect explains the runs (``partial`` / ``unexplained``) and the
+    baseline's residuals are concentrated in time windows (single wheel): per training run,
+    its worst window fitted as a local change of adhesion (:func:`fit_local_change`) on the
+    calibrated baseline. If every one reaches the noise floor, the status is
+    ``"local_effect"`` and no effect is named."""
 
 
 def _short(path: str) -> str:
@@ -353,8 +363,8 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
     out = []
     for name in fx.EFFECTS.names():
         cls = fx.EFFECTS[name]
-        if robot and cls is fx.LoadTransfer:
-            continue  # not modelled for the robot
+        if not cls.screened or (robot and cls is fx.LoadTransfer):
+            continue  # a local effect, or not modelled for the robot
         kw = {"mass": model.mass} if "mass" in cls.parameters else {}
         kw.update(cls.neutral)
         for p, (start, _) in cls.command_scaled.items():
@@ -1464,7 +1474,16 @@ def diagnose(
         status = "unexplained"  # better on the training runs, worse held out
     if status == "explained" and any(n["alternatives"] for n in named):
         status = "ambiguous"
-    verdict = _verdict(status, named, unnamed, final, baseline, len(rounds))
+    local: list[LocalChange] = []
+    if status in ("partial", "unexplained") and win_before.get("windows"):
+        t0 = time.perf_counter()
+        local = _local_changes(setup, params, cal, win_before, config, max_steps)
+        timings["local_change"] = time.perf_counter() - t0
+        if local and all(lc.at_noise_floor for lc in local):
+            # The runs are explained by a change of the ground in time windows, without the
+            # partial findings, which stood in for it.
+            status, named = "local_effect", []
+    verdict = _verdict(status, named, unnamed, final, baseline, len(rounds), local)
     timings["total"] = time.perf_counter() - t_start
     if store is not None:
         store.remove()
@@ -1486,6 +1505,155 @@ def diagnose(
         final_models=tr_after,
         baseline_models=tr_before,
         vetoed=vetoed,
+        local_changes=local,
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class LocalChange:
+    """A change of the ground's adhesion inside a time window of one run, fitted through
+    the ODE (:func:`fit_local_change`).
+
+    Attributes:
+        run: the run's name.
+        factor, t_on, t_off: the fitted :class:`~jaxslip.effects.LocalAdhesion`: adhesion
+            times ``factor`` (1) between ``t_on`` and ``t_off`` (s).
+        standard_errors: ``{"factor", "t_on", "t_off"}`` (1, s, s).
+        gap_before, gap_after: RMS of the run's normalised residuals (1 = noise) without
+            and with the change (the baseline's parameters refitted with it).
+        at_noise_floor: the chi-square test of the residuals with the change
+            (``z = (chi2 - dof) / sqrt(2 dof) < 3``).
+        values: every fitted parameter by dotted path.
+        fit: the :class:`~jaxslip.identify.DynamicsFit`.
+    """
+
+    run: str
+    factor: float
+    t_on: float
+    t_off: float
+    standard_errors: dict[str, float]
+    gap_before: float
+    gap_after: float
+    at_noise_floor: bool
+    values: dict[str, Any]
+    fit: DynamicsFit = dataclasses.field(repr=False)
+
+    @property
+    def formula(self) -> str:
+        se = self.standard_errors
+        return (
+            f"mu(t) = mu_curve(slip) x {self.factor:.3g} (+- {se['factor']:.2g}) for "
+            f"{self.t_on:.3g} s < t < {self.t_off:.3g} s (+- {max(se['t_on'], se['t_off']):.2g}"
+            f" s) in run {self.run}"
+        )
+
+
+def _rms_misfit(model, run: MeasuredRun) -> float:
+    """RMS of ``(model - data) / sigma`` over the run's samples and channels."""
+    from .simulation import simulate
+
+    ts = np.asarray(run.ts, np.float64)
+    sol = simulate(model, ts=ts, t1=float(ts[-1]), y0=run.y0)
+    pred = model.measured(sol.ts, sol.ys)
+    r = [
+        (np.asarray(pred[c]) - np.asarray(x)) / np.asarray(run.sigma[c])
+        for c, x in run.data.items()
+    ]
+    return float(np.sqrt(np.mean(np.square(r))))
+
+
+@float64_entry
+def fit_local_change(
+    run: MeasuredRun,
+    *,
+    params: Sequence[str],
+    window: tuple[float, float],
+    effects: Sequence[fx.AbstractEffect] = (),
+    edge: float | None = None,
+    config: SolverConfig | None = None,
+    max_steps: int = 100,
+) -> LocalChange:
+    """Fit a time-local change of adhesion to one run of the single wheel: the run's model
+    (with ``effects`` added) times a :class:`~jaxslip.effects.LocalAdhesion`, whose
+    ``factor``, ``t_on`` and ``t_off`` are fitted through the ODE together with ``params``
+    (the baseline's, from their values in ``run.model``).
+
+    Arguments:
+        run: the measured run (its ``model`` a :class:`SingleWheel`).
+        params: the baseline's free parameters (dotted paths into the wheel).
+        window: ``(t_start, t_end)``, s: where the residuals say the change is (e.g. a
+            :func:`residual_windows` window); the start of ``t_on`` and ``t_off``.
+        effects: effects already in the model (at their values).
+        edge: width of the window's smooth edges, s (default two sample intervals).
+        config, max_steps: the solve and the Levenberg-Marquardt step budget.
+
+    Four starts (the end at half and all of the window, the factor at 0.5 and 2); the
+    best fit is kept. The factor is fitted in log (stays positive); the
+    window's times are bounded by the run's first and last samples. The gap before is the
+    baseline's (the run's model without the change).
+    """
+    from .identify import fit_dynamics
+
+    if not isinstance(run.model, SingleWheel):
+        raise TypeError(
+            f"fit_local_change: run {run.name!r} has a {type(run.model).__name__}; a local "
+            "change of adhesion is modelled for the single wheel only"
+        )
+    ts = np.asarray(run.ts, np.float64)
+    lo, hi = float(ts[0]), float(ts[-1])
+    a, b = (float(x) for x in window)
+    if not (math.isfinite(a) and math.isfinite(b) and lo <= a < b <= hi):
+        raise ValueError(
+            f"window must be (t_start, t_end) with {lo:g} <= t_start < t_end <= {hi:g} s (the "
+            f"run's span), got {window!r}"
+        )
+    dt = float(np.median(np.diff(ts)))
+    edge = 2.0 * dt if edge is None else float(edge)
+    pad = 0.5 * dt  # the start strictly inside the bounds
+    a, b = min(max(a, lo + pad), hi - 2 * pad), min(max(b, lo + 2 * pad), hi - pad)
+    effects = tuple(effects)
+    k = len(effects)
+    names = [f"effects.{k}.{p}" for p in ("factor", "t_on", "t_off")]
+    data = {c: np.asarray(x) for c, x in run.data.items()}
+    fit = None
+    # The residuals' window starts where the change does, but lasts until the states have
+    # recovered, past the change's end: the end is searched from several starts, and the
+    # factor from below and above 1 (at 1 the window's times have no effect to fit by).
+    for frac in (0.5, 1.0):
+        for factor in (0.5, 2.0):
+            end = max(a + frac * (b - a), a + 2 * pad)
+            local = fx.LocalAdhesion(factor=factor, t_on=a, t_off=end, edge=edge)
+            f = fit_dynamics(
+                AugmentedWheel(run.model, (*effects, local)),
+                ts,
+                data,
+                params=[*(f"base.{p}" for p in params), *names],
+                bounds={names[1]: (lo, hi), names[2]: (lo, hi)},
+                sigma=dict(run.sigma),
+                y0=run.y0,
+                config=config,
+                max_steps=max_steps,
+            )  # one compiled program for every start (the starts are traced values)
+            if fit is None or (np.isfinite(f.cost) and f.cost < fit.cost):
+                fit = f
+    r = np.asarray(fit.residuals, np.float64)
+    n = int(np.sum(np.isfinite(r)))
+    dof = max(n - len(fit.element_names), 1)
+    chi2 = float(np.nansum(r**2))
+    val = {p: float(np.asarray(fit.values[p])) for p in names}
+    se = {p.split(".")[-1]: float(np.asarray(fit.standard_errors[p])) for p in names}
+    values = {p.removeprefix("base."): v for p, v in fit.values.items()}
+    return LocalChange(
+        run=run.name,
+        factor=val[names[0]],
+        t_on=val[names[1]],
+        t_off=val[names[2]],
+        standard_errors=se,
+        gap_before=_rms_misfit(AugmentedWheel(run.model, effects), run),
+        gap_after=float(np.sqrt(chi2 / max(n, 1))),
+        at_noise_floor=bool((chi2 - dof) / math.sqrt(2.0 * dof) < NOISE_FLOOR_Z),
+        values=values,
+        fit=fit,
     )
 
 
@@ -1667,7 +1835,43 @@ def _finding(n: dict[str, Any]) -> str:
     return f"{n['label']} ({txt})"
 
 
-def _verdict(status, named, unnamed, final, baseline, n_rounds) -> str:
+def _local_changes(setup, params, cal, windows, config, max_steps) -> list[LocalChange]:
+    """:func:`fit_local_change` on each training run's worst window of the calibrated
+    baseline (single wheel runs only; none otherwise)."""
+    from .identify import _place
+
+    if not all(isinstance(r.model, SingleWheel) for r in setup.train):
+        return []
+    out = []
+    for r in setup.train:
+        mine = [w for w in windows["windows"] if w["run"] == r.name]
+        if not mine:
+            continue
+        w = max(mine, key=lambda w: w["excess"])
+        vals = [jnp.asarray(cal.values[f"base.{p}"]) for p in params]
+        run = dataclasses.replace(r, model=_place(r.model, list(params), vals))
+        out.append(
+            fit_local_change(
+                run,
+                params=params,
+                window=(w["t_start"], w["t_end"]),
+                config=config,
+                max_steps=max(100, max_steps),
+            )
+        )
+    return out
+
+
+def _verdict(status, named, unnamed, final, baseline, n_rounds, local=()) -> str:
+    if status == "local_effect":
+        parts = "; ".join(lc.formula for lc in local)
+        before = max(lc.gap_before for lc in local)
+        after = max(lc.gap_after for lc in local)
+        return (
+            "local effect: no effect of the library explains the runs; the ground's adhesion "
+            f"changes in a time window: {parts} (training gap {before:.3g} -> {after:.3g}, at "
+            "the noise floor); not named"
+        )
     ids = ", ".join(n["label"] for n in named)
     gaps = f"held-out gap {baseline.gap_rms:.3g} -> {final.gap_rms:.3g}"
     if status == "stopped":

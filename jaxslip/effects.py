@@ -20,6 +20,8 @@ hook                    meaning (identity by default)
                         ``w`` (rad/s), normal load ``N`` (N) and radius ``r`` (m)
 ``load_transfer()``     ``c`` (kg): the normal load grows by ``c a`` with the body's
                         acceleration ``a`` (m/s^2)
+``adhesion(t)``         a factor on the traction coefficient at time ``t`` (s): ground
+                        that changes along the run (single wheel only)
 ``measure(name, x)``    what a sensor reports for channel ``name`` of true value ``x``
 ======================  ==============================================================
 
@@ -47,6 +49,7 @@ from .traction import AbstractTractionCurve
 __all__ = [
     "EFFECTS",
     "AbstractEffect",
+    "LocalAdhesion",
     "RollingResistance",
     "ViscousBearingFriction",
     "CoulombDrivetrainFriction",
@@ -118,6 +121,9 @@ class AbstractEffect(eqx.Module):
     neutral: ClassVar[dict[str, float]] = {}
     excitation: ClassVar[str] = ""
     command_scaled: ClassVar[dict[str, tuple[float, float]]] = {}
+    screened: ClassVar[bool] = True
+    """Whether the diagnosis screens it as a candidate (a local effect, which needs a time
+    window from the data, is fitted separately)."""
 
     @classmethod
     def fitted_parameters(cls) -> tuple[str, ...]:
@@ -154,6 +160,10 @@ class AbstractEffect(eqx.Module):
 
     def load_transfer(self):
         return 0.0
+
+    def adhesion(self, t):
+        """Factor (1) on the traction coefficient at time ``t`` (s)."""
+        return 1.0
 
     def body_force(self, V, psi):
         """On a vehicle body in the plane (the robot): the generalised force ``(F_1, F_2,
@@ -432,6 +442,54 @@ class PeakSlipShift(AbstractEffect):
 
     def curve(self, curve):
         return SlipScaledCurve(base=curve, scale=self.scale)
+
+
+@EFFECTS.register("local_adhesion")
+class LocalAdhesion(AbstractEffect):
+    """Ground whose adhesion differs for a while (a wet or loose patch): the traction
+    coefficient is multiplied by ``factor`` between ``t_on`` and ``t_off``::
+
+        mu(t) = mu_curve(slip) (1 + (factor - 1) h(t)),
+        h(t) = (tanh((t - t_on) / edge) - tanh((t - t_off) / edge)) / 2
+
+    with smooth edges of ``edge`` seconds, so that the window's times can be fitted through
+    the ODE. A local effect: the diagnosis fits it where its residuals are concentrated in
+    a time window that no global effect explains (:func:`jaxslip.diagnose.fit_local_change`),
+    not as a screened candidate."""
+
+    factor: ScalarLike = param(1.0)
+    t_on: ScalarLike = param(0.0)
+    t_off: ScalarLike = param(1.0)
+    edge: ScalarLike = param(0.02)
+
+    screened: ClassVar[bool] = False
+    fixed: ClassVar[tuple[str, ...]] = ("edge",)
+    excitation: ClassVar[str] = "the run crossing the patch (a time window of the run)"
+    description: ClassVar[str] = (
+        "adhesion multiplied by `factor` between `t_on` and `t_off` (a patch of other ground)"
+    )
+    neutral: ClassVar[dict[str, float]] = {"factor": 1.0}
+    parameters: ClassVar[dict[str, str]] = {
+        "factor": "1: traction coefficient inside the window / outside",
+        "t_on": "s: the window's start",
+        "t_off": "s: the window's end",
+        "edge": "s: the width of its smooth edges (held fixed)",
+    }
+
+    def __check_init__(self):
+        _check(
+            "LocalAdhesion", positive=("factor", "edge"), factor=self.factor, edge=self.edge,
+            t_on=self.t_on, t_off=self.t_off,
+        )  # fmt: skip
+
+    def window(self, t):
+        """``h(t)``: 1 inside the window, 0 outside, smooth edges."""
+        return 0.5 * (
+            jnp.tanh((t - self.t_on) / self.edge) - jnp.tanh((t - self.t_off) / self.edge)
+        )
+
+    def adhesion(self, t):
+        return 1.0 + (self.factor - 1.0) * self.window(t)
 
 
 @EFFECTS.register("quadratic_drag")

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from ..effects import AbstractEffect, LoadTransfer
+from ..effects import AbstractEffect, LoadTransfer, LocalAdhesion
 from .base import VEHICLE_MODELS, AbstractVehicleModel
 from .omni_robot import OmniRobot
 from .single_wheel import SingleWheel
@@ -129,6 +129,11 @@ class AugmentedOmniRobot(AbstractVehicleModel):
             raise TypeError(f"AugmentedOmniRobot.base must be an OmniRobot, got {type(self.base)}")
         _check_effects("AugmentedOmniRobot", self.effects)
         for i, e in enumerate(self.effects):
+            if isinstance(e, LocalAdhesion):
+                raise ValueError(
+                    f"AugmentedOmniRobot.effects[{i}]: local_adhesion is not modelled for the "
+                    "robot yet (only for the single wheel)"
+                )
             if isinstance(e, LoadTransfer):
                 raise ValueError(
                     f"AugmentedOmniRobot.effects[{i}]: load_transfer is not modelled for the "

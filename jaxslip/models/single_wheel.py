@@ -130,6 +130,8 @@ class SingleWheel(AbstractVehicleModel):
             r, curve = e.radius(r), e.curve(curve)
         lam = wheel_slip(v / r, w, self.slip_eps)  # eq. (1)
         mu = curve(lam)
+        for e in effects:
+            mu = mu * e.adhesion(t)
         parts = [e.resistance(v, self.normal_load) for e in effects]
         F0 = sum(p[0] for p in parts) + 0.0
         F1 = sum(p[1] for p in parts) + 0.0

@@ -355,7 +355,9 @@ class DiagnoseExperiment(Experiment):
                 for which, tr in (("baseline", d.baseline_models), ("final", d.final_models)):
                     y = tr[run.name]["measured"][c]
                     data_vars[f"{run.name}_{c}_{which}"] = (("member", tdim), np.asarray(y)[None])
-        ok = d.status in ("explained", "ambiguous", "no_missing_effect", "unnamed_effect")
+        ok = d.status in (
+            "explained", "ambiguous", "no_missing_effect", "unnamed_effect", "local_effect"
+        )  # fmt: skip
         data_vars["status"] = (("member",), np.asarray([0 if ok else 1]))
         ds = xr.Dataset(data_vars, coords=coords)
         ds.attrs.update(name=cfg.name, experiment=self.name)
@@ -463,6 +465,21 @@ def diagnosis_summary(d: dg.Diagnosis) -> dict[str, Any]:
             "named_effects": d.named_effects,
             "vetoed_effects": d.vetoed,
             "unnamed_effect": d.unnamed,
+            "local_changes": [
+                {
+                    "run": lc.run,
+                    "effect": "local_adhesion",
+                    "factor": lc.factor,
+                    "t_on_s": lc.t_on,
+                    "t_off_s": lc.t_off,
+                    "standard_errors": lc.standard_errors,
+                    "training_gap_before": lc.gap_before,
+                    "training_gap_after": lc.gap_after,
+                    "at_noise_floor": lc.at_noise_floor,
+                    "formula": lc.formula,
+                }
+                for lc in d.local_changes
+            ],
             "gap_before": d.gap_before,
             "gap_after": d.gap_after,
             "gap_on": "held-out runs" if d.heldout else "training runs (no run has role validate)",
@@ -524,6 +541,13 @@ def render_report(name: str, d: dg.Diagnosis, runs: list[dg.MeasuredRun]) -> str
     if d.unnamed is not None:
         lines += ["", "## Unnamed effect (sparse regression of the residual dynamics)", ""]
         lines.append(f"- terms: `{d.unnamed['formula']}`; accepted: {d.unnamed['accepted']}")
+    if d.local_changes:
+        lines += ["", "## Local change (a time window of a run; no library effect)", ""]
+        for lc in d.local_changes:
+            lines.append(
+                f"- `{lc.formula}`: training gap {lc.gap_before:.3g} -> {lc.gap_after:.3g} "
+                f"({'at' if lc.at_noise_floor else 'above'} the noise floor)"
+            )
     lines += ["", "## Where the baseline disagrees", ""]
     wb = d.windows_before
     lines.append(

@@ -540,6 +540,23 @@ def test_help(capsys):
     assert "mu_peak, lambda_peak=0.15" in out
 
 
+def test_python_dash_m_jaxslip_is_the_cli(capsys, monkeypatch):
+    import runpy
+
+    monkeypatch.setattr(sys, "argv", ["jaxslip", "--version"])
+    with pytest.raises(SystemExit) as e:
+        runpy.run_module("jaxslip", run_name="__main__")
+    assert e.value.code == 0
+    assert "jaxslip" in capsys.readouterr().out
+
+
+def test_package_ships_its_license_and_type_marker():
+    from pathlib import Path
+
+    assert (Path(jaxslip.__file__).parent / "py.typed").is_file()  # package data
+    assert (Path(__file__).parents[1] / "LICENSE").read_text().startswith("MIT License")
+
+
 def test_console_script_validate_subprocess(tmp_path):
     path = write(tmp_path, BASE.replace("mass: 2.0", "mass: -2.0"))
     exe = os.path.join(os.path.dirname(sys.executable), "jaxslip")

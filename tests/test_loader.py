@@ -145,6 +145,23 @@ def test_mass_matrix_at_level():
     np.testing.assert_allclose([M[7, 7], M[8, 8]], [20 * 40.0, 2 * 40.0])  # eq. (11)-(12)
 
 
+def test_mass_matrix_is_the_hessian_of_the_kinetic_energy():
+    # The closed-form M(q) against AD of T(q, qdot) at tilted states (the equations of
+    # motion's other terms are checked by energy conservation below).
+    with jaxslip.float64_mode():
+        m = BackhoeLoader(payload_mass=800.0)
+        qs = jnp.asarray(np.random.default_rng(4).normal(size=(3, 9)) * 0.3)
+
+        @jax.jit
+        def both(q):
+            ad = jax.hessian(m.kinetic_energy, argnums=1)(q, jnp.zeros(9))
+            return m.mass_matrix(q), ad
+
+        for q in qs:
+            M, ad = (np.asarray(a) for a in both(q))
+            np.testing.assert_allclose(M, ad, rtol=1e-12, atol=1e-9)
+
+
 def test_wheel_jacobians_match_finite_differences():
     with jaxslip.float64_mode():
         m = BackhoeLoader()
@@ -168,8 +185,10 @@ def test_wheel_jacobians_match_finite_differences():
 
 
 def test_conservative_without_damping_and_friction():
+    # With a payload and a ballast: their point masses' terms of the equations of motion
+    # (Coriolis ones included) are in the power balance too.
     with jaxslip.float64_mode():
-        m = conservative()
+        m = conservative(payload_mass=2000.0, ballast_mass=300.0)
         p, out, _ = powers(m, random_states(m))
     # Scale: the normal forces times 1 m/s.
     np.testing.assert_allclose(p, 0.0, atol=1e-9 * normal_forces(out).sum(axis=1).max())

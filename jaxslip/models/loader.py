@@ -597,31 +597,60 @@ class BackhoeLoader(AbstractVehicleModel):
     def generalised_forces(self, t, y, drive: bool = True) -> Float[Array, " 9"]:
         """``Q`` (N for ``x, y, z``, N m for the angles) by virtual power (module docstring)."""
         y = jnp.asarray(y)
-        q, qd = y[:9], y[9:]
+        q = y[:9]
         ct = self.contact(t, y, drive)
         Q = jnp.einsum("wij,wi->j", ct["jacobians"], ct["force"])
         M2, M4 = ct["resisting"][0], ct["resisting"][1]
         M = ct["drive_torque"]
         # The engine's reaction on the body about its lateral axis, d w_y / d qdot.
-        wy_dir = jax.grad(lambda u: self.body_angular_velocity(q, u)[1])(qd)
+        wy_dir = jnp.zeros(9).at[3:6].set(self.angular_rate_matrix(q[3:6])[1])
         Q = Q - M * wy_dir
         return Q.at[7].add(M - M2 - M4).at[8].add(M2 - M4)  # eq. (21), last two rows
 
     def mass_matrix(self, q: Float[ArrayLike, " 9"]) -> Float[Array, "9 9"]:
-        """``M(q) = d^2 T / d qdot^2``, SI units per coordinate."""
-        q = jnp.asarray(q)
-        return jax.hessian(self.kinetic_energy, argnums=1)(q, jnp.zeros_like(q))
+        """``M(q) = d^2 T / d qdot^2``, SI units per coordinate, in closed form: ``T`` is
+        quadratic in the rates, ``T = qdot^T M qdot / 2``, with every velocity in it a
+        linear map of ``qdot``: the body's ``v``, its angular velocity ``w = E qdot``
+        (:meth:`angular_rate_matrix`), the rocker's ``w_x + psi1dot``, the drive train's
+        rates and each point mass's ``v - R [p]_x w``. It depends on ``q`` only through the
+        three body angles."""
+        return self._mass_matrix_of_angles(jnp.asarray(q)[3:6])
+
+    def angular_rate_matrix(self, angles: Float[ArrayLike, " 3"]) -> Float[Array, "3 3"]:
+        """``E``: body-frame angular velocity ``w = E (rolldot, pitchdot, yawdot)`` for
+        ``R = T_z(yaw) T_y(pitch) T_x(roll)`` (``[w]_x = R^T Rdot``), 1."""
+        a = jnp.asarray(angles)
+        cr, sr, cp, sp = jnp.cos(a[0]), jnp.sin(a[0]), jnp.cos(a[1]), jnp.sin(a[1])
+        z, o = jnp.zeros_like(cr), jnp.ones_like(cr)
+        return jnp.array([[o, z, -sp], [z, cr, sr * cp], [z, -sr, cr * cp]])
+
+    def _mass_matrix_of_angles(self, angles):
+        E = self.angular_rate_matrix(angles)
+        R = rotation(angles)
+        Bv = jnp.eye(3, 9)  # v = Bv qdot
+        Bw = jnp.zeros((3, 9)).at[:, 3:6].set(E)  # w = Bw qdot
+        J = jnp.stack([self.J_x0, self.J_y0, self.J_z0])
+        rocker = Bw[0].at[6].add(1.0)
+        M = self.mass * Bv.T @ Bv + (Bw.T * J) @ Bw + self.J_x1 * jnp.outer(rocker, rocker)
+        M = M.at[7, 7].add(self.chain_inertia).at[8, 8].add(self.diff_inertia)
+        m, p = self._point_masses()
+        skew = jnp.cross(jnp.eye(3)[None], p[:, None, :])  # rows e_i x p: [p]_x u = p x u
+        A = Bv[None] - jnp.einsum("ij,kjl,lm->kim", R, skew, Bw)  # v + R (w x p)
+        return M + jnp.einsum("k,kia,kib->ab", m, A, A)
 
     def accelerations(self, t, y, drive: bool = True) -> Float[Array, " 9"]:
-        """``qddot`` from Lagrange's equations (module docstring)."""
+        """``qddot`` from Lagrange's equations (module docstring) with the mass matrix in
+        closed form: ``M qddot = Q - dV/dq - Mdot qdot + dT/dq``, where ``Mdot qdot`` and
+        ``dT/dq = qdot^T (dM/dq) qdot / 2`` come from ``dM/d(angles)`` (one forward-mode
+        pass with three tangents): ``M`` depends on the three body angles only."""
         y = jnp.asarray(y)
         q, qd = y[:9], y[9:]
-        momentum = jax.grad(self.kinetic_energy, argnums=1)
-        M = jax.jacfwd(momentum, argnums=1)(q, qd)
-        dp_dq_qd = jax.jvp(lambda qq: momentum(qq, qd), (q,), (qd,))[1]
-        dT_dq = jax.grad(self.kinetic_energy, argnums=0)(q, qd)
+        M = self._mass_matrix_of_angles(q[3:6])
+        dM = jax.jacfwd(self._mass_matrix_of_angles)(q[3:6])  # (9, 9, 3)
+        Mdot_qd = (dM @ qd[3:6]) @ qd
+        dT_dq = jnp.zeros(9).at[3:6].set(0.5 * jnp.einsum("jki,j,k->i", dM, qd, qd))
         dV_dq = jax.grad(self.potential_energy)(q)
-        rhs = self.generalised_forces(t, y, drive) + dT_dq - dp_dq_qd - dV_dq
+        rhs = self.generalised_forces(t, y, drive) + dT_dq - Mdot_qd - dV_dq
         return jnp.linalg.solve(M, rhs)
 
     def vector_field(self, t, y, args):

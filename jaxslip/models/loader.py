@@ -603,9 +603,11 @@ class BackhoeLoader(AbstractVehicleModel):
         M2, M4 = ct["resisting"][0], ct["resisting"][1]
         M = ct["drive_torque"]
         # The engine's reaction on the body about its lateral axis, d w_y / d qdot.
-        wy_dir = jnp.zeros(9).at[3:6].set(self.angular_rate_matrix(q[3:6])[1])
+        E = self.angular_rate_matrix(q[3:6])
+        wy_dir = jnp.concatenate([jnp.zeros(3), E[1], jnp.zeros(3)])
         Q = Q - M * wy_dir
-        return Q.at[7].add(M - M2 - M4).at[8].add(M2 - M4)  # eq. (21), last two rows
+        e = jnp.eye(9)
+        return Q + e[7] * (M - M2 - M4) + e[8] * (M2 - M4)  # eq. (21), last two rows
 
     def mass_matrix(self, q: Float[ArrayLike, " 9"]) -> Float[Array, "9 9"]:
         """``M(q) = d^2 T / d qdot^2``, SI units per coordinate, in closed form: ``T`` is
@@ -625,14 +627,19 @@ class BackhoeLoader(AbstractVehicleModel):
         return jnp.array([[o, z, -sp], [z, cr, sr * cp], [z, -sr, cr * cp]])
 
     def _mass_matrix_of_angles(self, angles):
+        # Built by concatenation and products, not indexed updates: under vmap (a sweep)
+        # those become scatters, which XLA:CPU runs slowly.
         E = self.angular_rate_matrix(angles)
         R = rotation(angles)
         Bv = jnp.eye(3, 9)  # v = Bv qdot
-        Bw = jnp.zeros((3, 9)).at[:, 3:6].set(E)  # w = Bw qdot
+        Bw = jnp.concatenate([jnp.zeros((3, 3)), E, jnp.zeros((3, 3))], axis=1)  # w = Bw qdot
         J = jnp.stack([self.J_x0, self.J_y0, self.J_z0])
-        rocker = Bw[0].at[6].add(1.0)
+        rocker = Bw[0] + jnp.eye(9)[6]
+        drive = (
+            jnp.zeros(9) + jnp.eye(9)[7] * self.chain_inertia + jnp.eye(9)[8] * self.diff_inertia
+        )
         M = self.mass * Bv.T @ Bv + (Bw.T * J) @ Bw + self.J_x1 * jnp.outer(rocker, rocker)
-        M = M.at[7, 7].add(self.chain_inertia).at[8, 8].add(self.diff_inertia)
+        M = M + jnp.diag(drive)
         m, p = self._point_masses()
         skew = jnp.cross(jnp.eye(3)[None], p[:, None, :])  # rows e_i x p: [p]_x u = p x u
         A = Bv[None] - jnp.einsum("ij,kjl,lm->kim", R, skew, Bw)  # v + R (w x p)
@@ -648,7 +655,8 @@ class BackhoeLoader(AbstractVehicleModel):
         M = self._mass_matrix_of_angles(q[3:6])
         dM = jax.jacfwd(self._mass_matrix_of_angles)(q[3:6])  # (9, 9, 3)
         Mdot_qd = (dM @ qd[3:6]) @ qd
-        dT_dq = jnp.zeros(9).at[3:6].set(0.5 * jnp.einsum("jki,j,k->i", dM, qd, qd))
+        half = 0.5 * jnp.einsum("jki,j,k->i", dM, qd, qd)
+        dT_dq = jnp.concatenate([jnp.zeros(3), half, jnp.zeros(3)])
         dV_dq = jax.grad(self.potential_energy)(q)
         rhs = self.generalised_forces(t, y, drive) + dT_dq - Mdot_qd - dV_dq
         return jnp.linalg.solve(M, rhs)

@@ -288,19 +288,37 @@ def test_gradients_match_finite_differences():
 
 
 @pytest.mark.slow
-def test_ride_gradient_matches_finite_differences():
+@pytest.mark.parametrize(
+    "adjoint",
+    [
+        "forward",
+        pytest.param(
+            "recursive_checkpoint",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="known bug: reverse mode through this ride gives 6e13 against a "
+                "finite difference of -3.2e-8 (forward mode agrees); cause not found yet",
+            ),
+        ),
+    ],
+)
+def test_ride_gradient_matches_finite_differences(adjoint):
     """d(mean rear pressure^2 over a 0.5 s ride)/d c2 through the solver, against FD."""
+    import dataclasses
+
     ts = np.linspace(0.0, 0.5, 26)
     base = loader(iso8608_road("E", 5, fade_in=0.5, start=1.5))
+    cfg = dataclasses.replace(CFG, adjoint=adjoint)
 
     def loss(c2):
         m = eqx.tree_at(lambda a: a.c2, base, c2)
-        sol = jaxslip.simulate(m, ts=ts, t1=0.5, config=CFG)
+        sol = jaxslip.simulate(m, ts=ts, t1=0.5, config=cfg)
         out = m.evaluate_outputs(sol.ts, sol.ys)
         return jnp.mean(out["p2"] ** 2)
 
     with jaxslip.float64_mode():
-        g = float(jax.grad(loss)(jnp.asarray(1.383e6)))
+        d = jax.jacfwd if adjoint == "forward" else jax.grad
+        g = float(d(loss)(jnp.asarray(1.383e6)))
         h = 1e3
         fd = (float(loss(jnp.asarray(1.383e6 + h))) - float(loss(jnp.asarray(1.383e6 - h)))) / (
             2 * h

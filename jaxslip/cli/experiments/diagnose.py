@@ -154,11 +154,30 @@ class DiagnoseConfig(_FitConfig):
             for c in ([] if self.candidates == "all" else self.candidates)
             if c.split(":")[0] not in fx.EFFECTS
         ]
+        screened = [n for n in fx.EFFECTS.names() if fx.EFFECTS[n].screened]
         if bad:
-            allowed = ", ".join(fx.EFFECTS.names())
+            allowed = ", ".join(screened)
             raise _fail_at(
                 "diagnose",
                 [(("candidates",), f"unknown effects {bad}; allowed: {allowed} or all", bad)],
+            )
+        local = [
+            c
+            for c in ([] if self.candidates == "all" else self.candidates)
+            if c.split(":")[0] not in screened
+        ]
+        if local:
+            raise _fail_at(
+                "diagnose",
+                [
+                    (
+                        ("candidates",),
+                        f"{local} is a local effect, not a candidate: the diagnosis fits it "
+                        "itself where the residuals sit in a time window; allowed: "
+                        f"{', '.join(screened)} or all",
+                        local,
+                    )
+                ],
             )
         ctx = {k: v for k, v in (info.context or {}).items() if k != DATA_OVERRIDE}
         runs, problems = [], []

@@ -11,7 +11,6 @@ from jaxslip import diagnose as dg
 from jaxslip import effects as fx
 
 CURVE = js.SmoothPiecewiseLinear(mu_peak=0.8, lambda_peak=0.15)
-M, R, J, N, EPS = 2.0, 0.3, None, None, None
 PATCH = (1.2, 1.8, 0.4)  # t_on, t_off (s), adhesion factor inside
 TS = np.linspace(0.0, 3.0, 121)
 PARAMS = ["curve.mu_peak", "curve.lambda_peak"]
@@ -34,6 +33,7 @@ def generate(seed=0):
     m, r = float(w0.mass), float(w0.radius)
     J, N, eps = float(w0.inertia), float(w0.normal_load), float(w0.slip_eps)
     t_on, t_off, k = PATCH
+    tau_samples = torque(TS)
 
     def rhs(t, y, scale):
         x, v, th, w = y
@@ -41,7 +41,7 @@ def generate(seed=0):
         den = np.hypot(max(abs(wg), abs(w), abs(w - wg)), eps)
         lam = (w - wg) / den
         mu = float(np.asarray(CURVE(lam))) * scale
-        tau = np.interp(t, TS, torque(TS))  # the same linear input the model sees
+        tau = np.interp(t, TS, tau_samples)  # the same linear input the model sees
         return [v, mu * N / m, w, (tau - r * mu * N) / J]
 
     y, ys = np.zeros(4), []

@@ -627,17 +627,16 @@ class BackhoeLoader(AbstractVehicleModel):
         return jnp.array([[o, z, -sp], [z, cr, sr * cp], [z, -sr, cr * cp]])
 
     def _mass_matrix_of_angles(self, angles):
-        # Built by concatenation and products, not indexed updates: under vmap (a sweep)
-        # those become scatters, which XLA:CPU runs slowly.
+        # Built by concatenation and products, not indexed updates, which vmap (a sweep)
+        # turns into scatters (whether that costs time here was not settled: the two
+        # benchmark runs differed by less than the machine's drift).
         E = self.angular_rate_matrix(angles)
         R = rotation(angles)
         Bv = jnp.eye(3, 9)  # v = Bv qdot
         Bw = jnp.concatenate([jnp.zeros((3, 3)), E, jnp.zeros((3, 3))], axis=1)  # w = Bw qdot
         J = jnp.stack([self.J_x0, self.J_y0, self.J_z0])
         rocker = Bw[0] + jnp.eye(9)[6]
-        drive = (
-            jnp.zeros(9) + jnp.eye(9)[7] * self.chain_inertia + jnp.eye(9)[8] * self.diff_inertia
-        )
+        drive = jnp.eye(9)[7] * self.chain_inertia + jnp.eye(9)[8] * self.diff_inertia
         M = self.mass * Bv.T @ Bv + (Bw.T * J) @ Bw + self.J_x1 * jnp.outer(rocker, rocker)
         M = M + jnp.diag(drive)
         m, p = self._point_masses()

@@ -23,7 +23,9 @@ the physics it misses:
        chi2 = sum_i ((h_i - d_i) / sigma_i)^2,     BIC = chi2 + k ln(n)
 
    and the best is added when it lowers the BIC by more than :data:`BIC_EVIDENCE` (strong
-   evidence); it is then refitted alone to convergence, and an effect added earlier that
+   evidence). A round's fits only rank, so they converge loosely (:data:`SCREENING_TOL`,
+   :data:`SCREENING_STALL`: chi-squares within 1e-3 of converged fits, measured); the best
+   is then refitted alone to convergence, and an effect added earlier that
    the new one makes unnecessary is dropped (backward elimination). This repeats (greedy
    forward selection: two hidden effects are found one after the other) until the
    residuals are at the noise floor, which is tested by the chi-square statistic
@@ -92,6 +94,23 @@ __all__ = [
 
 BIC_EVIDENCE = 10.0
 """BIC drop that counts as strong evidence for a candidate (Kass & Raftery)."""
+SCREENING_TOL = 1e-4
+"""Levenberg-Marquardt ``rtol`` and ``atol`` of a round's candidate fits (the calibration and
+the refit of a chosen candidate converge at 1e-8). On 3 runs of 2000 samples with a hidden
+lag, five candidates took 65 steps at 1e-4 against 131 at 1e-8 (24 s against 48 s), with
+every chi-square and every prediction within 1e-3 (in noise units) of the 1e-8 fits: a
+candidate that cannot explain the data crawled for up to 35 steps without changing its
+fit."""
+SCREENING_STALL = 0.1
+"""A round's candidate fit also stops at a point whose next trial step would lower its
+chi-square by less than this, by the Gauss-Newton model (``stall_chi2`` of
+:func:`jaxslip.identify.fit_nested`), a hundredth of :data:`BIC_EVIDENCE`: an effect that
+cannot help runs its parameter off towards absent (a lag's log T towards -inf) and never
+settles (measured: 30 steps for a chi-square change of 0.03)."""
+REFIT_STALL = 1e-3
+"""The same for the calibration and the refits of chosen effects, whose values are reported:
+a chi-square within 1e-3 of the optimum puts the parameters within 0.03 standard errors
+of it."""
 NOISE_FLOOR_Z = 3.0
 """Chi-square z-score below which residuals are at the noise floor."""
 WHITENESS_LAGS = 10
@@ -521,16 +540,18 @@ def _fit_round(
     cands: list[int | None],
     num_free: int | None,
     linearise: bool = False,
+    with_current: bool = True,
 ):
-    """The current model and each candidate added to it, as one vmapped nested fit (or,
-    ``linearise``: the residuals and Jacobian of the current model w.r.t. every parameter)."""
+    """The current model (unless not ``with_current``) and each candidate added to it, as
+    one nested fit (or, ``linearise``: the residuals and Jacobian of the current model
+    w.r.t. every parameter)."""
     models = setup.models(setup.train)
     dat = [_measured(r.data, r.sigma) for r in setup.train]
     y0s = [setup.y0(r, m) for r, m in zip(setup.train, models, strict=True)]
     base_free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
     absent = setup.absent_values()
     subsets, values = [], []
-    for i in [None, *cands]:
+    for i in ([None] if with_current else []) + list(cands):
         free = list(base_free)
         v = dict(absent) | dict(current_values)
         if i is not None and i not in current:  # (None, or one already in: the current)
@@ -560,7 +581,17 @@ def _fit_round(
             max_steps=setup.max_steps,
             num_free=num_free,
             linearise_only=linearise,
-            **({} if linearise else {"executor": setup.executor, "group_size": setup.group_size}),
+            **(
+                {}
+                if linearise
+                else {
+                    "executor": setup.executor,
+                    "group_size": setup.group_size,
+                    "rtol": SCREENING_TOL,
+                    "atol": SCREENING_TOL,
+                    "stall_chi2": SCREENING_STALL,
+                }
+            ),
         )
     return fits
 
@@ -589,6 +620,7 @@ def _fit_one(
             config=setup.config,
             max_steps=max_steps,
             num_free=num_free,
+            stall_chi2=REFIT_STALL,
         )
     return fit
 
@@ -621,6 +653,48 @@ def _polish(
         return best
     pol = _record(best.effect, f, _gaps(setup, [f])[0], ref_bic, setup)
     return pol if pol.usable and pol.bic <= best.bic else best
+
+
+def _pair_with(
+    setup: _Setup,
+    current: list[int],
+    first: CandidateFit,
+    ref_bic: float,
+    num_free: int,
+    s: Screening,
+) -> tuple[CandidateFit, list[int]] | None:
+    """The round's strongest contender ``first`` was vetoed (it worsens the held-out runs):
+    it may still be right, distorted by a second missing effect that the calibration
+    absorbs (measured on the shipped wheel runs, rolling resistance and a lag hidden: the
+    lag alone 99 -> 280 held out, the pair to the noise floor). Each other candidate,
+    fitted or not this round, is added beside it and the pair refitted; the pair with the
+    lowest BIC that does not worsen the held-out gap is returned (``None`` if none does).
+    Each pair is one fit through the shared program (about 0.5 s each once compiled)."""
+    i1 = setup.labels.index(first.effect)
+    fitted = {c.effect: c for c in s.candidates if c.usable}
+    best: tuple[CandidateFit, list[int]] | None = None
+    for i2 in range(len(setup.effects)):
+        if i2 in current or i2 == i1:
+            continue
+        trial = [*current, i1, i2]
+        free = setup.base_paths + [p for i in trial for p in setup.cand_paths(i)]
+        other = fitted.get(setup.labels[i2])
+        start = (
+            {k: v for k, v in other.values.items() if k.startswith(f"effects.{i2}.")}
+            if other is not None
+            else {f"effects.{i2}.{p}": v for p, v in setup.start[i2].items()}
+        )
+        vals = setup.absent_values() | dict(first.values) | start
+        f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps))
+        if f is None:
+            continue
+        label = f"{first.effect}+{setup.labels[i2]}"
+        rec = _record(label, f, _gaps(setup, [f])[0], ref_bic, setup)
+        if not rec.usable or rec.delta_bic >= -BIC_EVIDENCE or _worsens_heldout(s.baseline, rec):
+            continue
+        if best is None or rec.bic < best[0].bic:
+            best = (rec, trial)
+    return best
 
 
 def _prune(setup: _Setup, current: list[int], best: CandidateFit, num_free: int):
@@ -874,9 +948,16 @@ def _screen(
     num_free: int,
     ref_bic: float | None = None,
     prescreen: int | None = None,
+    latest: CandidateFit | None = None,
 ) -> Screening:
+    """One round: the finalists fitted on top of the current model. ``latest``, the
+    current model's own fit at ``current_values`` (the calibration or the last polish), is
+    its row as it is; else the current model is refitted within the round's budget
+    (measured: 20 steps that moved its chi-square by 0.1 after a converged calibration)."""
     cands, scores = _finalists(setup, current, current_values, prescreen)
-    fits = _fit_round(setup, current, current_values, cands, num_free)
+    fits = _fit_round(setup, current, current_values, cands, num_free, with_current=latest is None)
+    if latest is not None:
+        fits = [latest.fit, *fits]
     gaps = _gaps(setup, fits)
     base = _record("current" if current else "baseline", fits[0], gaps[0], ref_bic, setup)
     if not base.usable:
@@ -1333,7 +1414,7 @@ def diagnose(
             s = (
                 Screening(baseline=cal, candidates=[])
                 if st.skip
-                else _screen(setup, current, st.values, nf, st.ref, prescreen)
+                else _screen(setup, current, st.values, nf, st.ref, prescreen, st.latest)
             )
             timings[f"round_{len(rounds) + 1}"] = time.perf_counter() - t0
             rounds.append(s)
@@ -1357,6 +1438,11 @@ def diagnose(
 
         t0 = time.perf_counter()
         kept, rejected = _first_kept(s.contenders[:MAX_CONTENDERS], polish, s.baseline)
+        first = s.contenders[0]
+        if rejected and rejected[0].effect == first.effect and len(current) + 2 <= max_effects:
+            pair = _pair_with(setup, current, rejected[0], s.baseline.bic, nf, s)
+            if pair is not None and (kept is None or pair[0].bic < kept[0].bic):
+                kept = pair
         timings[f"polish_{len(rounds)}"] = time.perf_counter() - t0
         st.vetoed += [
             {"round": len(rounds), "effect": r.effect, "gap": r.gap_rms,

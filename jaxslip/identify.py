@@ -69,6 +69,8 @@ when every channel's noise ``sigma`` is given, else the residual variance of uni
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -78,6 +80,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
+from jax.flatten_util import ravel_pytree
 
 from . import fitting as _fitting
 from ._precision import float64_entry, float64_mode
@@ -581,6 +584,77 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
         return self.solver.postprocess(fn, y, aux, args, options, state[0], tags, result)
 
 
+class _Stalled(optx.AbstractLeastSquaresSolver):
+    """``solver`` also stopped at an accepted point whose next trial step, by the
+    Gauss-Newton model there, would lower the chi-square (twice the cost) by less than
+    ``stall``: ``|r|^2 - |r + J d|^2`` for the residuals ``r``, the Jacobian ``J`` and the
+    proposed step ``d`` (``stall = -inf``: never).
+
+    Optimistix stops only once the unknowns have settled as well, and a parameter that runs
+    off towards a value where it no longer matters (an actuator lag's log T towards -inf)
+    never settles: measured, 30 steps, 20 of them rejected, for a chi-square change of
+    0.03, while the damping grew until the trial steps promised nothing. A far start, where
+    the damping is still growing onto a good step, is promised much and goes on (measured:
+    a torque limit whose first 7 trial steps were rejected went on to halve its
+    chi-square). The undamped Gauss-Newton decrement would not do: it does not depend on a
+    parameter's scale, so a parameter whose sensitivity has vanished (that lag) still
+    promises the whole projection of the residuals. ``stall`` is an array: traced."""
+
+    solver: optx.AbstractLeastSquaresSolver
+    stall: jax.Array
+
+    @property
+    def rtol(self):
+        return self.solver.rtol
+
+    @property
+    def atol(self):
+        return self.solver.atol
+
+    @property
+    def norm(self):
+        return self.solver.norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        inner = self.solver.init(fn, y, args, options, f_struct, aux_struct, tags)
+        return inner, jnp.zeros((), bool)
+
+    def step(self, fn, y, args, options, state, tags):
+        inner, stalled = state
+        before = getattr(inner, "num_accepted_steps", None)
+        y, inner, aux = self.solver.step(fn, y, args, options, inner, tags)
+        f_info = getattr(inner, "f_info", None)
+        if before is None or not isinstance(f_info, optx.FunctionInfo.ResidualJac):
+            return y, (inner, stalled), aux  # not a Gauss-Newton state: never stalls
+        r, J = f_info.residual, f_info.jac.as_matrix()
+        d = ravel_pytree(inner.y_eval)[0] - ravel_pytree(y)[0]
+        gain = jnp.sum(jnp.square(r)) - jnp.sum(jnp.square(r + J @ d))
+        accepted = inner.num_accepted_steps > before
+        return y, (inner, stalled | (accepted & (gain < self.stall))), aux
+
+    def terminate(self, fn, y, args, options, state, tags):
+        inner, stalled = state
+        done, result = self.solver.terminate(fn, y, args, options, inner, tags)
+        return done | stalled, result
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return self.solver.postprocess(fn, y, aux, args, options, state[0], tags, result)
+
+
+def _lm_solver(rtol, atol, stall_chi2=None) -> _Stalled:
+    """Levenberg-Marquardt with its tolerances as arrays: traced, like the step budget, so
+    a loose screening fit and a converged refit share one compiled program."""
+    for name, v in (("rtol", rtol), ("atol", atol)) + (
+        () if stall_chi2 is None else (("stall_chi2", stall_chi2),)
+    ):
+        ok = isinstance(v, numbers.Real) and not isinstance(v, bool)
+        if not (ok and math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    lm = optx.LevenbergMarquardt(rtol=jnp.asarray(float(rtol)), atol=jnp.asarray(float(atol)))
+    stall = -math.inf if stall_chi2 is None else float(stall_chi2)
+    return _Stalled(lm, jnp.asarray(stall))
+
+
 def _lm_core(problem, z0, solver, max_steps, jac_mode):
     """Levenberg-Marquardt from ``z0`` (``max_steps`` a traced integer: see
     :class:`_Budgeted`); returns the optimum, the optimistix result and step
@@ -601,7 +675,7 @@ def _lm_core(problem, z0, solver, max_steps, jac_mode):
         max_steps=None,
         throw=False,
     )
-    f_info = getattr(sol.state[0], "f_info", None)
+    f_info = getattr(sol.state[0][0], "f_info", None)  # _Budgeted's, then _Stalled's inner state
     if isinstance(f_info, optx.FunctionInfo.ResidualJac):
         r, jac = f_info.residual, f_info.jac.as_matrix()
     else:  # pragma: no cover - optimistix versions without the state field
@@ -1085,7 +1159,7 @@ def fit_dynamics(
     problem = prep.problem
     ns = problem.y0.shape[1]
     z0 = jnp.asarray(np.concatenate([prep.z0_theta, np.zeros((prep.n_seg - 1) * ns)]))
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+    solver = _lm_solver(rtol, atol)
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
     out = _lm_solve(problem, z0, solver, jnp.asarray(max_steps), jac_mode)
     return _finish(prep, problem, *out)
@@ -1108,6 +1182,7 @@ def fit_nested(
     max_steps: int = 100,
     rtol: float = 1e-8,
     atol: float = 1e-8,
+    stall_chi2: float | None = None,
     num_free: int | None = None,
     linearise_only: bool = False,
     executor: Any = None,
@@ -1129,6 +1204,11 @@ def fit_nested(
         params: every parameter any sub-model frees (dotted paths); the transforms are
             built from the values in ``model``.
         subsets: per sub-model, the paths it frees (a subset of ``params``).
+        stall_chi2: also stop a fit at an accepted point whose next trial step would lower
+            its chi-square (the sum of squared normalised residuals) by less than this, by
+            the Gauss-Newton model (a screening fit that can no longer improve by much;
+            default: never).
+            Such a fit counts as converged.
         values: per sub-model, ``{path: value}``: the start of a freed parameter or the
             held value of another (default: the value in ``model``).
         typical: ``{path: scale}`` for parameters started at 0 (their unknown is
@@ -1220,7 +1300,7 @@ def fit_nested(
                       (zf,), (jnp.ones(P),))[1]  # fmt: skip
         n_data = int(np.asarray(problem.mask).size) * len(prep.chans)
         return np.asarray(r)[:n_data], np.asarray(jac)[:n_data] / np.asarray(dth)
-    solver = optx.LevenbergMarquardt(rtol=rtol, atol=atol)
+    solver = _lm_solver(rtol, atol, stall_chi2)
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
     N = len(subsets)
     if executor is None or (isinstance(executor, InProcessExecutor) and group_size is None):

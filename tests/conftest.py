@@ -9,6 +9,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # suite's programs can be cached (below). No test relies on such a check raising: jaxslip
 # solves with throw=False and reports failures through result statuses.
 os.environ.setdefault("EQX_ON_ERROR", "nan")
+# The command line's own compilation cache (in the user's cache folder) stays off: the
+# suite's commands use the session cache below, and tests/test_cli_cache.py turns it on.
+os.environ.setdefault("JAXSLIP_NO_CACHE", "1")
 
 
 def _cheaper_xla_codegen():

@@ -117,7 +117,24 @@ def build_parser() -> argparse.ArgumentParser:
         # Also after the command; SUPPRESS keeps a --debug given before it.
         p.add_argument("--debug", action="store_true", default=argparse.SUPPRESS, help=debug_help)
 
+    def add_cache_options(p: argparse.ArgumentParser) -> None:
+        group = p.add_mutually_exclusive_group()
+        group.add_argument(
+            "--cache-dir",
+            metavar="CACHE",
+            default=None,
+            help="keep compiled programs in CACHE (default: $JAXSLIP_CACHE_DIR, else the "
+            "user cache folder, e.g. ~/.cache/jaxslip/jax): a rerun of a config skips "
+            "most of its compilation",
+        )
+        group.add_argument(
+            "--no-cache",
+            action="store_true",
+            help="compile everything afresh and keep nothing (also: JAXSLIP_NO_CACHE=1)",
+        )
+
     def add_out_options(p: argparse.ArgumentParser) -> None:
+        add_cache_options(p)
         group = p.add_mutually_exclusive_group()
         group.add_argument(
             "--force",
@@ -291,6 +308,9 @@ def _run(args: argparse.Namespace) -> int:
 
 def _run_command(args: argparse.Namespace, **options) -> int:
     """``run_config`` with the options that ``run`` and ``diagnose`` share."""
+    from .cache import enable
+
+    enable(args.cache_dir, args.no_cache)
     from .runner import Reporter, run_config
 
     return run_config(
@@ -345,6 +365,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     while running (an output that cannot be written: one line naming the path) or any
     unexpected error (one line; ``--debug`` or ``JAXSLIP_DEBUG=1`` adds the traceback).
     """
+    from .cache import prepare
+
+    prepare(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -60,7 +60,8 @@ def test_a_rerun_loads_every_program_from_the_cache(tmp_path):
     where = tmp_path / "cache"
     _jaxslip("run", cfg, "--out", tmp_path / "a", "--cache-dir", where, env=_env())
     first = _entries(where)
-    assert first, "the first run wrote no program into the cache"
+    # The solve itself (with equinox's checks, callbacks unless they are NaNs) is cached.
+    assert any(name.startswith("jit__solve") for name in first), first
     _jaxslip("run", cfg, "--out", tmp_path / "b", "--cache-dir", where, env=_env())
     assert _entries(where) == first  # every program was found: nothing new was written
     a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in "ab")

@@ -22,7 +22,6 @@ result status either way; the test suite runs every command under this setting. 
 folder that cannot be created is reported in one line and the run goes on without the
 cache. Deleting the folder is always safe.
 
-This module imports nothing heavy: :func:`prepare` runs before JAX is imported.
 """
 
 from __future__ import annotations
@@ -31,7 +30,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-__all__ = ["default_cache_dir", "prepare", "enable"]
+__all__ = ["default_cache_dir", "enable"]
 
 MIN_COMPILE_SECONDS = 0.5
 """Programs that compiled faster than this are not written (JAX's default is 1 s; the
@@ -55,11 +54,18 @@ def _wanted(argv: Sequence[str]) -> bool:
     return "--no-cache" not in argv
 
 
-def prepare(argv: Sequence[str]) -> None:
-    """Before JAX and equinox are imported: turn equinox's checks into NaNs (see the module
-    docstring) when the command will use the cache. Nothing else is changed here."""
-    if _wanted(argv) and "equinox" not in sys.modules:
-        os.environ.setdefault("EQX_ON_ERROR", "nan")
+def _checks_as_nan() -> None:
+    """equinox's runtime checks as NaNs instead of host callbacks, unless the user chose
+    ``EQX_ON_ERROR``. equinox reads the variable once, at import, and jaxslip (so equinox)
+    is imported before any command line is parsed; so its module-level setting, which it
+    consults when it traces a check, is set as well. If that attribute is gone (another
+    equinox), the solves still run, uncached."""
+    if "EQX_ON_ERROR" in os.environ:
+        return
+    os.environ["EQX_ON_ERROR"] = "nan"  # for subprocesses, and an equinox imported later
+    errors = sys.modules.get("equinox._errors")
+    if errors is not None and getattr(errors, "EQX_ON_ERROR", None) == "raise":
+        errors.EQX_ON_ERROR = "nan"
 
 
 def _usable(where: str) -> bool:
@@ -91,6 +97,7 @@ def enable(cache_dir: str | None, no_cache: bool) -> str | None:
     where = os.path.abspath(os.path.expanduser(cache_dir or default_cache_dir()))
     if not _usable(where):
         return None
+    _checks_as_nan()
     jax.config.update("jax_compilation_cache_dir", where)
     if "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS" not in os.environ:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_SECONDS)

@@ -365,9 +365,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     while running (an output that cannot be written: one line naming the path) or any
     unexpected error (one line; ``--debug`` or ``JAXSLIP_DEBUG=1`` adds the traceback).
     """
-    from .cache import prepare
-
-    prepare(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

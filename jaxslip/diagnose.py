@@ -1442,7 +1442,7 @@ def diagnose(
         if rejected and rejected[0].effect == first.effect and len(current) + 2 <= max_effects:
             pair = _pair_with(setup, current, rejected[0], s.baseline.bic, nf, s)
             if pair is not None and (kept is None or pair[0].bic < kept[0].bic):
-                kept = pair
+                kept, rejected = pair, rejected[1:]  # the first is named, in the pair
         timings[f"polish_{len(rounds)}"] = time.perf_counter() - t0
         st.vetoed += [
             {"round": len(rounds), "effect": r.effect, "gap": r.gap_rms,

@@ -543,64 +543,27 @@ def _dense_jvp(f):
 
 class _Budgeted(optx.AbstractLeastSquaresSolver):
     """``solver`` stopped after ``budget`` steps (result ``nonlinear_max_steps_reached``),
-    with the budget a traced integer: optimistix's own ``max_steps`` is static, so fits that
-    differ only in their step budget (a screening batch and a converged refit) would
-    otherwise each compile their own program (measured: 7-15 s each for the wheel)."""
+    or, as converged, at an accepted point whose next trial step, by the Gauss-Newton model
+    there, would lower the chi-square (twice the cost) by less than ``stall``:
+    ``|r|^2 - |r + J d|^2`` for the residuals ``r``, the Jacobian ``J`` and the proposed
+    step ``d`` (``stall = -inf``: never).
+
+    Both are traced arrays: optimistix's own ``max_steps`` is static, so fits that differ
+    only in their step budget (a screening batch and a converged refit) would otherwise each
+    compile their own program (measured: 7-15 s each for the wheel).
+
+    The stall test: optimistix stops only once the unknowns have settled as well, and a
+    parameter that runs off towards a value where it no longer matters (an actuator lag's
+    log T towards -inf) never settles: measured, 30 steps, 20 of them rejected, for a
+    chi-square change of 0.03, while the damping grew until the trial steps promised
+    nothing. A far start, where the damping is still growing onto a good step, is promised
+    much and goes on (measured: a torque limit whose first 7 trial steps were rejected went
+    on to halve its chi-square). The undamped Gauss-Newton decrement would not do: it does
+    not depend on a parameter's scale, so a parameter whose sensitivity has vanished (that
+    lag) still promises the whole projection of the residuals."""
 
     solver: optx.AbstractLeastSquaresSolver
     budget: jax.Array
-
-    @property
-    def rtol(self):
-        return self.solver.rtol
-
-    @property
-    def atol(self):
-        return self.solver.atol
-
-    @property
-    def norm(self):
-        return self.solver.norm
-
-    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
-        inner = self.solver.init(fn, y, args, options, f_struct, aux_struct, tags)
-        return inner, jnp.zeros((), jnp.int32)
-
-    def step(self, fn, y, args, options, state, tags):
-        inner, k = state
-        y, inner, aux = self.solver.step(fn, y, args, options, inner, tags)
-        return y, (inner, k + 1), aux
-
-    def terminate(self, fn, y, args, options, state, tags):
-        inner, k = state
-        done, result = self.solver.terminate(fn, y, args, options, inner, tags)
-        spent = k >= self.budget
-        result = optx.RESULTS.where(
-            spent & jnp.invert(done), optx.RESULTS.nonlinear_max_steps_reached, result
-        )
-        return done | spent, result
-
-    def postprocess(self, fn, y, aux, args, options, state, tags, result):
-        return self.solver.postprocess(fn, y, aux, args, options, state[0], tags, result)
-
-
-class _Stalled(optx.AbstractLeastSquaresSolver):
-    """``solver`` also stopped at an accepted point whose next trial step, by the
-    Gauss-Newton model there, would lower the chi-square (twice the cost) by less than
-    ``stall``: ``|r|^2 - |r + J d|^2`` for the residuals ``r``, the Jacobian ``J`` and the
-    proposed step ``d`` (``stall = -inf``: never).
-
-    Optimistix stops only once the unknowns have settled as well, and a parameter that runs
-    off towards a value where it no longer matters (an actuator lag's log T towards -inf)
-    never settles: measured, 30 steps, 20 of them rejected, for a chi-square change of
-    0.03, while the damping grew until the trial steps promised nothing. A far start, where
-    the damping is still growing onto a good step, is promised much and goes on (measured:
-    a torque limit whose first 7 trial steps were rejected went on to halve its
-    chi-square). The undamped Gauss-Newton decrement would not do: it does not depend on a
-    parameter's scale, so a parameter whose sensitivity has vanished (that lag) still
-    promises the whole projection of the residuals. ``stall`` is an array: traced."""
-
-    solver: optx.AbstractLeastSquaresSolver
     stall: jax.Array
 
     @property
@@ -617,33 +580,39 @@ class _Stalled(optx.AbstractLeastSquaresSolver):
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
         inner = self.solver.init(fn, y, args, options, f_struct, aux_struct, tags)
-        return inner, jnp.zeros((), bool)
+        return inner, jnp.zeros((), jnp.int32), jnp.zeros((), bool)
 
     def step(self, fn, y, args, options, state, tags):
-        inner, stalled = state
+        inner, k, stalled = state
         before = getattr(inner, "num_accepted_steps", None)
         y, inner, aux = self.solver.step(fn, y, args, options, inner, tags)
         f_info = getattr(inner, "f_info", None)
-        if before is None or not isinstance(f_info, optx.FunctionInfo.ResidualJac):
-            return y, (inner, stalled), aux  # not a Gauss-Newton state: never stalls
-        r, J = f_info.residual, f_info.jac.as_matrix()
-        d = ravel_pytree(inner.y_eval)[0] - ravel_pytree(y)[0]
-        gain = jnp.sum(jnp.square(r)) - jnp.sum(jnp.square(r + J @ d))
-        accepted = inner.num_accepted_steps > before
-        return y, (inner, stalled | (accepted & (gain < self.stall))), aux
+        if before is not None and isinstance(f_info, optx.FunctionInfo.ResidualJac):
+            r, J = f_info.residual, f_info.jac.as_matrix()
+            d = ravel_pytree(inner.y_eval)[0] - ravel_pytree(y)[0]
+            gain = jnp.sum(jnp.square(r)) - jnp.sum(jnp.square(r + J @ d))
+            accepted = inner.num_accepted_steps > before
+            stalled = stalled | (accepted & (gain < self.stall))
+        # (not a Gauss-Newton state: it never stalls)
+        return y, (inner, k + 1, stalled), aux
 
     def terminate(self, fn, y, args, options, state, tags):
-        inner, stalled = state
+        inner, k, stalled = state
         done, result = self.solver.terminate(fn, y, args, options, inner, tags)
-        return done | stalled, result
+        spent = k >= self.budget
+        result = optx.RESULTS.where(
+            spent & jnp.invert(done | stalled), optx.RESULTS.nonlinear_max_steps_reached, result
+        )
+        return done | stalled | spent, result
 
     def postprocess(self, fn, y, aux, args, options, state, tags, result):
         return self.solver.postprocess(fn, y, aux, args, options, state[0], tags, result)
 
 
-def _lm_solver(rtol, atol, stall_chi2=None) -> _Stalled:
-    """Levenberg-Marquardt with its tolerances as arrays: traced, like the step budget, so
-    a loose screening fit and a converged refit share one compiled program."""
+def _lm_solver(rtol, atol, stall_chi2=None) -> _Budgeted:
+    """Levenberg-Marquardt with its tolerances, step budget and stall test as arrays
+    (traced): a loose screening fit and a converged refit share one compiled program. The
+    budget is set by :func:`_lm_core`."""
     for name, v in (("rtol", rtol), ("atol", atol)) + (
         () if stall_chi2 is None else (("stall_chi2", stall_chi2),)
     ):
@@ -652,7 +621,7 @@ def _lm_solver(rtol, atol, stall_chi2=None) -> _Stalled:
             raise ValueError(f"{name} must be a positive finite number, got {v!r}")
     lm = optx.LevenbergMarquardt(rtol=jnp.asarray(float(rtol)), atol=jnp.asarray(float(atol)))
     stall = -math.inf if stall_chi2 is None else float(stall_chi2)
-    return _Stalled(lm, jnp.asarray(stall))
+    return _Budgeted(lm, jnp.zeros((), jnp.int32), jnp.asarray(stall))
 
 
 def _lm_core(problem, z0, solver, max_steps, jac_mode):
@@ -669,13 +638,13 @@ def _lm_core(problem, z0, solver, max_steps, jac_mode):
     TRACE_COUNTS["lm"] += 1
     sol = optx.least_squares(
         problem.residuals,
-        _Budgeted(solver, jnp.asarray(max_steps, jnp.int32)),
+        eqx.tree_at(lambda b: b.budget, solver, jnp.asarray(max_steps, jnp.int32)),
         z0,
         options={"jac": jac_mode},
         max_steps=None,
         throw=False,
     )
-    f_info = getattr(sol.state[0][0], "f_info", None)  # _Budgeted's, then _Stalled's inner state
+    f_info = getattr(sol.state[0], "f_info", None)  # the inner state of _Budgeted's
     if isinstance(f_info, optx.FunctionInfo.ResidualJac):
         r, jac = f_info.residual, f_info.jac.as_matrix()
     else:  # pragma: no cover - optimistix versions without the state field

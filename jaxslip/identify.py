@@ -580,10 +580,11 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
         inner = self.solver.init(fn, y, args, options, f_struct, aux_struct, tags)
-        return inner, jnp.zeros((), jnp.int32), jnp.zeros((), bool)
+        r0 = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), f_struct)
+        return inner, jnp.zeros((), jnp.int32), jnp.zeros((), bool), r0
 
     def step(self, fn, y, args, options, state, tags):
-        inner, k, stalled = state
+        inner, k, stalled, r0 = state
         before = getattr(inner, "num_accepted_steps", None)
         y, inner, aux = self.solver.step(fn, y, args, options, inner, tags)
         f_info = getattr(inner, "f_info", None)
@@ -593,11 +594,14 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
             gain = jnp.sum(jnp.square(r)) - jnp.sum(jnp.square(r + J @ d))
             accepted = inner.num_accepted_steps > before
             stalled = stalled | (accepted & (gain < self.stall))
+            # The first step evaluates the start (and accepts it): its residuals are the
+            # start's, so the fit's initial cost needs no solve of its own.
+            r0 = jax.tree.map(lambda a, b: jnp.where(k == 0, a, b), r, r0)
         # (not a Gauss-Newton state: it never stalls)
-        return y, (inner, k + 1, stalled), aux
+        return y, (inner, k + 1, stalled, r0), aux
 
     def terminate(self, fn, y, args, options, state, tags):
-        inner, k, stalled = state
+        inner, k, stalled, _ = state
         done, result = self.solver.terminate(fn, y, args, options, inner, tags)
         spent = k >= self.budget
         result = optx.RESULTS.where(
@@ -634,7 +638,8 @@ def _lm_core(problem, z0, solver, max_steps, jac_mode):
     (optimistix keeps them in its state), so no further differentiated solve is compiled:
     compiling one costs as much as the whole Levenberg-Marquardt program (10-20 s for the
     robot). Only if the solver's state does not carry them (another optimistix version)
-    are they recomputed."""
+    are they recomputed. The residuals at the start are the first step's (its evaluation
+    point is the start), so a fit compiles one differentiated solve and no other."""
     TRACE_COUNTS["lm"] += 1
     sol = optx.least_squares(
         problem.residuals,
@@ -647,9 +652,10 @@ def _lm_core(problem, z0, solver, max_steps, jac_mode):
     f_info = getattr(sol.state[0], "f_info", None)  # the inner state of _Budgeted's
     if isinstance(f_info, optx.FunctionInfo.ResidualJac):
         r, jac = f_info.residual, f_info.jac.as_matrix()
+        r0 = sol.state[3]  # kept by _Budgeted from the first step (max_steps >= 1)
     else:  # pragma: no cover - optimistix versions without the state field
         r, jac = _value_and_jac(problem.raw_residuals, sol.value, problem.forward_jac())
-    r0 = problem.raw_residuals(z0)
+        r0 = problem.raw_residuals(z0)
     return sol.value, sol.result, sol.stats["num_steps"], r, jac, r0
 
 

@@ -129,10 +129,37 @@ def _record_jax_time(event, duration, **kw):
         row[1 if event.endswith("trace_duration") else 2] += duration
 
 
+def _log_cache_keys():
+    """Record every persistent-cache write and hit (key, program, compile s, test): a key
+    written by two workers is a program that two test files compile at the same time, which
+    an ``xdist_group`` in ``pytest_collection_modifyitems`` could share."""
+    from jax._src import compilation_cache as cc
+
+    put, get = cc.put_executable_and_time, cc.get_executable_and_time
+    log = _JAX_TIMES.setdefault("cache", [])
+
+    def test():
+        return os.environ.get("PYTEST_CURRENT_TEST", "?").split(" ")[0]
+
+    def logged_put(cache_key, module_name, executable, backend, compile_time, *a, **kw):
+        log.append(["put", cache_key, module_name, compile_time, test()])
+        return put(cache_key, module_name, executable, backend, compile_time, *a, **kw)
+
+    def logged_get(cache_key, *a, **kw):
+        out = get(cache_key, *a, **kw)
+        if out[0] is not None:
+            log.append(["hit", cache_key, "", out[1], test()])
+        return out
+
+    cc.put_executable_and_time, cc.get_executable_and_time = logged_put, logged_get
+
+
 if os.environ.get("JAXSLIP_TEST_JAX_TIMES"):
     # JAXSLIP_TEST_JAX_TIMES=DIR writes one JSON per worker: where the suite's JAX time goes
-    # (per test and per program: [compiles, trace s, lower + compile s]).
+    # (per test and per program: [compiles, trace s, lower + compile s]; the persistent
+    # cache's writes and hits).
     jax.monitoring.register_event_duration_secs_listener(_record_jax_time)
+    _log_cache_keys()
 
 
 def pytest_sessionfinish(session):

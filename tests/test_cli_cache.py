@@ -38,32 +38,40 @@ def _env(**extra):
     return env
 
 
-def _jaxslip(*args, env):
+_TWICE = """\
+import json, os, sys
+import jax
+from jaxslip.cli.main import main
+
+cfg, out, where = sys.argv[1:4]
+seen = []
+for run in "ab":
+    code = main(["run", cfg, "--out", os.path.join(out, run), "--cache-dir", where])
+    seen.append([code, sorted(os.listdir(where))])
+    jax.clear_caches()  # the second run compiles again: only the folder can serve it
+print(json.dumps(seen))
+"""
+
+
+def test_a_rerun_loads_every_program_from_the_cache(tmp_path):
+    # Both runs in one fresh process (one import of JAX, not two): after
+    # ``jax.clear_caches()`` the second run finds no program in memory, as a new process would.
+    cfg = tmp_path / "config.yaml"
+    cfg.write_text(CONFIG)
+    where = tmp_path / "cache"
     proc = subprocess.run(
-        [sys.executable, "-m", "jaxslip", *map(str, args)],
-        env=env,
+        [sys.executable, "-c", _TWICE, str(cfg), str(tmp_path), str(where)],
+        env=_env(),
         capture_output=True,
         text=True,
         timeout=300,
     )
     assert proc.returncode == 0, proc.stderr
-    return proc
-
-
-def _entries(folder):
-    return sorted(p.name for p in folder.iterdir()) if folder.exists() else []
-
-
-def test_a_rerun_loads_every_program_from_the_cache(tmp_path):
-    cfg = tmp_path / "config.yaml"
-    cfg.write_text(CONFIG)
-    where = tmp_path / "cache"
-    _jaxslip("run", cfg, "--out", tmp_path / "a", "--cache-dir", where, env=_env())
-    first = _entries(where)
+    (code_a, first), (code_b, second) = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert code_a == code_b == 0, proc.stderr
     # The solve itself (with equinox's checks, callbacks unless they are NaNs) is cached.
     assert any(name.startswith("jit__solve") for name in first), first
-    _jaxslip("run", cfg, "--out", tmp_path / "b", "--cache-dir", where, env=_env())
-    assert _entries(where) == first  # every program was found: nothing new was written
+    assert second == first  # every program was found: nothing new was written
     a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in "ab")
     assert a["status"] == b["status"] == "success"
     assert a["members"] == b["members"]  # the same numbers from the loaded programs

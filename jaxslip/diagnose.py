@@ -376,7 +376,8 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
     """Every library effect applicable to ``model``, at the values a candidate fit starts
     from: neutral where the effect has one (then the candidate starts at the baseline),
     else the multiple of the largest command in the effect's ``command_scaled`` (0.8 for
-    torque saturation and limit) or 20 ms (actuator lag); sensor effects once per measured
+    torque saturation and limit) or 20 ms (actuator lag; the rate limit also at 10 times
+    the largest command per second); sensor effects once per measured
     channel; masses set to the model's."""
     robot = isinstance(model, OmniRobot)
     out = []
@@ -390,6 +391,8 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
             kw[p] = start * _max_command(model)
         if cls is fx.ActuatorLag:
             kw["T"] = 0.02
+        if cls is fx.ActuatorRateLimit:  # absent at T_f = 0 (its neutral); starts limiting
+            kw.update(T_f=0.02, R=10.0 * _max_command(model))
         if cls.kind == "sensor":
             out += [cls(channel=c, **cls.neutral) for c in channels]
         else:
@@ -427,6 +430,7 @@ def _typical(e: fx.AbstractEffect, model, data) -> dict[str, float]:
         "f": 0.01,
         "b": 0.01 * tau / max(speed, 1e-3),
         "T_c": 0.01 * tau,
+        "T_s": 0.01 * tau,
         "delta": 0.01,
         "k": 0.1,
         "c_d": 0.01 * m * g / max(speed, 1e-3) ** 2,

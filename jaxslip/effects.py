@@ -43,6 +43,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from ._fields import ScalarLike, concrete_value, param
+from ._numerics import safe_div
 from ._registry import Registry
 from .traction import AbstractTractionCurve
 
@@ -53,8 +54,10 @@ __all__ = [
     "RollingResistance",
     "ViscousBearingFriction",
     "CoulombDrivetrainFriction",
+    "StribeckFriction",
     "TorqueSaturation",
     "ActuatorLag",
+    "ActuatorRateLimit",
     "RadiusError",
     "LoadTransfer",
     "PeakSlipShift",
@@ -290,6 +293,60 @@ class CoulombDrivetrainFriction(AbstractEffect):
         return tau - self.T_c * _smooth_sign(w, W_SMOOTH)
 
 
+@EFFECTS.register("stribeck_friction")
+class StribeckFriction(AbstractEffect):
+    """Stribeck friction in the drivetrain: a torque on the wheel ::
+
+        -(T_c + (T_s - T_c) exp(-(w / w_s)^2)) sign(w) - b w
+
+    (N m, ``w`` the wheel rate in rad/s): the breakaway torque ``T_s`` at standstill falls
+    to the Coulomb level ``T_c`` over the Stribeck rate ``w_s``, plus viscous friction
+    ``b w``. ``sign`` is the smooth ``tanh(w / W_SMOOTH)`` of
+    :class:`CoulombDrivetrainFriction`, so that at ``T_s = T_c`` it is Coulomb plus viscous
+    friction (:class:`ViscousBearingFriction`), and it is absent at ``T_c = T_s = b = 0``
+    (``w_s`` then has no effect)."""
+
+    # The static Stribeck model with a Gaussian decay (exponent 2): B. Armstrong-Helouvry,
+    # P. Dupont, C. Canudas de Wit, "A survey of models, analysis tools and compensation
+    # methods for the control of machines with friction", Automatica 30(7), 1083-1138
+    # (1994); also H. Olsson et al., "Friction models and friction compensation", Eur. J.
+    # Control 4(3), 176-195 (1998).
+    T_c: ScalarLike = param(0.1)
+    T_s: ScalarLike = param(0.15)
+    w_s: ScalarLike = param(0.1)
+    b: ScalarLike = param(0.01)
+
+    excitation: ClassVar[str] = (
+        "slow runs through standstill and reversals of the wheel, from rest and at rates "
+        "near w_s (the breakaway torque above the Coulomb level), and runs at several wheel "
+        "rates (the viscous part)"
+    )
+    description: ClassVar[str] = (
+        "Stribeck drivetrain friction: -(T_c + (T_s - T_c) exp(-(w/w_s)^2)) sign(w) - b w"
+    )
+    neutral: ClassVar[dict[str, float]] = {"T_c": 0.0, "T_s": 0.0, "w_s": 0.1, "b": 0.0}
+    parameters: ClassVar[dict[str, str]] = {
+        "T_c": "N m: Coulomb (sliding) friction torque",
+        "T_s": "N m: static (breakaway) friction torque",
+        "w_s": "rad/s: Stribeck rate, over which T_s falls to T_c",
+        "b": "N m s/rad: viscous coefficient",
+    }
+
+    def __check_init__(self):
+        _check("StribeckFriction", nonneg=("T_c", "T_s", "b"), positive=("w_s",), T_c=self.T_c,
+               T_s=self.T_s, w_s=self.w_s, b=self.b)  # fmt: skip
+
+    def friction(self, w):
+        """The friction torque (N m, opposing ``w``) at wheel rate(s) ``w`` (rad/s)."""
+        # w_s > 0 is checked; a traced w_s = 0 reads as the limit w_s -> 0 (Coulomb).
+        decay = jnp.where(self.w_s > 0, jnp.exp(-(safe_div(w, self.w_s) ** 2)), 0.0)
+        level = self.T_c + (self.T_s - self.T_c) * decay
+        return level * _smooth_sign(w, W_SMOOTH) + self.b * w
+
+    def drive(self, tau, w, z):
+        return tau - self.friction(w)
+
+
 @EFFECTS.register("torque_saturation")
 class TorqueSaturation(AbstractEffect):
     """The actuator cannot exceed ``tau_max``: ``tau_max tanh(tau / tau_max)`` (smooth)."""
@@ -358,6 +415,67 @@ class ActuatorLag(AbstractEffect):
         on = self.T > 0
         T = jnp.where(on, self.T, 1.0)
         return jnp.where(on, (tau - z.reshape(jnp.shape(tau))) / T, 0.0).reshape(-1)
+
+    def initial_states(self, tau0):
+        return jnp.asarray(tau0).reshape(-1)
+
+
+@EFFECTS.register("actuator_rate_limit")
+class ActuatorRateLimit(AbstractEffect):
+    """Slew-rate-limited actuator: the applied torque ``tau_r`` follows the command ``tau``
+    as a first-order response with time constant ``T_f`` whose rate saturates at ``R`` ::
+
+        dtau_r/dt = R tanh((tau - tau_r) / (R T_f))          (N m/s)
+
+    (the smooth clip of :class:`TorqueSaturation`). A step smaller than ``R T_f`` follows
+    ``(tau - tau_r) / T_f`` (an :class:`ActuatorLag` with ``T = T_f``); a larger one ramps
+    at ``R`` and takes ``|step| / R`` s, a time growing with its size. Adds the state
+    ``tau_r``. ``T_f = 0`` switches the effect off (the command is applied, the state is
+    unused), the limit of ``R -> inf`` and ``T_f -> 0``: at a finite ``R``, ``T_f -> 0``
+    is a hard rate limit, so ``T_f = 0`` stands for "absent" only with a high ``R``, as in
+    :attr:`neutral`."""
+
+    # The rate limiter as a saturated first-order loop (bandwidth 1 / T_f, rate clipped at
+    # R), the equivalent rate-limiter model of the pilot-induced-oscillation literature:
+    # H. Duda, "Prediction of pilot-in-the-loop oscillations due to rate saturation",
+    # J. Guidance, Control, and Dynamics (1997); the same law as
+    # Modelica.Blocks.Nonlinear.SlewRateLimiter (dy/dt = clip((u - y) / Td, -R, R)), with
+    # tanh for the clip.
+    R: ScalarLike = param(10.0)
+    T_f: ScalarLike = param(0.01)
+
+    excitation: ClassVar[str] = (
+        "torque steps of several sizes: a large step ramps at R (a time growing with the "
+        "step) where a small one passes almost unchanged; an actuator lag delays every step "
+        "by the same time constant"
+    )
+    description: ClassVar[str] = (
+        "actuator slew-rate limit: a big torque step ramps at R N m/s, a small one passes "
+        "within T_f"
+    )
+    neutral: ClassVar[dict[str, float]] = {"R": 1e6, "T_f": 0.0}
+    parameters: ClassVar[dict[str, str]] = {
+        "R": "N m/s: largest rate of change of the applied torque",
+        "T_f": "s: time constant of the response to small steps",
+    }
+    num_states: ClassVar[int] = 1
+    state_names_: ClassVar[tuple[str, ...]] = ("tau_r",)
+
+    def __check_init__(self):
+        _check("ActuatorRateLimit", positive=("R",), nonneg=("T_f",), R=self.R, T_f=self.T_f)
+
+    # T_f = 0: the command passes and the state is frozen (exactly absent, no stiff 1/T_f
+    # mode), as for ActuatorLag; double `where` and safe_div keep the gradient finite there
+    # (and at a traced R = 0: a torque that cannot change).
+    def drive(self, tau, w, z):
+        return jnp.where(self.T_f > 0, z.reshape(jnp.shape(tau)), tau)
+
+    def drive_rate(self, tau, z):
+        on = self.T_f > 0
+        T = jnp.where(on, self.T_f, 1.0)
+        err = tau - z.reshape(jnp.shape(tau))
+        rate = self.R * jnp.tanh(safe_div(err, self.R * T))
+        return jnp.where(on, rate, 0.0).reshape(-1)
 
     def initial_states(self, tau0):
         return jnp.asarray(tau0).reshape(-1)

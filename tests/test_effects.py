@@ -28,7 +28,8 @@ ROLLING = [0.0, 1.0, 0.0, 1.0 / 0.3]
 def test_library_lists_every_effect_with_description_and_parameters():
     infos = fx.list_effects()
     ids = [i["id"] for i in infos]
-    assert len(ids) >= 12 and len(set(ids)) == len(ids)
+    assert len(ids) >= 17 and len(set(ids)) == len(ids)
+    assert {"stribeck_friction", "actuator_rate_limit"} <= set(ids)
     for i in infos:
         assert i["description"] and "\n" not in i["description"]
         cls = fx.EFFECTS[i["id"]]
@@ -162,6 +163,12 @@ def test_bad_parameters_are_rejected():
         fx.ActuatorLag(T=-0.1)
     with pytest.raises(ValueError, match="delta must be in"):
         fx.RadiusError(delta=0.7)
+    with pytest.raises(ValueError, match="StribeckFriction.w_s must be > 0"):
+        fx.StribeckFriction(w_s=0.0)
+    with pytest.raises(ValueError, match="StribeckFriction.T_s must be >= 0"):
+        fx.StribeckFriction(T_s=-0.1)
+    with pytest.raises(ValueError, match="ActuatorRateLimit.R must be > 0"):
+        fx.ActuatorRateLimit(R=0.0)
     with pytest.raises(TypeError, match="effects\\[0\\]"):
         js.AugmentedWheel(wheel(), (js.Constant(1.0),))
 
@@ -334,3 +341,159 @@ def test_discovered_terms_are_absent_at_zero_and_act_as_written():
     assert float(dv) == pytest.approx(-0.5 * 2.0 / float(base.mass))
     formula = fx.DiscoveredTerms.formula([{"term": "F: v", "coefficient": -0.5}])
     assert formula == "F += -0.5 v"
+
+
+# --------------------------------------------------------------------------------------
+# Stribeck friction and the actuator rate limit
+
+
+def stribeck_np(w, T_c, T_s, w_s, b):
+    """Armstrong-Helouvry's static Stribeck torque (Gaussian decay), the smooth sign of the
+    Coulomb effect."""
+    w = np.asarray(w, dtype=float)
+    level = T_c + (T_s - T_c) * np.exp(-((w / w_s) ** 2))
+    return level * np.tanh(w / fx.W_SMOOTH) + b * w
+
+
+def test_stribeck_with_equal_levels_is_coulomb_plus_viscous():
+    st = fx.StribeckFriction(T_c=0.1, T_s=0.1, w_s=0.5, b=0.02)
+    cv = (fx.CoulombDrivetrainFriction(T_c=0.1), fx.ViscousBearingFriction(b=0.02))
+    for y in (ROLLING, [0.0, 0.5, 0.0, 2.5], [0.0, -0.2, 0.0, -0.3], [0.0, 0.0, 0.0, 0.0],
+              [0.0, 0.01, 0.0, 0.004]):  # fmt: skip
+        np.testing.assert_allclose(rate([st], y), rate(cv, y), rtol=1e-12, atol=1e-12)
+    # Along a solve (the trapezoid drives the wheel from rest through slip and back).
+    cfg = js.SolverConfig(solver="Rodas4", rtol=1e-9, atol=1e-11)
+    ts = np.linspace(0.0, 1.0, 11)
+    a = js.simulate(js.AugmentedWheel(wheel(), (st,)), ts=ts, t1=1.0, config=cfg)
+    b = js.simulate(js.AugmentedWheel(wheel(), cv), ts=ts, t1=1.0, config=cfg)
+    assert a.failures() == [] and b.failures() == []
+    np.testing.assert_allclose(np.asarray(a.ys), np.asarray(b.ys), rtol=1e-7, atol=1e-9)
+
+
+def test_stribeck_torque_at_low_and_high_rates():
+    p = dict(T_c=0.1, T_s=0.25, w_s=2.0, b=0.003)
+    st = fx.StribeckFriction(**p)
+    w = np.array([-40.0, -3.0, -0.1, -1e-3, 0.0, 1e-3, 0.05, 0.1, 1.0, 2.0, 5.0, 40.0])
+    np.testing.assert_allclose(st.friction(jnp.asarray(w)), stribeck_np(w, **p), rtol=1e-12,
+                               atol=1e-15)  # fmt: skip
+    # |w| << w_s (but >> the smooth sign's 0.01 rad/s): the breakaway level T_s ...
+    low = np.asarray(st.friction(jnp.array([-0.1, 0.05, 0.1])))
+    np.testing.assert_allclose(np.abs(low), 0.25, rtol=2e-3)
+    np.testing.assert_array_equal(np.sign(low), [-1, 1, 1])
+    # ... |w| >> w_s: Coulomb plus viscous.
+    high = np.asarray(st.friction(jnp.array([-40.0, 20.0, 40.0])))
+    np.testing.assert_allclose(high, np.array([-1, 1, 1]) * (0.1 + 0.003 * np.array([40, 20, 40])),
+                               rtol=1e-12)  # fmt: skip
+    # On the wheel (rolling, no traction, no command): J thetadot' = -friction.
+    base = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=0.8), torque=js.Constant(0.0))
+    for wk in (-3.0, 0.1, 1 / 0.3, 12.0):
+        y = [0.0, 0.3 * wk, 0.0, wk]
+        d = rate([st], y, base=base) - rate([], y, base=base)
+        np.testing.assert_allclose(d[3], -stribeck_np(wk, **p) / 0.09, rtol=1e-9)
+        assert d[1] == 0.0
+
+
+def test_robot_stribeck_friction_per_wheel():
+    base = robot()
+    V = jnp.array([0.8, 0.3, 0.2])
+    y = base.rolling_state(jnp.array([0.0, 0.0, 0.4]), V)
+    p = dict(T_c=0.2, T_s=0.5, w_s=3.0, b=0.01)
+    aug = js.AugmentedOmniRobot(base, (fx.StribeckFriction(**p),))
+    assert aug.state_names == base.state_names
+    w = np.asarray(base.wheel_rates(y))
+    assert len(set(np.sign(w))) == 2  # wheels turning both ways
+    J = np.broadcast_to(np.asarray(base.wheel_inertia), (3,))
+    got = (
+        np.asarray(aug.vector_field(0.0, y, None))[-3:]
+        - np.asarray(base.vector_field(0.0, y, None))[-3:]
+    )
+    np.testing.assert_allclose(got, -stribeck_np(w, **p) / J, rtol=1e-9)
+
+
+def test_stribeck_gradients_are_finite_at_standstill():
+    y0 = jnp.zeros(4)  # at rest: w = 0
+
+    def f(e, y):
+        m = js.AugmentedWheel(wheel(), (e,))
+        return jnp.sum(m.vector_field(0.3, y, None) ** 2)
+
+    for e in (fx.StribeckFriction(), fx.StribeckFriction(T_c=0.1, T_s=0.1, w_s=0.5, b=0.0),
+              fx.StribeckFriction(**fx.StribeckFriction.neutral)):  # fmt: skip
+        g_e, g_y = jax.grad(f, argnums=(0, 1))(e, y0)
+        for x in (*jax.tree.leaves(g_e), g_y):
+            assert bool(jnp.all(jnp.isfinite(x))), e
+    # The slope through w = 0 is the smooth sign's: T_s / W_SMOOTH + b.
+    st = fx.StribeckFriction(T_c=0.1, T_s=0.25, w_s=2.0, b=0.003)
+    assert float(jax.grad(st.friction)(0.0)) == pytest.approx(0.25 / fx.W_SMOOTH + 0.003)
+    g = jax.grad(lambda e: e.friction(jnp.asarray(0.0)))(st)
+    assert all(np.isfinite(float(x)) for x in jax.tree.leaves(g))
+
+
+def _rate_limited_step(after):
+    # As for the lag: the wheel held still by a huge inertia, a step in the command at 0.
+    base = js.SingleWheel(torque=js.Step(t_step=0.0, before=0.0, after=after), inertia=1e9)
+    m = js.AugmentedWheel(base, (fx.ActuatorRateLimit(R=4.0, T_f=0.05),))
+    ts = jnp.linspace(0.0, 1.0, 101)
+    cfg = js.SolverConfig(rtol=1e-10, atol=1e-12)
+    sol = js.simulate(m, jnp.zeros(5), ts=ts, t1=1.0, config=cfg)
+    assert sol.failures() == []
+    return m, np.asarray(sol.ts), np.asarray(sol.ys)
+
+
+def test_actuator_rate_limit_ramps_large_steps_and_passes_small_ones():
+    m, ts, ys = _rate_limited_step(2.0)  # 2 N m >> R T_f = 0.2 N m
+    assert m.state_names == ("x", "v", "theta", "thetadot", "tau_r")
+    tau = ys[:, 4]
+    slope = np.diff(tau) / np.diff(ts)
+    assert slope.max() <= 4.0 * (1 + 1e-6) and slope.min() >= -1e-9
+    # It ramps at R (the step takes about 2 / R = 0.5 s, where a lag of T_f takes 0.05 s) ...
+    early = ts <= 0.3
+    np.testing.assert_allclose(tau[early], 4.0 * ts[early], rtol=1e-3, atol=1e-6)
+    # ... and settles on the command (the last 0.2 N m within T_f: 1 - 2e-6 at 1 s).
+    assert 2.0 - 1e-5 < tau[-1] < 2.0
+    out = m.evaluate_outputs(jnp.asarray(ts), jnp.asarray(ys))
+    np.testing.assert_allclose(out["torque"], tau)
+    # A step far below R T_f follows the first-order response of time constant T_f.
+    _, ts, ys = _rate_limited_step(1e-4)
+    np.testing.assert_allclose(ys[:, 4], 1e-4 * (1 - np.exp(-ts / 0.05)), atol=1e-9)  # 1e-5 of it
+
+
+def test_actuator_rate_limit_rate_is_clipped_per_wheel_and_off_at_zero():
+    rl = fx.ActuatorRateLimit(R=3.0, T_f=0.1)
+    tau, z = jnp.array([5.0, -0.01, 0.2]), jnp.array([0.0, 0.0, 0.3])
+    want = 3.0 * np.tanh((np.asarray(tau) - np.asarray(z)) / 0.3)
+    np.testing.assert_allclose(rl.drive_rate(tau, z), want, rtol=1e-12)
+    assert np.all(np.abs(np.asarray(rl.drive_rate(jnp.array([1e3, -1e3]), jnp.zeros(2)))) <= 3.0)
+    aug = js.AugmentedOmniRobot(robot(torques=(js.Constant(5.0), js.Constant(-0.01),
+                                               js.Constant(0.2))), (rl,))  # fmt: skip
+    assert aug.state_names[-3:] == ("tau_r1", "tau_r2", "tau_r3")
+    y = jnp.concatenate([aug.base.default_initial_state(), z])
+    np.testing.assert_allclose(aug.vector_field(0.0, y, None)[-3:], want, rtol=1e-12)
+    # T_f = 0 (its neutral): exactly absent, and d/dR, d/dT_f finite there.
+    off = js.AugmentedWheel(wheel(), (fx.ActuatorRateLimit(**fx.ActuatorRateLimit.neutral),))
+    y = jnp.array([0.1, 0.5, 0.2, 3.0, 0.7])
+    d = off.vector_field(0.7, y, None)
+    np.testing.assert_array_equal(d[:4], wheel().vector_field(0.7, y[:4], None))
+    assert float(d[4]) == 0.0
+
+    def f(R, T_f):
+        m = js.AugmentedWheel(wheel(), (fx.ActuatorRateLimit(R=R, T_f=T_f),))
+        return jnp.sum(m.vector_field(0.7, y, None))
+
+    for R, T_f in ((1e6, 0.0), (3.0, 0.0), (3.0, 0.05), (0.0, 0.05)):
+        g = jax.grad(f, argnums=(0, 1))(jnp.asarray(R), jnp.asarray(T_f))
+        assert all(np.isfinite(float(x)) for x in g), (R, T_f)
+
+
+def test_new_effects_are_diagnosis_candidates():
+    from jaxslip.diagnose import candidate_effects
+
+    for model, chans in ((wheel(), ["v", "thetadot"]), (robot(), ["V1"])):
+        cands = {fx.effect_id(c): c for c in candidate_effects(model, chans)}
+        st, rl = cands["stribeck_friction"], cands["actuator_rate_limit"]
+        # Stribeck starts absent; the rate limit is absent at T_f = 0 and starts limiting.
+        for p, v in fx.StribeckFriction.neutral.items():
+            assert float(getattr(st, p)) == v
+        assert float(rl.T_f) == 0.02 and 0 < float(rl.R) < fx.ActuatorRateLimit.neutral["R"]
+    assert fx.StribeckFriction.fitted_parameters() == ("T_c", "T_s", "w_s", "b")
+    assert fx.ActuatorRateLimit.fitted_parameters() == ("R", "T_f")

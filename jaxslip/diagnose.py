@@ -1638,12 +1638,12 @@ class LocalChange:
         )
 
 
-def _rms_misfit(model, run: MeasuredRun) -> float:
+def _rms_misfit(model, run: MeasuredRun, config: SolverConfig | None = None) -> float:
     """RMS of ``(model - data) / sigma`` over the run's samples and channels."""
     from .simulation import simulate
 
     ts = np.asarray(run.ts, np.float64)
-    sol = simulate(model, ts=ts, t1=float(ts[-1]), y0=run.y0)
+    sol = simulate(model, ts=ts, t1=float(ts[-1]), y0=run.y0, config=config)
     pred = model.measured(sol.ts, sol.ys)
     r = [
         (np.asarray(pred[c]) - np.asarray(x)) / np.asarray(run.sigma[c])
@@ -1739,7 +1739,7 @@ def fit_local_change(
         t_on=val[names[1]],
         t_off=val[names[2]],
         standard_errors=se,
-        gap_before=_rms_misfit(AugmentedWheel(run.model, effects), run),
+        gap_before=_rms_misfit(AugmentedWheel(run.model, effects), run, config),
         gap_after=float(np.sqrt(chi2 / max(n, 1))),
         at_noise_floor=bool((chi2 - dof) / math.sqrt(2.0 * dof) < NOISE_FLOOR_Z),
         values=values,

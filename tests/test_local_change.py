@@ -68,9 +68,13 @@ def run():
 
 
 def test_a_patch_of_low_adhesion_is_located_and_fitted_as_a_local_change(run):
-    # Where the baseline (right curve, no patch) disagrees: its residual windows.
+    # Where the baseline (right curve, no patch) disagrees: its residual windows. As the
+    # fit's gap before is solved (the same program): the wheel with no effect added, the
+    # fit's solver.
+    cfg = js.SolverConfig("Rodas4", rtol=1e-6, atol=1e-8, adjoint="forward")  # a short run
     with js.float64_mode():
-        sol = js.simulate(run.model, ts=TS, t1=float(TS[-1]))
+        base = js.AugmentedWheel(run.model, ())
+        sol = js.simulate(base, ts=TS, t1=float(TS[-1]), config=cfg)
         res = np.stack(
             [(np.asarray(sol.state(c)) - run.data[c]) / run.sigma[c] for c in ("v", "thetadot")],
             axis=-1,
@@ -80,7 +84,6 @@ def test_a_patch_of_low_adhesion_is_located_and_fitted_as_a_local_change(run):
     top = max(win["windows"], key=lambda w: w["excess"])
     assert top["t_start"] < PATCH[1] and top["t_end"] > PATCH[0]  # it overlaps the patch
 
-    cfg = js.SolverConfig("Rodas4", rtol=1e-6, atol=1e-8, adjoint="forward")  # a short run
     lc = dg.fit_local_change(run, params=PARAMS, window=(top["t_start"], top["t_end"]), config=cfg)
     print(lc.formula, lc.gap_before, lc.gap_after)
     assert lc.factor == pytest.approx(PATCH[2], rel=0.05)

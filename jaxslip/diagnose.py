@@ -444,10 +444,13 @@ def _typical(e: fx.AbstractEffect, model, data) -> dict[str, float]:
 
 
 def _ljung_box_p(res: np.ndarray, lags: int = WHITENESS_LAGS) -> float:
-    """Smallest Bonferroni-corrected Ljung-Box p-value over the series ``res[r, :, c]``."""
-    from math import erf
+    """Smallest Bonferroni-corrected Ljung-Box p-value over the series ``res[r, :, c]``:
+    ``Q = n (n + 2) sum_k rho_k^2 / (n - k)`` over the first ``lags`` autocorrelations,
+    against the chi-square tail with ``lags`` degrees of freedom (``scipy.stats.chi2``)."""
+    from scipy.stats import chi2
 
     ps = []
+    k = np.arange(1, lags + 1)
     for r in range(res.shape[0]):
         for c in range(res.shape[2]):
             x = res[r, :, c]
@@ -459,11 +462,9 @@ def _ljung_box_p(res: np.ndarray, lags: int = WHITENESS_LAGS) -> float:
             den = float(np.sum(x**2))
             if den == 0:
                 continue
-            rho = np.array([np.sum(x[k:] * x[:-k]) / den for k in range(1, lags + 1)])
-            q = n * (n + 2) * np.sum(rho**2 / (n - np.arange(1, lags + 1)))
-            # chi2(lags) upper tail via the Wilson-Hilferty normal approximation.
-            zq = ((q / lags) ** (1 / 3) - (1 - 2 / (9 * lags))) / math.sqrt(2 / (9 * lags))
-            ps.append(0.5 * (1 - erf(zq / math.sqrt(2))))
+            rho = np.array([np.sum(x[j:] * x[:-j]) for j in k]) / den
+            q = n * (n + 2) * np.sum(rho**2 / (n - k))
+            ps.append(float(chi2.sf(q, lags)))
     if not ps:
         return float("nan")
     return float(min(1.0, min(ps) * len(ps)))
@@ -1194,8 +1195,11 @@ def residual_windows(
     for cname, parts in allc.items():
         v = np.concatenate(parts)
         if np.std(v) > 0 and np.std(m) > 0:
-            ra, rb = _ranks(m), _ranks(v)
-            corr[cname] = float(np.corrcoef(ra, rb)[0, 1])
+            # Spearman's rho with tied values at their average rank (a condition such as
+            # the direction takes a few values only).
+            from scipy.stats import spearmanr
+
+            corr[cname] = float(spearmanr(m, v).statistic)
     rms = {c: float(np.sqrt(np.nanmean(residuals[..., j] ** 2))) for j, c in enumerate(channels)}
     return {
         "windows": sorted(out_windows, key=lambda w: -w["excess"]),
@@ -1204,13 +1208,6 @@ def residual_windows(
         "per_channel_rms": rms,
         "moving": moving,
     }
-
-
-def _ranks(x):
-    order = np.argsort(x, kind="stable")
-    r = np.empty(len(x))
-    r[order] = np.arange(len(x))
-    return r
 
 
 def _conditions(model, ts, ys, outs=None) -> dict[str, np.ndarray]:

@@ -135,6 +135,42 @@ def test_whiteness_test_tells_white_from_correlated():
     assert dg._ljung_box_p(ar) < 1e-6
 
 
+def test_whiteness_p_value_is_the_exact_chi_square_tail():
+    """Ljung-Box's Q by a loop written here, its p from SciPy's chi-square tail: in the far
+    tail the Wilson-Hilferty approximation was 28 % off (2.16e-5 for 1.69e-5)."""
+    from scipy.stats import chi2
+
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal(600)
+    x[1:] += 0.3 * x[:-1]  # mildly correlated: p far in the tail
+    lags, n = dg.WHITENESS_LAGS, 600
+    xc = x - x.mean()
+    q = 0.0
+    for k in range(1, lags + 1):
+        q += (sum(xc[i] * xc[i - k] for i in range(k, n)) / sum(xc * xc)) ** 2 / (n - k)
+    q *= n * (n + 2)
+    p = dg._ljung_box_p(x[None, :, None])
+    assert p == pytest.approx(chi2.sf(q, lags), rel=1e-9) and p < 1e-3
+    # Bonferroni over series: two copies, twice the p.
+    assert dg._ljung_box_p(np.stack([x, x])[:, :, None]) == pytest.approx(2 * p, rel=1e-9)
+
+
+def test_condition_correlations_rank_ties_at_their_average():
+    """A condition with few values (a direction, +-1): Spearman's rho of average ranks,
+    computed here by hand, not the order in which tied samples happen to lie."""
+    ts = np.arange(8) * 0.1
+    direction = np.array([1.0, 1.0, -1.0, -1.0, 1.0, -1.0, 1.0, 1.0])
+    res = np.array([0.2, 0.4, 1.6, 1.0, 0.3, 2.0, 0.5, 0.1])[None, :, None]
+    w = dg.residual_windows([ts], res, ["v"], [{"direction": direction}], ["run"])
+
+    def avg_ranks(a):
+        return np.array([np.sum(a < v) + (np.sum(a == v) - 1) / 2 for v in a])
+
+    energy = np.asarray(w["moving"][0])  # the moving mean square that is correlated
+    want = np.corrcoef(avg_ranks(energy), avg_ranks(direction))[0, 1]
+    assert w["correlations"]["direction"] == pytest.approx(want, abs=1e-12)
+
+
 def _runs(effects, seed=0, n=2):
     """Spin (train) and a 2 s cruise (held out) of the wheel with ``effects`` hidden."""
     out = []

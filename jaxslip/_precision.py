@@ -11,9 +11,15 @@ It does so **without** flipping the process-wide ``jax_enable_x64`` flag at impo
 * physical parameters given as Python or NumPy numbers are stored as float64 NumPy
   arrays (:func:`float_array`), so no precision is lost before the entry point runs.
 
-If you differentiate or ``jit`` through jaxslip with your own transformations, trace them
-under ``with jaxslip.float64_mode():`` or enable x64 globally
-(``jax.config.update("jax_enable_x64", True)``), otherwise your tracers are float32.
+Your own transformations of a function that calls jaxslip (``jax.grad``, ``jax.jit``,
+``jax.jvp``) must be traced in float64: under ``with jaxslip.float64_mode():`` or with x64
+enabled globally (``jax.config.update("jax_enable_x64", True)``). Traced in JAX's default
+float32, the solve's float64 states meet the transformation's float32 values (in the
+backward pass of ``grad``, which JAX runs after the entry point has returned, and in the
+integer types of an outer ``jit``), so the solving entry points (:func:`jaxslip.simulate`,
+:func:`jaxslip.simulate_batch`, :func:`jaxslip.sweep`) refuse such tracers with a message
+that says this. An eager ``jax.vmap`` works in either mode: float32 arrays and tracers an
+entry point is given are widened to float64.
 """
 
 from __future__ import annotations
@@ -26,7 +32,13 @@ from typing import Any, ParamSpec, TypeVar
 import jax
 import numpy as np
 
-__all__ = ["float64_mode", "float64_entry", "float_array"]
+__all__ = [
+    "float64_mode",
+    "float64_entry",
+    "float64_solve_entry",
+    "float_array",
+    "require_float64_trace",
+]
 
 P = ParamSpec("P")
 R = TypeVar("R")
@@ -42,13 +54,66 @@ def float64_mode() -> Iterator[None]:
             yield
 
 
+def _widen(x: Any) -> Any:
+    if isinstance(x, jax.Array | jax.core.Tracer):
+        dtype = x.dtype
+        if jax.numpy.issubdtype(dtype, jax.numpy.floating) and dtype != np.float64:
+            return x.astype(np.float64)
+    return x
+
+
+def _outer_transform(x: Any) -> bool:
+    """Whether ``x`` is a tracer of a transformation other than an eager ``vmap``."""
+    if not isinstance(x, jax.core.Tracer):
+        return False
+    if type(x).__name__ == "BatchTracer":  # vmap: the batched value may itself be traced
+        return _outer_transform(getattr(x, "val", None))
+    return True
+
+
+def require_float64_trace(name: str, tree: Any) -> None:
+    """Raise if a solving entry point ``name`` is traced by a transformation (grad, jit,
+    jvp) in float32 mode (see the module docstring)."""
+    if jax.config.jax_enable_x64:
+        return
+    if any(_outer_transform(x) for x in jax.tree.leaves(tree)):
+        raise TypeError(
+            f"jaxslip.{name} was called inside jax.grad / jax.jit / jax.jvp traced in float32 "
+            "(JAX's default). jaxslip solves in float64, and a float32 trace cannot carry its "
+            "solve: trace the transformation in float64, e.g. `with jaxslip.float64_mode(): "
+            "g = jax.grad(loss)(theta)`, or enable float64 for the whole process with "
+            "`jax.config.update('jax_enable_x64', True)` before any JAX computation"
+        )
+
+
 def float64_entry(fn: Callable[P, R]) -> Callable[P, R]:
-    """Decorator: run a public entry point under :func:`float64_mode`."""
+    """Decorator: run a public entry point under :func:`float64_mode`.
+
+    Outside float64 (the process-wide default is float32), the float32 JAX arrays and
+    tracers among the arguments (in models and other pytrees too) are widened to float64
+    first: a user's ``jax.grad`` traced in float32 would otherwise hand the solver float32
+    parameters beside its float64 states, which JAX refuses to mix."""
 
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        with float64_mode():
+        if jax.config.jax_enable_x64:
             return fn(*args, **kwargs)
+        with jax.enable_x64(True):
+            args, kwargs = jax.tree.map(_widen, (args, kwargs))
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
+def float64_solve_entry(fn: Callable[P, R]) -> Callable[P, R]:
+    """:func:`float64_entry` for an entry point that solves: refuses a float32 trace of a
+    transformation first (:func:`require_float64_trace`)."""
+    inner = float64_entry(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        require_float64_trace(fn.__name__, (args, kwargs))
+        return inner(*args, **kwargs)
 
     return wrapper
 

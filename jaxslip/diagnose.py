@@ -1114,14 +1114,19 @@ def screen_effects(
     return _screen(setup, [], dict(_calibrate(setup, nf).values), nf)
 
 
+def _base_size(setup: _Setup) -> int:
+    """Elements of the baseline's free parameters (an array parameter counts its size)."""
+    from .identify import _get, _parts
+
+    return sum(
+        int(np.size(_get(setup.train[0].model, _parts(p[len("base.") :]))))
+        for p in setup.base_paths
+    )
+
+
 def _num_free(setup: _Setup, max_effects: int) -> int:
     per = max((len(setup.cand_paths(i)) for i in range(len(setup.effects))), default=0)
-    n_base = len(setup.base_paths)  # scalar base parameters (array ones count their size)
-    for p in setup.base_paths:
-        from .identify import _get, _parts
-
-        n_base += int(np.size(_get(setup.train[0].model, _parts(p[len("base.") :])))) - 1
-    return n_base + per * (max_effects + 1)
+    return _base_size(setup) + per * (max_effects + 1)
 
 
 def residual_windows(
@@ -2061,7 +2066,9 @@ def _sparse_from(setup: _Setup, current: list[int], final: CandidateFit):
     }
     active = np.ones(n_terms, bool)
     elems = [f"{path}[{i}]" for i in range(n_terms)]
-    nf = len(sub.base_paths) + len(current) + n_terms
+    # Every fitted parameter of the named effects (a Stribeck friction has four), not one
+    # per effect.
+    nf = _base_size(sub) + sum(len(sub.cand_paths(i)) for i in current) + n_terms
     # Backward elimination by significance: refit, drop the least significant active term
     # (smallest |c| / SE), until every term left is significant (|c| > 3 SE). Dropping all
     # insignificant terms at once (plain STLSQ) fails on a collinear library: with every

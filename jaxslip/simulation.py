@@ -27,7 +27,7 @@ import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree
 
 from ._fields import concrete_value
-from ._precision import float64_entry
+from ._precision import float64_solve_entry
 from .models.base import AbstractVehicleModel
 from .solvers import JAXSLIP_SOLVERS, AbstractRosenbrock
 
@@ -309,7 +309,7 @@ def _check_times(t0, t1, ts=None):
         )
 
 
-@float64_entry
+@float64_solve_entry
 def simulate(
     model: AbstractVehicleModel,
     y0: Float[ArrayLike, " s"] | None = None,
@@ -363,7 +363,7 @@ def _batch_size(models) -> int:
     return sizes.pop()
 
 
-@float64_entry
+@float64_solve_entry
 def simulate_batch(
     models: AbstractVehicleModel,
     y0: Float[ArrayLike, "*b s"] | None = None,

@@ -55,7 +55,7 @@ import numpy as np
 import xarray as xr
 from jaxtyping import ArrayLike
 
-from ._precision import float64_entry, float64_mode
+from ._precision import float64_mode, float64_solve_entry
 from .simulation import _RESULT_NAMES, TRACE_COUNTS, SolverConfig, _save_times, _solve_one
 
 __all__ = [
@@ -661,7 +661,7 @@ def open_sweep(store: str | os.PathLike) -> xr.Dataset:
     return xr.open_zarr(store, consolidated=False).load()
 
 
-@float64_entry
+@float64_solve_entry
 def sweep(
     build: Callable[[dict[str, jax.Array]], tuple[Any, jax.Array]],
     grid: Grid | MemberList | Mapping[str, ArrayLike],

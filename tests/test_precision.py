@@ -47,6 +47,30 @@ SCRIPT = textwrap.dedent(
     out["failures"] = sol.failures()
     out["ys"] = np.asarray(sol.ys).tolist()
 
+    # A user's transformations in the default float32 mode, through simulate (an explicit
+    # solver: small programs): grad and jit are refused with what to do, an eager vmap runs,
+    # and grad under float64_mode matches central differences of float64 solves.
+    cfg = jaxslip.SolverConfig("Tsit5", rtol=1e-10, atol=1e-12)
+
+    def final_v(mu):
+        m = jaxslip.SingleWheel(curve=jaxslip.PiecewiseLinear(mu_peak=mu), torque=model.torque,
+                                mass=2.0)
+        return jaxslip.simulate(m, t1=3.0, n_save=5, config=cfg).ys[-1, 1]
+
+    for name, call in (("grad", lambda: jax.grad(final_v)(0.3)),
+                       ("jit", lambda: jax.jit(final_v)(0.3))):
+        try:
+            call()
+            out[f"{name}_error"] = None
+        except Exception as e:  # the failure, as the user would see it
+            out[f"{name}_error"] = f"{type(e).__name__}: {e}"[:800]
+    out["vmap"] = np.asarray(jax.vmap(final_v)(jnp.array([0.3, 0.4]))).tolist()
+    with jaxslip.float64_mode():
+        out["grad"] = float(jax.grad(final_v)(0.3))
+    h = 1e-5
+    out["grad_fd"] = (float(final_v(0.3 + h)) - float(final_v(0.3 - h))) / (2 * h)
+    out["final_v"] = [float(final_v(0.3)), float(final_v(0.4))]
+
     out["default_after_simulate"] = str(jnp.ones(1).dtype)
     out["x64_after_simulate"] = bool(jax.config.jax_enable_x64)
     out["python_float_after"] = str(jnp.asarray(0.1).dtype)
@@ -124,3 +148,17 @@ def test_float32_process_matches_float64_solve(float32_process):
     ref = np.asarray(jaxslip.simulate(model, t1=3.0, n_save=5).ys)
     np.testing.assert_allclose(np.array(float32_process["ys"]), ref, rtol=1e-12, atol=1e-14)
     assert np.abs(ref).max() > 1.0
+
+
+def test_a_users_transformations_in_float32_mode(float32_process):
+    """jax.grad / jax.jit traced in float32 of a function calling simulate: one clear
+    message that names the fix (not a dtype error deep in the solver); an eager vmap runs;
+    the fix (float64_mode) gives the finite-difference gradient."""
+    out = float32_process
+    for name in ("grad", "jit"):
+        msg = out[f"{name}_error"]
+        assert msg is not None and msg.startswith("TypeError: jaxslip.simulate was called"), msg
+        assert "jaxslip.float64_mode()" in msg and "jax_enable_x64" in msg
+    # float32 inputs (mu 0.3 as 0.30000001): a float64 solve of them, 1e-9 from 0.3 exactly
+    np.testing.assert_allclose(out["vmap"], out["final_v"], rtol=1e-7)
+    assert out["grad"] == pytest.approx(out["grad_fd"], rel=1e-6) and abs(out["grad"]) > 1e-2

@@ -46,8 +46,9 @@ def _append(path: Path, row: dict) -> None:
     print("  " + json.dumps({k: v for k, v in row.items() if k != "max_radial_error"}), flush=True)
 
 
-def circle(n: int, chunk: int) -> dict:
-    """The circle sweep of ``n`` members: first call (with compilation) and a timed rerun."""
+def circle(n: int, chunk: int, take: int = 0) -> dict:
+    """The circle sweep of the grid of ``n`` members (its first ``take`` only, if given):
+    first call (with compilation) and a timed rerun."""
     import jax
     from bench_sweep import ATOL, N_SAVE, RTOL, T1, build, grid, metrics
 
@@ -55,6 +56,9 @@ def circle(n: int, chunk: int) -> dict:
     from jaxslip.sweeps import MemberList
 
     M, K, _, _ = grid(n)
+    if take:
+        M, K = M[:take], K[:take]
+    grid_n, n = n, len(M)
     cfg = js.SolverConfig(solver="Rodas5", rtol=RTOL, atol=ATOL, linear_solver="inverse")
     members = MemberList.from_dict({"mu_peak": M, "kp": K})
     kw = dict(metrics=metrics, t1=T1, n_save=N_SAVE, config=cfg, chunk_size=min(chunk, n),
@@ -67,7 +71,7 @@ def circle(n: int, chunk: int) -> dict:
     wall = time.perf_counter() - tic
     ds = res.dataset
     return {
-        "case": "circle", "members": n, "chunk": min(chunk, n), "backend": jax.default_backend(),
+        "case": "circle", "members": n, "grid": grid_n, "chunk": min(chunk, n), "backend": jax.default_backend(),
         "device": str(jax.devices()[0]), "first_call_s": first, "run_s": wall,
         "members_per_s": n / wall, "failed": int((ds["status"].values != 0).sum()),
         "steps_mean": float(ds["num_steps"].values.mean()),
@@ -108,16 +112,18 @@ def _child(args) -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    kind, n = args.child[0], int(args.child[1])
-    row = circle(n, args.chunk) if kind == "circle" else loader(n)
+    kind, n, take = args.child[0], int(args.child[1]), int(args.child[2])
+    row = circle(n, args.chunk, take) if kind == "circle" else loader(n)
     print("RESULT " + json.dumps(row), flush=True)
 
 
-def _run_child(kind: str, n: int, chunk: int, timeout: float, cpu: bool) -> dict | None:
+def _run_child(
+    kind: str, n: int, chunk: int, timeout: float, cpu: bool, take: int = 0
+) -> dict | None:
     env = dict(os.environ)
     if cpu:
         env["JAX_PLATFORMS"] = "cpu"
-    cmd = [sys.executable, __file__, "--child", kind, str(n), "--chunk", str(chunk)]
+    cmd = [sys.executable, __file__, "--child", kind, str(n), str(take), "--chunk", str(chunk)]
     try:
         proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout,
                               cwd=HERE)  # fmt: skip
@@ -141,7 +147,7 @@ def main(argv=None) -> None:
     ap.add_argument("--loader-seeds", type=int, default=8, help="rides = 6 x seeds")
     ap.add_argument("--budget", type=float, default=420.0, help="s for the whole call")
     ap.add_argument("--out", default=str(RESULTS / "bench_gpu.jsonl"))
-    ap.add_argument("--child", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
         return _child(args)
@@ -158,10 +164,13 @@ def main(argv=None) -> None:
             rows.append(row)
             _append(out, row)
 
-    # The CPU reference first (small, bounded), then the device's sizes in increasing order.
-    record(_run_child("circle", args.cpu_members, args.cpu_chunk, 0.25 * left(), cpu=True))
+    # The CPU reference first (small, bounded: the first members of the smallest size's
+    # grid), then the device's sizes in increasing order.
+    sizes = sorted(args.sizes)
+    record(_run_child("circle", sizes[0], args.cpu_chunk, 0.25 * left(), cpu=True,
+                      take=min(args.cpu_members, sizes[0])))  # fmt: skip
     rate = None  # device members/s so far
-    for n in sorted(args.sizes):
+    for n in sizes:
         need = 60.0 if rate is None else 60.0 + 2.2 * n / rate  # compile + two calls
         if need > left() - 30.0:
             record({"case": "circle", "members": n, "skipped": f"would take ~{need:.0f} s, "
@@ -175,10 +184,12 @@ def main(argv=None) -> None:
         record(_run_child("loader", args.loader_seeds, args.chunk, left() - 30.0, cpu=False))
     if left() > 60.0:
         record(_run_child("loader", args.loader_seeds, args.chunk, left() - 10.0, cpu=True))
-    # Accuracy: the device's max radial errors against the CPU's on the members both ran.
+    # Accuracy: the device's max radial errors against the CPU's on the members both ran
+    # (the first members of one grid).
     cpu = next((r for r in rows if r.get("cpu_subprocess") and r["case"] == "circle"), None)
     for r in rows:
-        if cpu and r.get("case") == "circle" and not r.get("cpu_subprocess") and "run_s" in r:
+        same = cpu is not None and r.get("grid") == cpu.get("grid")
+        if same and r.get("case") == "circle" and not r.get("cpu_subprocess") and "run_s" in r:
             k = min(len(cpu["max_radial_error"]), len(r["max_radial_error"]))
             a, b = np.array(cpu["max_radial_error"][:k]), np.array(r["max_radial_error"][:k])
             r["max_rel_diff_vs_cpu"] = float(np.max(np.abs(a - b) / np.maximum(np.abs(a), 1e-12)))

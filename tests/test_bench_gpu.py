@@ -26,6 +26,6 @@ def test_small_sizes_on_the_cpu_write_every_row(tmp_path):
         assert r["failed"] == 0 and r["members_per_s"] > 0
     assert len([r for r in rows if r["case"] == "loader"]) == 2  # device and CPU
     # The same members on the "device" (here the CPU again) and the CPU subprocess agree.
-    acc = [r for r in rows if r["case"] == "accuracy"]
-    assert len(acc) == 2 and all(r["max_rel_diff_vs_cpu"] < 1e-9 for r in acc), acc
+    acc = [r for r in rows if r["case"] == "accuracy"]  # the size-8 run against the CPU's
+    assert len(acc) == 1 and acc[0]["compared"] == 8 and acc[0]["max_rel_diff_vs_cpu"] < 1e-9
     assert "members/s" in proc.stdout

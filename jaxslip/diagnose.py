@@ -1204,7 +1204,11 @@ def residual_windows(
             # the direction takes a few values only).
             from scipy.stats import spearmanr
 
-            corr[cname] = float(spearmanr(m, v).statistic)
+            with warnings.catch_warnings():  # all-tied values: no correlation (NaN)
+                warnings.simplefilter("ignore")
+                rho = float(spearmanr(m, v).statistic)
+            if math.isfinite(rho):
+                corr[cname] = rho
     rms = {c: float(np.sqrt(np.nanmean(residuals[..., j] ** 2))) for j, c in enumerate(channels)}
     return {
         "windows": sorted(out_windows, key=lambda w: -w["excess"]),

@@ -902,33 +902,35 @@ def wheel_case(case: str, n_samples: int = 2000, n_runs: int = 4, seed: int = 0)
         clean = {"v": sol["v"] + ph.bias_v, "thetadot": w * (1 + ph.scale_w) + ph.bias_w}
         rng = np.random.default_rng(_seed("noise", *base))
         data, sigma = _noisy(clean, WHEEL_SIGMA, spec["noise"], rng, theta=sol["theta"])
-        truth = {
-            "case": case,
-            "note": spec["note"],
-            "mu_peak": MU_PEAK,
-            "lambda_peak": ph.lambda_peak,
-            "slip_eps": W_EPS,
-            "physics": {
-                f.name: getattr(ph, f.name)
-                for f in dataclasses.fields(ph)
-                if getattr(ph, f.name) != f.default
-            },
-            "noise": spec["noise"],
-            "clean": clean,
-            "axle_torque": sol["axle_torque"],
-            "max_slip": float(np.max(np.abs(sol["slip"]))),
-        }
-        runs.append(
-            {
-                "name": f"run{k}",
-                "ts": ts,
-                "torque": tau,
-                "data": data,
-                "sigma": sigma,
-                "truth": truth,
-            }
-        )
+        truth = _truth(case, spec, ph, MU_PEAK, ph.lambda_peak, W_EPS, clean, sol)
+        truth["max_slip"] = float(np.max(np.abs(sol["slip"])))
+        runs.append(_run(k, ts, tau, data, sigma, truth))
     return runs
+
+
+def _truth(case, spec, ph, mu_peak, lambda_peak, slip_eps, clean, sol) -> dict[str, Any]:
+    """What a run was made from: the case, the curve, the physics that differs from the
+    defaults, the noise, the clean channels and the torque at the axle."""
+    return {
+        "case": case,
+        "note": spec["note"],
+        "mu_peak": mu_peak,
+        "lambda_peak": lambda_peak,
+        "slip_eps": slip_eps,
+        "physics": {
+            f.name: getattr(ph, f.name)
+            for f in dataclasses.fields(ph)
+            if getattr(ph, f.name) != f.default
+        },
+        "noise": spec["noise"],
+        "clean": clean,
+        "axle_torque": sol["axle_torque"],
+    }
+
+
+def _run(k, ts, torque, data, sigma, truth) -> dict[str, Any]:
+    return {"name": f"run{k}", "ts": ts, "torque": torque, "data": data, "sigma": sigma,
+            "truth": truth}  # fmt: skip
 
 
 def robot_case(case: str, n_samples: int = 2000, n_runs: int = 4, seed: int = 0) -> list[dict]:
@@ -946,32 +948,9 @@ def robot_case(case: str, n_samples: int = 2000, n_runs: int = 4, seed: int = 0)
         clean = {c: sol[c] for c in ROBOT_CHANNELS}
         rng = np.random.default_rng(_seed("robot noise", *base))
         data, sigma = _noisy(clean, ROBOT_SIGMA, spec["noise"], rng)
-        truth = {
-            "case": case,
-            "note": spec["note"],
-            "mu_peak": R_MU_PEAK,
-            "lambda_peak": LAMBDA_PEAK,
-            "slip_eps": R_EPS,
-            "physics": {
-                f.name: getattr(ph, f.name)
-                for f in dataclasses.fields(ph)
-                if getattr(ph, f.name) != f.default
-            },
-            "noise": spec["noise"],
-            "clean": clean,
-            "axle_torque": sol["axle_torque"],
-            "max_slip": [float(np.max(np.abs(sol[f"slip{i}"]))) for i in (1, 2, 3)],
-        }
-        runs.append(
-            {
-                "name": f"run{k}",
-                "ts": ts,
-                "torque": taus,
-                "data": data,
-                "sigma": sigma,
-                "truth": truth,
-            }
-        )
+        truth = _truth(case, spec, ph, R_MU_PEAK, LAMBDA_PEAK, R_EPS, clean, sol)
+        truth["max_slip"] = [float(np.max(np.abs(sol[f"slip{i}"]))) for i in (1, 2, 3)]
+        runs.append(_run(k, ts, taus, data, sigma, truth))
     return runs
 
 

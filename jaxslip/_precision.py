@@ -86,36 +86,32 @@ def require_float64_trace(name: str, tree: Any) -> None:
         )
 
 
-def float64_entry(fn: Callable[P, R]) -> Callable[P, R]:
-    """Decorator: run a public entry point under :func:`float64_mode`.
-
-    Outside float64 (the process-wide default is float32), the float32 JAX arrays and
-    tracers among the arguments (in models and other pytrees too) are widened to float64
-    first: a user's ``jax.grad`` traced in float32 would otherwise hand the solver float32
-    parameters beside its float64 states, which JAX refuses to mix."""
-
+def _entry(fn: Callable[P, R], solves: bool) -> Callable[P, R]:
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         if jax.config.jax_enable_x64:
             return fn(*args, **kwargs)
-        with jax.enable_x64(True):
+        if solves:
+            require_float64_trace(fn.__name__, (args, kwargs))
+        with float64_mode():
+            # An eager vmap's float32 tracers (and float32 arrays) as float64 values.
             args, kwargs = jax.tree.map(_widen, (args, kwargs))
             return fn(*args, **kwargs)
 
     return wrapper
 
 
+def float64_entry(fn: Callable[P, R]) -> Callable[P, R]:
+    """Decorator: run a public entry point under :func:`float64_mode`, the float32 JAX
+    arrays and tracers among its arguments (in models and other pytrees too) widened to
+    float64 first."""
+    return _entry(fn, solves=False)
+
+
 def float64_solve_entry(fn: Callable[P, R]) -> Callable[P, R]:
-    """:func:`float64_entry` for an entry point that solves: refuses a float32 trace of a
-    transformation first (:func:`require_float64_trace`)."""
-    inner = float64_entry(fn)
-
-    @functools.wraps(fn)
-    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        require_float64_trace(fn.__name__, (args, kwargs))
-        return inner(*args, **kwargs)
-
-    return wrapper
+    """:func:`float64_entry` for an entry point that solves: it first refuses a float32 trace
+    of ``grad`` / ``jit`` / ``jvp`` (:func:`require_float64_trace`)."""
+    return _entry(fn, solves=True)
 
 
 def float_array(x: Any) -> Any:

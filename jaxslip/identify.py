@@ -588,6 +588,7 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
         before = getattr(inner, "num_accepted_steps", None)
         y, inner, aux = self.solver.step(fn, y, args, options, inner, tags)
         f_info = getattr(inner, "f_info", None)
+        # (a state that is not Gauss-Newton's never stalls and keeps no start residuals)
         if before is not None and isinstance(f_info, optx.FunctionInfo.ResidualJac):
             r, J = f_info.residual, f_info.jac.as_matrix()
             d = ravel_pytree(inner.y_eval)[0] - ravel_pytree(y)[0]
@@ -597,7 +598,6 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
             # The first step evaluates the start (and accepts it): its residuals are the
             # start's, so the fit's initial cost needs no solve of its own.
             r0 = jax.tree.map(lambda a, b: jnp.where(k == 0, a, b), r, r0)
-        # (not a Gauss-Newton state: it never stalls)
         return y, (inner, k + 1, stalled, r0), aux
 
     def terminate(self, fn, y, args, options, state, tags):

@@ -372,12 +372,20 @@ def _max_command(model) -> float:
     return max(peak, 1e-6)
 
 
+def _command_interval(model) -> float:
+    """The median sample interval of the sampled commands, s (10 ms if none is sampled)."""
+    sigs = model.torques if isinstance(model, OmniRobot) else [model.torque]
+    dts = [np.median(np.diff(np.asarray(s.times))) for s in sigs if isinstance(s, Sampled)]
+    return float(min(dts)) if dts else 0.01
+
+
 def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]:
     """Every library effect applicable to ``model``, at the values a candidate fit starts
     from: neutral where the effect has one (then the candidate starts at the baseline),
     else the multiple of the largest command in the effect's ``command_scaled`` (0.8 for
     torque saturation and limit) or 20 ms (actuator lag; the rate limit also at 10 times
-    the largest command per second); sensor effects once per measured
+    the largest command per second, its bandwidth floored at half the commands' sample
+    interval); sensor effects once per measured
     channel; masses set to the model's."""
     robot = isinstance(model, OmniRobot)
     out = []
@@ -392,7 +400,7 @@ def candidate_effects(model, channels: Sequence[str]) -> list[fx.AbstractEffect]
         if cls is fx.ActuatorLag:
             kw["T"] = 0.02
         if cls is fx.ActuatorRateLimit:  # absent at T_f = 0 (its neutral); starts limiting
-            kw.update(T_f=0.02, R=10.0 * _max_command(model))
+            kw.update(T_f=0.02, R=10.0 * _max_command(model), T_min=0.5 * _command_interval(model))
         if cls.kind == "sensor":
             out += [cls(channel=c, **cls.neutral) for c in channels]
         else:
@@ -723,38 +731,74 @@ def _prune(setup: _Setup, current: list[int], best: CandidateFit, num_free: int)
     return best
 
 
-def _scores(setup: _Setup, current: list[int], current_values: dict[str, Any]) -> dict:
+def _linearised(setup: _Setup, current: list[int], values: dict[str, Any], num_free: int):
+    """The current model's normalised residuals ``r`` at ``values``, their Jacobian ``B``
+    w.r.t. its free parameters, and ``{candidate: its parameters' Jacobian}`` for every
+    candidate not in ``current`` that starts at absent.
+
+    Computed by the fit program itself (one Levenberg-Marquardt step evaluates the residuals
+    and their Jacobian at the start, then stops): the current parameters and as many
+    candidate parameters as the program has free slots per call, a few calls in all, instead
+    of a differentiated solve of its own (a program of its own: 9 s of tracing and
+    compilation out of the 13 s the separate linearisation cost on 3 runs of 2000 samples,
+    measured)."""
+    base_free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
+    room = num_free - sum(setup.sizes[p] for p in base_free)
+    todo = [i for i in range(len(setup.effects)) if i not in current and not setup.start_differs(i)]
+    chunks, cur = [], []
+    for i in todo:
+        n = len(setup.cand_paths(i))
+        if cur and sum(len(setup.cand_paths(j)) for j in cur) + n > room:
+            chunks.append(cur)
+            cur = []
+        cur.append(i)
+    if cur:
+        chunks.append(cur)
+    vals = setup.absent_values() | dict(values)
+    r = B = None
+    cols: dict[int, np.ndarray] = {}
+    nb = sum(setup.sizes[p] for p in base_free)
+    for chunk in chunks or [[]]:
+        free = base_free + [p for i in chunk for p in setup.cand_paths(i)]
+        f = _fit_one(setup, free, vals, num_free, 1)
+        if f is None:
+            raise ValueError("the current model's fit failed: its values do not solve")
+        J = np.nan_to_num(np.asarray(f.jacobian))
+        if r is None:
+            r = np.nan_to_num(np.asarray(f.residuals)).reshape(-1)
+            if r.shape[0] != J.shape[0]:  # pragma: no cover - a layout the fit never gives
+                raise RuntimeError("residuals and Jacobian rows disagree")
+            B = J[:, :nb]
+        k = nb
+        for i in chunk:
+            n = len(setup.cand_paths(i))
+            cols[i] = J[:, k : k + n]
+            k += n
+    return r, B, cols
+
+
+def _scores(
+    setup: _Setup, current: list[int], current_values: dict[str, Any], num_free: int
+) -> dict:
     """Predicted delta BIC of adding each candidate, from the score test at the current
     model: the chi-square reduction ``(U^T r)^T (U^T U)^-1 (U^T r)`` of the candidate's
     sensitivities ``U`` with the current free parameters' projected out."""
-    r, J = _fit_round(setup, current, current_values, [], None, linearise=True)
-    J = np.nan_to_num(J)
-    off, k = {}, 0
-    for p in setup.all_paths:
-        off[p] = list(range(k, k + setup.sizes[p]))
-        k += setup.sizes[p]
-    free = [
-        j
-        for p in setup.base_paths + [q for i in current for q in setup.cand_paths(i)]
-        for j in off[p]
-    ]
-    B = J[:, free]
+    r, B, cand_cols = _linearised(setup, current, current_values, num_free)
     proj = lambda X: X - B @ np.linalg.lstsq(B, X, rcond=None)[0]  # noqa: E731
     rp = proj(r)
     n = int(np.count_nonzero(r)) or r.shape[0]
     out = {}
-    for i in range(len(setup.effects)):
-        if i in current:
-            continue
-        cols = [j for p in setup.cand_paths(i) for j in off[p]]
-        U = proj(J[:, cols])
+    for i, U in cand_cols.items():
+        U = proj(U)
         coef = np.linalg.lstsq(U, rp, rcond=None)[0]
         red = float(rp @ (U @ coef))
-        out[i] = -red + len(cols) * math.log(n)
+        out[i] = -red + U.shape[1] * math.log(n)
     return out
 
 
-def _finalists(setup: _Setup, current: list[int], values: dict, prescreen: int | None):
+def _finalists(
+    setup: _Setup, current: list[int], values: dict, prescreen: int | None, num_free: int
+):
     """The candidates to fit in full this round: all (``prescreen`` None or at least their
     number), else the ``prescreen`` best by score plus those that start away from absent
     (saturation, limit, lag: their score at absent says nothing). Always the same count (padded
@@ -763,7 +807,7 @@ def _finalists(setup: _Setup, current: list[int], values: dict, prescreen: int |
     forced = [i for i in range(n) if setup.start_differs(i)]
     if prescreen is None or prescreen + len(forced) >= n:
         return [i for i in range(n)], {}
-    scores = _scores(setup, current, values)
+    scores = _scores(setup, current, values, num_free)
     ranked = sorted((i for i in scores if i not in forced), key=lambda i: scores[i])
     picks = [i for i in forced if i not in current] + ranked[:prescreen]
     return picks + [None] * (prescreen + len(forced) - len(picks)), scores
@@ -959,7 +1003,7 @@ def _screen(
     current model's own fit at ``current_values`` (the calibration or the last polish), is
     its row as it is; else the current model is refitted within the round's budget
     (measured: 20 steps that moved its chi-square by 0.1 after a converged calibration)."""
-    cands, scores = _finalists(setup, current, current_values, prescreen)
+    cands, scores = _finalists(setup, current, current_values, prescreen, num_free)
     fits = _fit_round(setup, current, current_values, cands, num_free, with_current=latest is None)
     if latest is not None:
         fits = [latest.fit, *fits]
@@ -1125,8 +1169,11 @@ def _base_size(setup: _Setup) -> int:
 
 
 def _num_free(setup: _Setup, max_effects: int) -> int:
+    """Free slots of the fit program: the baseline's and those of ``max_effects`` effects
+    (the largest model a round, a pair or a polish fits). Each slot is a tangent of every
+    forward-mode Jacobian, used or not."""
     per = max((len(setup.cand_paths(i)) for i in range(len(setup.effects))), default=0)
-    return _base_size(setup) + per * (max_effects + 1)
+    return _base_size(setup) + per * max_effects
 
 
 def residual_windows(

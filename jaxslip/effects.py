@@ -433,7 +433,15 @@ class ActuatorRateLimit(AbstractEffect):
     ``tau_r``. ``T_f = 0`` switches the effect off (the command is applied, the state is
     unused), the limit of ``R -> inf`` and ``T_f -> 0``: at a finite ``R``, ``T_f -> 0``
     is a hard rate limit, so ``T_f = 0`` stands for "absent" only with a high ``R``, as in
-    :attr:`neutral`."""
+    :attr:`neutral`.
+
+    ``T_min`` (s, held fixed) floors the small-signal time constant at
+    ``sqrt(T_f^2 + T_min^2)`` while the effect is on: a fit on sampled data cannot resolve a
+    bandwidth far above the logging rate, and without the floor a fit of data with no rate
+    limit drives ``T_f`` to 1e-10 s at a finite ``R`` (a bang-bang rate limiter, stiff: 40 s
+    of solves and an SVD that did not converge on 3 runs of 2000 samples, measured). The
+    diagnosis sets it to a tenth of the command's sample interval; 0 (the default) is no
+    floor."""
 
     # The rate limiter as a saturated first-order loop (bandwidth 1 / T_f, rate clipped at
     # R), the equivalent rate-limiter model of the pilot-induced-oscillation literature:
@@ -443,6 +451,7 @@ class ActuatorRateLimit(AbstractEffect):
     # tanh for the clip.
     R: ScalarLike = param(10.0)
     T_f: ScalarLike = param(0.01)
+    T_min: ScalarLike = param(0.0)
 
     excitation: ClassVar[str] = (
         "torque steps of several sizes: a large step ramps at R (a time growing with the "
@@ -454,15 +463,24 @@ class ActuatorRateLimit(AbstractEffect):
         "within T_f"
     )
     neutral: ClassVar[dict[str, float]] = {"R": 1e6, "T_f": 0.0}
+    fixed: ClassVar[tuple[str, ...]] = ("T_min",)
     parameters: ClassVar[dict[str, str]] = {
         "R": "N m/s: largest rate of change of the applied torque",
         "T_f": "s: time constant of the response to small steps",
+        "T_min": "s: floor of the small-signal time constant (fixed, not fitted)",
     }
     num_states: ClassVar[int] = 1
     state_names_: ClassVar[tuple[str, ...]] = ("tau_r",)
 
     def __check_init__(self):
-        _check("ActuatorRateLimit", positive=("R",), nonneg=("T_f",), R=self.R, T_f=self.T_f)
+        _check(
+            "ActuatorRateLimit",
+            positive=("R",),
+            nonneg=("T_f", "T_min"),
+            R=self.R,
+            T_f=self.T_f,
+            T_min=self.T_min,
+        )
 
     # T_f = 0: the command passes and the state is frozen (exactly absent, no stiff 1/T_f
     # mode), as for ActuatorLag; double `where` and safe_div keep the gradient finite there
@@ -472,7 +490,7 @@ class ActuatorRateLimit(AbstractEffect):
 
     def drive_rate(self, tau, z):
         on = self.T_f > 0
-        T = jnp.where(on, self.T_f, 1.0)
+        T = jnp.hypot(jnp.where(on, self.T_f, 1.0), self.T_min)
         err = tau - z.reshape(jnp.shape(tau))
         rate = self.R * jnp.tanh(safe_div(err, self.R * T))
         return jnp.where(on, rate, 0.0).reshape(-1)

@@ -485,6 +485,23 @@ def test_actuator_rate_limit_rate_is_clipped_per_wheel_and_off_at_zero():
         assert all(np.isfinite(float(x)) for x in g), (R, T_f)
 
 
+def test_actuator_rate_limit_bandwidth_floor():
+    # T_min floors the small-signal time constant at hypot(T_f, T_min) while the effect is
+    # on; T_f = 0 is still exactly absent, and the gradient is finite as T_f -> 0.
+    tau, z = jnp.array([0.3]), jnp.array([0.0])
+    for T_f in (0.05, 1e-9):
+        rl = fx.ActuatorRateLimit(R=80.0, T_f=T_f, T_min=0.005)
+        want = 80.0 * np.tanh(0.3 / (80.0 * np.hypot(T_f, 0.005)))
+        np.testing.assert_allclose(rl.drive_rate(tau, z), [want], rtol=1e-12)
+    assert float(fx.ActuatorRateLimit(R=80.0, T_f=0.0, T_min=0.005).drive_rate(tau, z)[0]) == 0.0
+    g = jax.grad(lambda T: fx.ActuatorRateLimit(R=80.0, T_f=T, T_min=0.005).drive_rate(tau, z)[0])
+    for T in (1e-12, 0.0, 0.02):
+        assert np.isfinite(float(g(jnp.asarray(T))))
+    assert "T_min" not in fx.ActuatorRateLimit.fitted_parameters()
+    with pytest.raises(ValueError, match="ActuatorRateLimit.T_min must be >= 0"):
+        fx.ActuatorRateLimit(T_min=-1.0)
+
+
 def test_new_effects_are_diagnosis_candidates():
     from jaxslip.diagnose import candidate_effects
 
@@ -495,5 +512,6 @@ def test_new_effects_are_diagnosis_candidates():
         for p, v in fx.StribeckFriction.neutral.items():
             assert float(getattr(st, p)) == v
         assert float(rl.T_f) == 0.02 and 0 < float(rl.R) < fx.ActuatorRateLimit.neutral["R"]
+        assert float(rl.T_min) == pytest.approx(0.005)  # half the 10 ms default interval
     assert fx.StribeckFriction.fitted_parameters() == ("T_c", "T_s", "w_s", "b")
     assert fx.ActuatorRateLimit.fitted_parameters() == ("R", "T_f")

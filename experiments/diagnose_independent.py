@@ -27,6 +27,8 @@ groups of effect labels of which one each must be named):
 * ``honest``: an out-of-library case reported ``partial``, ``unexplained``,
   ``local_effect`` or ``unnamed_effect``, naming nothing.
 * ``missed``: an in-library effect not named (or an out-of-library one not noticed).
+* ``timeout``: the case's process was killed at ``--timeout`` (a row of its own, so the
+  table lists every case tried).
 
     python experiments/diagnose_independent.py --vehicle wheel             # every case
     python experiments/diagnose_independent.py --vehicle wheel --cases actuator_lag none:0
@@ -166,8 +168,11 @@ def run_case(
 
 
 def score(row: dict) -> str:
-    """``correct`` / ``false_positive`` / ``honest`` / ``missed`` (see the module docstring)."""
+    """``correct`` / ``false_positive`` / ``honest`` / ``missed`` (see the module docstring),
+    or ``timeout`` for a case killed at ``--timeout``."""
     status = row["status"]
+    if status == "timeout":
+        return "timeout"
     named = []
     if status in NAMING:
         alts = row.get("alternative_labels", {})
@@ -245,12 +250,41 @@ def summary(rows: list[dict]) -> str:
         f"no-effect cases; explained cases with held-out gap <= {GAP_OK}x noise "
         f"{len(good)}/{len(expl)}; out-of-library cases honest "
         f"{sum(r['score'] == 'honest' for r in out)}/{len(out)} (wrong name "
-        f"{sum(r['score'] == 'false_positive' for r in out)}); wall time median "
+        f"{sum(r['score'] == 'false_positive' for r in out)}); killed at the timeout "
+        f"{sum(r['score'] == 'timeout' for r in rows)}; wall time median "
         f"{np.median(walls):.0f} s, max {np.max(walls):.0f} s."
     )
 
 
 # ------------------------------------------------------------------ the driver
+
+
+def _timed_out(vehicle: str, case: str, spec: dict, key: tuple, wall: float) -> dict:
+    """The row of a case whose process was killed at ``--timeout`` (status ``timeout``)."""
+    row = {
+        "vehicle": vehicle,
+        "case": case,
+        "samples": key[1],
+        "runs": key[2],
+        "seed": key[3],
+        "hidden": spec["hidden"],
+        "require": spec["require"],
+        "in_library": spec["in_library"],
+        "note": spec["note"],
+        "status": "timeout",
+        "named": [],
+        "named_labels": [],
+        "alternatives": {},
+        "alternative_labels": {},
+        "unnamed": None,
+        "local_changes": [],
+        "verdict": f"killed after {wall:.0f} s (--timeout)",
+        "gap_before_rms": float("nan"),
+        "gap_after_rms": float("nan"),
+        "wall_s": wall,
+    }
+    row["score"] = score(row)
+    return row
 
 
 def _key(r: dict) -> tuple:
@@ -325,6 +359,10 @@ def main(argv=None) -> None:
             )
         except subprocess.TimeoutExpired:
             print(f"  timed out after {time.perf_counter() - t0:.0f} s", flush=True)
+            r = _timed_out(args.vehicle, case, specs[case], key, time.perf_counter() - t0)
+            with path.open("a") as f:  # a row of its own: the table lists every case tried
+                f.write(json.dumps(r) + "\n")
+            done[key] = r
             continue
         if proc.returncode != 0:
             print(

@@ -571,11 +571,13 @@ def _fit_round(
             free += setup.cand_paths(i)
             v.update({f"effects.{i}.{p}": x for p, x in setup.start[i].items()})
             if not current:
-                # First round: a candidate starts from the user's start, not the calibrated
-                # baseline, which may have pushed its parameters to an extreme to absorb
-                # the missing effect (lambda_peak -> 1e-10 against a hidden lag, measured),
-                # far from where the candidate's optimum lies.
-                v = {k: x for k, x in v.items() if not k.startswith("base.")}
+                # First round: a candidate starts from the calibrated baseline, except for
+                # a parameter the calibration pushed to an extreme to absorb the missing
+                # effect (lambda_peak -> 1e-10 against a hidden lag, measured), far from
+                # where the candidate's optimum lies: that one starts from the user's start.
+                # (Every candidate from the user's start redid the calibration's steps: a
+                # robot's 20 steps, 1.1 -> 0.4 of the chi-square, in each of 9 fits.)
+                v = {k: x for k, x in v.items() if not _pushed_away(setup, k, x)}
         subsets.append(free)
         values.append(v)
     with warnings.catch_warnings():
@@ -607,6 +609,28 @@ def _fit_round(
             ),
         )
     return fits
+
+
+PUSHED_AWAY = 3.0
+"""A calibrated baseline parameter more than this factor from the user's start (or of the
+other sign) counts as pushed to an extreme by a missing effect."""
+
+
+def _pushed_away(setup: _Setup, path: str, value: Any) -> bool:
+    """Whether the baseline parameter ``path`` (``"base.curve.mu_peak"``) at the calibrated
+    ``value`` lies more than :data:`PUSHED_AWAY` times from its start, or on the other side
+    of zero (an effect's path: never)."""
+    if not path.startswith("base."):
+        return False
+    from .identify import _get, _parts
+
+    a = np.asarray(value, np.float64)
+    s0 = np.asarray(_get(setup.train[0].model, _parts(path[len("base.") :])), np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = a / s0
+    same = np.where(s0 == 0, np.abs(a) <= 0, ratio > 0)
+    far = np.where(s0 == 0, False, (ratio > PUSHED_AWAY) | (ratio < 1.0 / PUSHED_AWAY))
+    return bool(np.any(~same | far))
 
 
 def _fit_one(
@@ -1363,7 +1387,7 @@ def diagnose(
     sparse_fallback: bool = True,
     prescreen: int | None = 5,
     config: SolverConfig | None = None,
-    max_steps: int = 40,
+    max_steps: int = 15,
     on_round: Any = None,
     executor: Any = None,
     group_size: int | None = None,
@@ -1387,7 +1411,11 @@ def diagnose(
             lag, whose score at their absent values says nothing); ``None`` fits every
             candidate.
         config: the solve (default Rodas4, rtol 1e-8, forward mode).
-        max_steps: Levenberg-Marquardt steps per candidate fit.
+        max_steps: Levenberg-Marquardt steps per candidate fit of a round (they only rank:
+            the chosen one is refitted with 4x the budget). A candidate still far from its
+            optimum after 15 steps is one that explains little (a rate limit on runs
+            without one: 40 steps, 8 min of a robot round, measured); the true effect
+            converges in 3-13 from the calibration.
         on_round: called as ``on_round(k, screening)`` after each round (to save it).
         executor: run each round's candidate fits as tasks of a
             :class:`jaxslip.sweeps.AbstractExecutor` (local processes, a Dask cluster), in
@@ -1563,7 +1591,7 @@ def diagnose(
     status = "no_missing_effect" if not current else "explained"
     if stopped:
         status = "stopped"
-    elif not final.at_noise_floor:
+    elif not final.at_noise_floor and not _correlated_at_floor(final):
         # Effects that explain only part of the misfit are partial findings, not names.
         status = "partial" if current else "unexplained"
         if sparse_fallback:
@@ -2005,7 +2033,31 @@ def _local_changes(setup, params, cal, windows, config, max_steps) -> list[Local
     return out
 
 
+def _correlated_at_floor(c: CandidateFit) -> bool:
+    """The residuals' size is the noise's (chi-square test passed) but they are correlated
+    (the whiteness test failed): quantised or coloured measurement noise, or an effect too
+    small for the runs to name. Nothing is left to explain in size, so the fit is not
+    ``partial``; the verdict says so."""
+    return c.noise_floor_z < NOISE_FLOOR_Z and c.whiteness_p < WHITENESS_ALPHA
+
+
+def _correlation_note(c: CandidateFit) -> str:
+    if not _correlated_at_floor(c):
+        return ""
+    return (
+        f"; the residuals have the noise's size (z = {c.noise_floor_z:.1f}) but are correlated "
+        f"(Ljung-Box p = {c.whiteness_p:.2g}): quantised or coloured measurement noise, or an "
+        "effect too small for these runs to name"
+    )
+
+
 def _verdict(status, named, unnamed, final, baseline, n_rounds, local=()) -> str:
+    return _verdict_text(status, named, unnamed, final, baseline, n_rounds, local) + (
+        _correlation_note(final) if status in ("no_missing_effect", "explained", "ambiguous") else ""
+    )
+
+
+def _verdict_text(status, named, unnamed, final, baseline, n_rounds, local=()) -> str:
     if status == "local_effect":
         parts = "; ".join(lc.formula for lc in local)
         before = max(lc.gap_before for lc in local)
@@ -2031,6 +2083,8 @@ def _verdict(status, named, unnamed, final, baseline, n_rounds, local=()) -> str
             "something else is missing (see the residual windows)"
         )
     if status == "no_missing_effect":
+        if _correlated_at_floor(final):
+            return "no missing effect found: no candidate explains the residuals"
         return "the baseline is at the noise floor: no missing effect found"
     if status == "explained":
         return f"missing effect(s): {ids}; the residuals are at the noise floor"

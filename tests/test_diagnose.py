@@ -377,3 +377,35 @@ def test_partial_verdict_says_what_is_explained_and_that_it_is_not_named():
     assert "not named" in v and "above the noise floor" in v
     two = [{"label": "actuator_lag"}, {"label": "rolling_resistance"}]
     assert "rolling_resistance explain part" in dg._verdict("partial", two, None, part, base, 2)
+
+
+def test_first_round_candidates_start_from_the_calibration_unless_it_ran_to_an_extreme():
+    from jaxslip.diagnose import MeasuredRun, _pushed_away, _setup
+
+    run = measured([])
+    m = start()  # mu_peak 1.0, lambda_peak 0.2
+    setup = _setup([MeasuredRun("a", m, run.ts, run.data, run.sigma)], PARAMS, [], None, 5)
+    assert not _pushed_away(setup, "base.curve.mu_peak", 0.8)  # a calibrated value: kept
+    assert not _pushed_away(setup, "base.curve.lambda_peak", 0.5)
+    assert _pushed_away(setup, "base.curve.lambda_peak", 1e-10)  # absorbed a missing lag
+    assert _pushed_away(setup, "base.curve.mu_peak", -0.1)  # the other sign
+    assert _pushed_away(setup, "base.curve.mu_peak", 3.5)
+    assert not _pushed_away(setup, "effects.0.T", 1e-10)  # effects' values are never reset
+
+
+def test_residuals_of_the_noise_size_but_correlated_are_not_a_partial_finding():
+    # Quantised encoders: the chi-square test passes, the whiteness test fails. Nothing is
+    # left to explain in size, so the verdict names nothing and says why the test failed.
+    from jaxslip.diagnose import CandidateFit, _correlated_at_floor, _verdict
+
+    def fit(z, p):
+        return CandidateFit("baseline", {}, {}, 1.0, 1, 1, 1, 1.0, 0.0, z, True, "ok",
+                            whiteness_p=p, gap={"v": 0.98})  # fmt: skip
+
+    quantised, white, big = fit(-2.4, 1e-9), fit(-0.5, 0.3), fit(8.0, 1e-9)
+    assert _correlated_at_floor(quantised)
+    assert not quantised.at_noise_floor
+    assert not _correlated_at_floor(white) and not _correlated_at_floor(big)
+    text = _verdict("no_missing_effect", [], None, quantised, quantised, 1)
+    assert "no missing effect" in text and "correlated (Ljung-Box p = 1e-09)" in text
+    assert "correlated" not in _verdict("no_missing_effect", [], None, white, white, 0)

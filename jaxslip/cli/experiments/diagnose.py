@@ -126,7 +126,7 @@ class DiagnoseConfig(_FitConfig):
     max_effects: Integer(ge=0, le=5) = 2
     prescreen: Integer(ge=1, le=100) | None = 5
     sparse_fallback: Flag() = True
-    max_steps: Integer(ge=1, le=10_000) = 60
+    max_steps: Integer(ge=1, le=10_000) = 15
     max_time: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
     solver: FitDynamicsSolverSection = Field(
         default_factory=lambda: FitDynamicsSolverSection.model_validate({})

@@ -552,12 +552,10 @@ def _fit_round(
     current_values: dict[str, Any],
     cands: list[int | None],
     num_free: int | None,
-    linearise: bool = False,
     with_current: bool = True,
 ):
     """The current model (unless not ``with_current``) and each candidate added to it, as
-    one nested fit (or, ``linearise``: the residuals and Jacobian of the current model
-    w.r.t. every parameter)."""
+    one nested fit."""
     models = setup.models(setup.train)
     dat = [_measured(r.data, r.sigma) for r in setup.train]
     y0s = [setup.y0(r, m) for r, m in zip(setup.train, models, strict=True)]
@@ -595,18 +593,11 @@ def _fit_round(
             config=setup.config,
             max_steps=setup.max_steps,
             num_free=num_free,
-            linearise_only=linearise,
-            **(
-                {}
-                if linearise
-                else {
-                    "executor": setup.executor,
-                    "group_size": setup.group_size,
-                    "rtol": SCREENING_TOL,
-                    "atol": SCREENING_TOL,
-                    "stall_chi2": SCREENING_STALL,
-                }
-            ),
+            executor=setup.executor,
+            group_size=setup.group_size,
+            rtol=SCREENING_TOL,
+            atol=SCREENING_TOL,
+            stall_chi2=SCREENING_STALL,
         )
     return fits
 
@@ -2052,9 +2043,10 @@ def _correlation_note(c: CandidateFit) -> str:
 
 
 def _verdict(status, named, unnamed, final, baseline, n_rounds, local=()) -> str:
-    return _verdict_text(status, named, unnamed, final, baseline, n_rounds, local) + (
-        _correlation_note(final) if status in ("no_missing_effect", "explained", "ambiguous") else ""
-    )
+    text = _verdict_text(status, named, unnamed, final, baseline, n_rounds, local)
+    if status in ("no_missing_effect", "explained", "ambiguous"):
+        text += _correlation_note(final)
+    return text
 
 
 def _verdict_text(status, named, unnamed, final, baseline, n_rounds, local=()) -> str:

@@ -662,18 +662,6 @@ def _lm_core(problem, z0, solver, max_steps, jac_mode):
 _lm_solve = eqx.filter_jit(_lm_core)
 
 
-@eqx.filter_jit
-def _residuals_and_jac(problem, z_full):
-    """Residuals and their Jacobian w.r.t. the full unconstrained vector (nothing freed)."""
-    sink = jnp.full((1,), z_full.shape[0])  # the one free slot is dropped
-
-    def f(zf):
-        p = eqx.tree_at(lambda p: (p.free_idx, p.z_fixed), problem, (sink, zf))
-        return p.raw_residuals(jnp.zeros(1 + p.n_free_seg * p.y0.size))
-
-    return _value_and_jac(f, z_full, problem.forward_jac())
-
-
 TRACE_COUNTS = {"fit_nested": 0, "lm": 0}
 """Traces of the vmapped nested-fit program and of any Levenberg-Marquardt fit (tests check
 that a second call, with another step budget too, reuses its program)."""
@@ -1159,7 +1147,6 @@ def fit_nested(
     atol: float = 1e-8,
     stall_chi2: float | None = None,
     num_free: int | None = None,
-    linearise_only: bool = False,
     executor: Any = None,
     group_size: int | None = None,
 ) -> list[DynamicsFit | None]:
@@ -1190,10 +1177,6 @@ def fit_nested(
             ``value / scale``).
         num_free: free slots per sub-model (default the largest subset); give a fixed
             number to reuse one compiled programme across calls with different subsets.
-        linearise_only: instead of fitting, return ``(r, J)``: the normalised data
-            residuals at the first sub-model's values (padded samples 0) and their Jacobian
-            w.r.t. every element of ``params`` (columns in the order of the elements), from
-            one forward-mode solve (for score tests of candidates).
         executor: run the sub-models as tasks of a :class:`jaxslip.sweeps.AbstractExecutor`
             (``ProcessExecutor``, ``DaskExecutor``: other processes or machines), in
             groups of ``group_size``; default: all in one vmapped program here. The numbers
@@ -1266,15 +1249,6 @@ def fit_nested(
     problem = eqx.tree_at(
         lambda p: (p.free_idx, p.z_fixed), problem, (jnp.asarray(free_idx), jnp.asarray(z_fixed))
     )
-    if linearise_only:
-        # The normalised data residuals and their Jacobian w.r.t. the physical elements
-        # (every listed element, subset 0's values): one forward-mode solve.
-        r, jac = _residuals_and_jac(problem, jnp.asarray(z_fixed[0]))
-        zf = jnp.asarray(z_fixed[0])
-        dth = jax.jvp(lambda u: _theta_of(u, kinds, problem.lo, problem.hi, problem.scale),
-                      (zf,), (jnp.ones(P),))[1]  # fmt: skip
-        n_data = int(np.asarray(problem.mask).size) * len(prep.chans)
-        return np.asarray(r)[:n_data], np.asarray(jac)[:n_data] / np.asarray(dth)
     solver = _lm_solver(rtol, atol, stall_chi2)
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
     N = len(subsets)

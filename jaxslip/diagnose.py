@@ -758,21 +758,21 @@ def _linearised(setup: _Setup, current: list[int], values: dict[str, Any], num_f
     compilation out of the 13 s the separate linearisation cost on 3 runs of 2000 samples,
     measured)."""
     base_free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
-    room = num_free - sum(setup.sizes[p] for p in base_free)
+    nb = sum(setup.sizes[p] for p in base_free)
     todo = [i for i in range(len(setup.effects)) if i not in current and not setup.start_differs(i)]
-    chunks, cur = [], []
+    chunks, cur, used = [], [], 0
     for i in todo:
         n = len(setup.cand_paths(i))
-        if cur and sum(len(setup.cand_paths(j)) for j in cur) + n > room:
+        if cur and used + n > num_free - nb:
             chunks.append(cur)
-            cur = []
+            cur, used = [], 0
         cur.append(i)
+        used += n
     if cur:
         chunks.append(cur)
     vals = setup.absent_values() | dict(values)
     r = B = None
     cols: dict[int, np.ndarray] = {}
-    nb = sum(setup.sizes[p] for p in base_free)
     for chunk in chunks or [[]]:
         free = base_free + [p for i in chunk for p in setup.cand_paths(i)]
         f = _fit_one(setup, free, vals, num_free, 1)
@@ -1403,10 +1403,10 @@ def diagnose(
             candidate.
         config: the solve (default Rodas4, rtol 1e-8, forward mode).
         max_steps: Levenberg-Marquardt steps per candidate fit of a round (they only rank:
-            the chosen one is refitted with 4x the budget). A candidate still far from its
-            optimum after 15 steps is one that explains little (a rate limit on runs
-            without one: 40 steps, 8 min of a robot round, measured); the true effect
-            converges in 3-13 from the calibration.
+            the chosen one is refitted with ``max(200, 4 max_steps)``). A candidate still
+            far from its optimum after 15 steps is one that explains little (a rate limit
+            on runs without one: 40 steps, 8 min of a robot round, measured); the true
+            effect converges in 3-13 from the calibration.
         on_round: called as ``on_round(k, screening)`` after each round (to save it).
         executor: run each round's candidate fits as tasks of a
             :class:`jaxslip.sweeps.AbstractExecutor` (local processes, a Dask cluster), in

@@ -17,7 +17,9 @@ the physics it misses:
    of one model and run one after another through one compiled program (the calibration's
    and the refits' as well; the step budget is traced). A score test at the current model
    (one forward-mode Jacobian w.r.t. every effect parameter) picks the most promising
-   ``prescreen`` candidates for the full fit. They are ranked by the Bayesian information
+   ``prescreen`` candidates for the full fit; a candidate that starts away from absent (a
+   saturation, a limit, a lag) joins them if the Gauss-Newton optimum predicted from its
+   start ranks among them. They are ranked by the Bayesian information
    criterion of the normalised residuals on the training runs::
 
        chi2 = sum_i ((h_i - d_i) / sigma_i)^2,     BIC = chi2 + k ln(n)
@@ -122,10 +124,18 @@ ALIKE = 0.95
 apart."""
 
 DEFAULT_CONFIG = SolverConfig(
-    solver="Rodas4", rtol=1e-6, atol=1e-8, max_steps=16384, adjoint="forward"
+    solver="Rodas4",
+    rtol=1e-6,
+    atol=1e-8,
+    max_steps=16384,
+    adjoint="forward",
+    differentiate_jacobian=False,
 )
 """The diagnosis' solve: at rtol 1e-6 the solver's error is far below 1 % noise and a 20 s
-robot run takes 3x fewer steps than at 1e-8 (408 vs 1344, measured)."""
+robot run takes 3x fewer steps than at 1e-8 (408 vs 1344, measured). The fits' Jacobians
+hold each step's Jacobian constant (:class:`jaxslip.solvers.AbstractRosenbrock`): within
+0.3 % of the exact ones and 1.6x (wheel) to 3x (robot) cheaper; the residuals, and so
+the fitted optimum to a fraction of its standard error, are unchanged."""
 
 
 # --------------------------------------------------------------------------------------
@@ -546,6 +556,27 @@ def _measured(data, sigma):
     )
 
 
+def _candidate_start(
+    setup: _Setup, current: list[int], current_values: dict[str, Any], i: int | None
+) -> tuple[list[str], dict[str, Any]]:
+    """The free paths and start values of candidate ``i`` added to the current model
+    (``None``, or one already in: the current model itself)."""
+    free = setup.base_paths + [p for j in current for p in setup.cand_paths(j)]
+    v = setup.absent_values() | dict(current_values)
+    if i is not None and i not in current:
+        free = free + setup.cand_paths(i)
+        v.update({f"effects.{i}.{p}": x for p, x in setup.start[i].items()})
+        if not current:
+            # First round: a candidate starts from the calibrated baseline, except for
+            # a parameter the calibration pushed to an extreme to absorb the missing
+            # effect (lambda_peak -> 1e-10 against a hidden lag, measured), far from
+            # where the candidate's optimum lies: that one starts from the user's start.
+            # (Every candidate from the user's start redid the calibration's steps: a
+            # robot's 20 steps, 1.1 -> 0.4 of the chi-square, in each of 9 fits.)
+            v = {k: x for k, x in v.items() if not _pushed_away(setup, k, x)}
+    return free, v
+
+
 def _fit_round(
     setup: _Setup,
     current: list[int],
@@ -559,23 +590,9 @@ def _fit_round(
     models = setup.models(setup.train)
     dat = [_measured(r.data, r.sigma) for r in setup.train]
     y0s = [setup.y0(r, m) for r, m in zip(setup.train, models, strict=True)]
-    base_free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
-    absent = setup.absent_values()
     subsets, values = [], []
     for i in ([None] if with_current else []) + list(cands):
-        free = list(base_free)
-        v = dict(absent) | dict(current_values)
-        if i is not None and i not in current:  # (None, or one already in: the current)
-            free += setup.cand_paths(i)
-            v.update({f"effects.{i}.{p}": x for p, x in setup.start[i].items()})
-            if not current:
-                # First round: a candidate starts from the calibrated baseline, except for
-                # a parameter the calibration pushed to an extreme to absorb the missing
-                # effect (lambda_peak -> 1e-10 against a hidden lag, measured), far from
-                # where the candidate's optimum lies: that one starts from the user's start.
-                # (Every candidate from the user's start redid the calibration's steps: a
-                # robot's 20 steps, 1.1 -> 0.4 of the chi-square, in each of 9 fits.)
-                v = {k: x for k, x in v.items() if not _pushed_away(setup, k, x)}
+        free, v = _candidate_start(setup, current, current_values, i)
         subsets.append(free)
         values.append(v)
     with warnings.catch_warnings():
@@ -808,6 +825,35 @@ def _scores(
         coef = np.linalg.lstsq(U, rp, rcond=None)[0]
         red = float(rp @ (U @ coef))
         out[i] = -red + U.shape[1] * math.log(n)
+    return out, float(r @ r), n
+
+
+def _probe_scores(
+    setup: _Setup,
+    current: list[int],
+    values: dict[str, Any],
+    num_free: int,
+    cands: list[int],
+    chi2_current: float,
+    n: int,
+) -> dict[int, float]:
+    """Predicted delta BIC of candidates that start away from absent (saturation, limits,
+    lags: the score test at absent says nothing about them): one Levenberg-Marquardt
+    evaluation at the start the round's fit would use gives the residuals ``r`` and their
+    Jacobian ``J`` over every free parameter, and the Gauss-Newton optimum from there is
+    predicted at chi-square ``|r - J J^+ r|^2``. A start that does not solve scores
+    ``-inf`` (it is fitted, and fails there, on the record)."""
+    out = {}
+    for i in cands:
+        free, v = _candidate_start(setup, current, values, i)
+        f = _fit_one(setup, free, v, num_free, 1)
+        if f is None:
+            out[i] = -math.inf
+            continue
+        J = np.nan_to_num(np.asarray(f.jacobian))
+        r = np.nan_to_num(np.asarray(f.residuals)).reshape(-1)
+        rest = r - J @ np.linalg.lstsq(J, r, rcond=None)[0]
+        out[i] = float(rest @ rest) - chi2_current + len(setup.cand_paths(i)) * math.log(n)
     return out
 
 
@@ -815,17 +861,27 @@ def _finalists(
     setup: _Setup, current: list[int], values: dict, prescreen: int | None, num_free: int
 ):
     """The candidates to fit in full this round: all (``prescreen`` None or at least their
-    number), else the ``prescreen`` best by score plus those that start away from absent
-    (saturation, limit, lag: their score at absent says nothing). Always the same count (padded
-    with ``None``, a copy of the current model), so every round reuses one program."""
+    number), else the ``prescreen`` best by the score test, and those that start away from
+    absent (saturation, limits, lags) whose predicted delta BIC from their start
+    (:func:`_probe_scores`) ranks among the ``prescreen`` best as well.
+
+    The second rule: those candidates were fitted in every round, and the dynamic ones
+    cost the most, on runs without them too (measured on the robot: an actuator lag 49 s
+    and a rate limit 39 s for 15 steps each, out of a 130 s round, neither improving on
+    the baseline by much; the effects of the library, 4-7 steps and 4-8 s each)."""
     n = len(setup.effects)
     forced = [i for i in range(n) if setup.start_differs(i)]
     if prescreen is None or prescreen + len(forced) >= n:
         return [i for i in range(n)], {}
-    scores = _scores(setup, current, values, num_free)
+    scores, chi2, n_res = _scores(setup, current, values, num_free)
     ranked = sorted((i for i in scores if i not in forced), key=lambda i: scores[i])
-    picks = [i for i in forced if i not in current] + ranked[:prescreen]
-    return picks + [None] * (prescreen + len(forced) - len(picks)), scores
+    picks = ranked[:prescreen]
+    probed = _probe_scores(
+        setup, current, values, num_free, [i for i in forced if i not in current], chi2, n_res
+    )
+    scores = scores | probed
+    bar = scores[picks[-1]] if picks else math.inf
+    return [i for i in forced if i in probed and probed[i] <= bar] + picks, scores
 
 
 def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float]]:
@@ -1158,7 +1214,7 @@ def screen_effects(
         params: the baseline's free parameters (paths into ``model``: ``curve.mu_peak``).
         candidates: effects at their start values (default :func:`candidate_effects`).
         y0: the baseline's initial state (the effects' own states are appended).
-        config: the solve (default forward mode, Rodas4 at rtol 1e-8).
+        config: the solve (default :data:`DEFAULT_CONFIG`).
         max_steps: Levenberg-Marquardt steps per fit.
         executor, group_size: run the candidate fits as tasks of an executor, in groups of
             ``group_size`` sub-models vmapped together (see
@@ -1184,9 +1240,12 @@ def _base_size(setup: _Setup) -> int:
 
 
 def _num_free(setup: _Setup, max_effects: int) -> int:
-    """Free slots of the fit program: the baseline's and those of ``max_effects`` effects
-    (the largest model a round, a pair or a polish fits). Each slot is a tangent of every
-    forward-mode Jacobian, used or not."""
+    """Free slots of the fit program: the baseline's and those of ``max_effects`` effects.
+    Each slot is a tangent of every forward-mode Jacobian, used or not, so a round fits
+    with the slots of its own models (round ``k``: ``k`` effects; a pair one more), not
+    those of the largest model a diagnosis may reach: a robot's first round with 5 slots
+    instead of 9 (measured: the Jacobian of a step is 0.85 s for 9 tangents, 0.18 s for the
+    solve alone). A later round compiles its own program (10-25 s), only if it runs."""
     per = max((len(setup.cand_paths(i)) for i in range(len(setup.effects))), default=0)
     return _base_size(setup) + per * max_effects
 
@@ -1398,10 +1457,12 @@ def diagnose(
         sparse_fallback: regress a structured residual that no named effect explains on a
             library of terms (:class:`~jaxslip.effects.DiscoveredTerms`).
         prescreen: fit in full only this many candidates per round, the best by the score
-            test at the current model (plus torque saturation, torque limit and actuator
-            lag, whose score at their absent values says nothing); ``None`` fits every
-            candidate.
-        config: the solve (default Rodas4, rtol 1e-8, forward mode).
+            test at the current model, plus those that start away from absent (torque
+            saturation and limit, actuator lag and rate limit: their score at absent says
+            nothing) whose Gauss-Newton prediction from their start ranks among these
+            as well; ``None`` fits every candidate.
+        config: the solve (default :data:`DEFAULT_CONFIG`: Rodas4, rtol 1e-6, forward
+            mode, each step's Jacobian held constant under differentiation).
         max_steps: Levenberg-Marquardt steps per candidate fit of a round (they only rank:
             the chosen one is refitted with ``max(200, 4 max_steps)``). A candidate still
             far from its optimum after 15 steps is one that explains little (a rate limit
@@ -1443,7 +1504,10 @@ def diagnose(
 
     t_start = time.perf_counter()
     setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
-    nf = _num_free(setup, max_effects)
+
+    def nf_for(n_effects: int) -> int:  # slots for models of n_effects effects
+        return _num_free(setup, n_effects)
+
     store = None
     if checkpoint is not None:
         key = diagnosis_fingerprint(
@@ -1461,7 +1525,8 @@ def diagnose(
     if st is None:
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        calibrated = _calibrate(setup, nf)
+        # (the first round's program: the calibration is its first use)
+        calibrated = _calibrate(setup, nf_for(min(1, max_effects)))
         timings["calibrate"] = time.perf_counter() - t0
         # A baseline already at the noise floor needs no screening: its round is the
         # calibration alone (no candidate fitted).
@@ -1490,7 +1555,15 @@ def diagnose(
             s = (
                 Screening(baseline=cal, candidates=[])
                 if st.skip
-                else _screen(setup, current, st.values, nf, st.ref, prescreen, st.latest)
+                else _screen(
+                    setup,
+                    current,
+                    st.values,
+                    nf_for(len(current) + 1),
+                    st.ref,
+                    prescreen,
+                    st.latest,
+                )
             )
             timings[f"round_{len(rounds) + 1}"] = time.perf_counter() - t0
             rounds.append(s)
@@ -1507,16 +1580,18 @@ def diagnose(
 
         def polish(c: CandidateFit, s=s) -> tuple[CandidateFit, list[int]]:
             trial = [*current, setup.labels.index(c.effect)]
-            p = _polish(setup, trial, c, s.baseline.bic, nf)
+            p = _polish(setup, trial, c, s.baseline.bic, nf_for(len(trial)))
             if len(trial) > 1:
-                p = _prune(setup, trial, p, nf)  # may drop an earlier effect from trial
+                p = _prune(setup, trial, p, nf_for(len(trial)))  # may drop an earlier one
             return p, trial
 
         t0 = time.perf_counter()
         kept, rejected = _first_kept(s.contenders[:MAX_CONTENDERS], polish, s.baseline)
         first = s.contenders[0]
         if rejected and rejected[0].effect == first.effect and len(current) + 2 <= max_effects:
-            pair = _pair_with(setup, current, rejected[0], s.baseline.bic, nf, s)
+            pair = _pair_with(
+                setup, current, rejected[0], s.baseline.bic, nf_for(len(current) + 2), s
+            )
             if pair is not None and (kept is None or pair[0].bic < kept[0].bic):
                 kept, rejected = pair, rejected[1:]  # the first is named, in the pair
         timings[f"polish_{len(rounds)}"] = time.perf_counter() - t0

@@ -541,6 +541,11 @@ def _dense_jvp(f):
     return g
 
 
+REJECTED_STALL_FACTOR = 10.0
+"""See :class:`_Budgeted`: after a rejected step, a trial promising less than this many
+times the stall threshold ends the fit."""
+
+
 class _Budgeted(optx.AbstractLeastSquaresSolver):
     """``solver`` stopped after ``budget`` steps (result ``nonlinear_max_steps_reached``),
     or, as converged, at an accepted point whose next trial step, by the Gauss-Newton model
@@ -560,7 +565,16 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
     much and goes on (measured: a torque limit whose first 7 trial steps were rejected went
     on to halve its chi-square). The undamped Gauss-Newton decrement would not do: it does
     not depend on a parameter's scale, so a parameter whose sensitivity has vanished (that
-    lag) still promises the whole projection of the residuals."""
+    lag) still promises the whole projection of the residuals.
+
+    After a rejected trial step the fit also stops, at its accepted point, once the next
+    trial promises less than ``REJECTED_STALL_FACTOR * stall``: the model has just been
+    wrong about a gain of that size. With a Jacobian that is accurate to a fraction of a
+    percent (``SolverConfig(differentiate_jacobian=False)``) the Gauss-Newton step at the
+    optimum promises the error's share of the gradient, is rejected, and optimistix's step
+    size, grown by every accepted step, takes a long run of rejections to bite: measured
+    on a robot's calibration, 28 rejected trial steps each promising 0.005 of chi-square
+    before one gaining 7e-5 was accepted (48 steps instead of 20)."""
 
     solver: optx.AbstractLeastSquaresSolver
     budget: jax.Array
@@ -594,7 +608,8 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
             d = ravel_pytree(inner.y_eval)[0] - ravel_pytree(y)[0]
             gain = jnp.sum(jnp.square(r)) - jnp.sum(jnp.square(r + J @ d))
             accepted = inner.num_accepted_steps > before
-            stalled = stalled | (accepted & (gain < self.stall))
+            promise = jnp.where(accepted, self.stall, REJECTED_STALL_FACTOR * self.stall)
+            stalled = stalled | (gain < promise)
             # The first step evaluates the start (and accepts it): its residuals are the
             # start's, so the fit's initial cost needs no solve of its own.
             r0 = jax.tree.map(lambda a, b: jnp.where(k == 0, a, b), r, r0)

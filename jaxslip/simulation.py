@@ -94,6 +94,10 @@ class SolverConfig:
         pcoeff, icoeff: PID controller coefficients (``0, 1`` is an I-controller).
         linear_solver: for jaxslip's Rosenbrock solvers, ``"lu"`` or ``"inverse"`` (see
             :class:`jaxslip.solvers.AbstractRosenbrock`).
+        differentiate_jacobian: for jaxslip's Rosenbrock solvers: ``False`` holds each
+            step's Jacobian constant under differentiation (derivatives 1.6-3x cheaper in
+            forward mode, within 0.3 % of the exact ones at rtol 1e-6; see
+            :class:`jaxslip.solvers.AbstractRosenbrock`). Default ``True`` (exact).
     """
 
     solver: str = "Kvaerno5"
@@ -106,6 +110,7 @@ class SolverConfig:
     pcoeff: float = 0.0
     icoeff: float = 1.0
     linear_solver: str = "lu"
+    differentiate_jacobian: bool = True
 
     def __post_init__(self):
         if self.solver not in solver_names():
@@ -129,11 +134,25 @@ class SolverConfig:
             raise ValueError(f"linear_solver {self.linear_solver!r} unknown; allowed: lu, inverse")
         if self.adjoint not in _ADJOINTS:
             raise ValueError(f"adjoint {self.adjoint!r} unknown; allowed: {', '.join(_ADJOINTS)}")
+        if not isinstance(self.differentiate_jacobian, bool):
+            raise ValueError(
+                f"differentiate_jacobian must be True or False, got {self.differentiate_jacobian!r}"
+            )
+        if not self.differentiate_jacobian and not issubclass(
+            _solver_class(self.solver), AbstractRosenbrock
+        ):
+            raise ValueError(
+                f"differentiate_jacobian=False needs one of jaxslip's Rosenbrock solvers "
+                f"({', '.join(JAXSLIP_SOLVERS)}), got solver {self.solver!r}"
+            )
 
     def make_solver(self) -> diffrax.AbstractSolver:
         cls = _solver_class(self.solver)
         if issubclass(cls, AbstractRosenbrock):
-            return cls(linear_solver=self.linear_solver)
+            return cls(
+                linear_solver=self.linear_solver,
+                differentiate_jacobian=self.differentiate_jacobian,
+            )
         if issubclass(cls, diffrax.AbstractImplicitSolver):
             root = diffrax.with_stepsize_controller_tols(_ROOT_FINDERS[self.root_finder])()
             return cls(root_finder=root)

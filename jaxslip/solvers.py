@@ -182,11 +182,28 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     program holds one copy per stage: about twice the compile time for the robot's closed
     loop with Rodas5 (measured: 13.8 s against 6.3 s) and no faster at run time. Both give
     the same steps to rounding.
+
+    ``differentiate_jacobian`` (static, default ``True``): derivatives through the solve
+    (``jax.jvp``, ``jax.grad``, a forward-mode fit Jacobian) include the derivative of each
+    step's Jacobian ``J`` and time derivative ``f_t``, so they are the exact derivatives of
+    the discrete solution. ``False`` holds ``J`` and ``f_t`` constant under differentiation:
+    the sensitivities are then integrated by the same stages with the primal's matrix
+    ``I / (h gamma) - J``, as stiff sensitivity solvers do (a W-method for the tangent
+    system, whose own Jacobian ``[[J, 0], [J' s, J]]`` loses its off-diagonal block). The
+    primal solution is unchanged to the bit; the derivatives are those of the continuous
+    problem to a lower order in ``h``. Measured on the diagnosis' superset models (3 x
+    2000-sample runs, Rodas4, rtol 1e-6, 9 forward-mode tangents;
+    ``experiments/bench_sensitivities.py``): the Jacobian of the trajectory 1.6x (wheel, 6
+    states) and 3.0x (robot, 15 states) cheaper to run, about as costly to compile, and
+    within 0.3 % of the exact one.
+    For fits (the residuals stay exact, only the search direction is approximate), not for
+    gradient checks against finite differences at tight tolerances.
     """
 
     term_structure: ClassVar = diffrax.AbstractTerm
     linear_solver: eqx.AbstractVar[str]
     unroll_stages: eqx.AbstractVar[bool]
+    differentiate_jacobian: eqx.AbstractVar[bool]
 
     @abc.abstractmethod
     def tableau(self) -> tuple:
@@ -221,6 +238,9 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             return out, out
 
         Jty, f0 = jax.jacfwd(f_ty, has_aux=True)(ty0)
+        if not self.differentiate_jacobian:
+            # f0 keeps its tangent: it is the first stage's right-hand side, not part of W.
+            Jty = jax.lax.stop_gradient(Jty)
         ft, J = Jty[:, 0], Jty[:, 1:]
         W = jnp.eye(n, dtype=y0.dtype) / (h_div * gamma) - J
         lu = jsl.lu_factor(W)
@@ -293,6 +313,7 @@ class Rodas4(AbstractRosenbrock):
     interpolation_cls: ClassVar[Callable[..., RosenbrockInterpolation]] = RosenbrockInterpolation
     linear_solver: str = eqx.field(default="lu", static=True)
     unroll_stages: bool = eqx.field(default=False, static=True)
+    differentiate_jacobian: bool = eqx.field(default=True, static=True)
 
     def tableau(self):
         return _rodas4_tableau()
@@ -325,6 +346,7 @@ class Rodas5(AbstractRosenbrock):
 
     linear_solver: str = eqx.field(default="lu", static=True)
     unroll_stages: bool = eqx.field(default=False, static=True)
+    differentiate_jacobian: bool = eqx.field(default=True, static=True)
 
     def tableau(self):
         return _rodas5_tableau()

@@ -161,3 +161,31 @@ def test_scanned_stages_equal_unrolled_stages(cls):
     a, b = solve(cls()), solve(cls(unroll_stages=True))
     assert int(a.stats["num_steps"]) == int(b.stats["num_steps"])
     np.testing.assert_allclose(a.ys, b.ys, rtol=1e-12, atol=1e-14)
+
+
+def test_frozen_jacobian_keeps_the_solution_and_approximates_its_derivative():
+    # differentiate_jacobian=False: the same steps and states, and a derivative that
+    # differs from the exact discrete one (so the flag acts) by far less than a fit needs.
+    def final(mu, frozen):
+        m = js.SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=mu),
+                           torque=js.Trapezoid(peak=2.0, t_start=0.2, t_rise=0.5))  # fmt: skip
+        cfg = js.SolverConfig("Rodas4", rtol=1e-6, atol=1e-8, adjoint="forward",
+                              differentiate_jacobian=not frozen)  # fmt: skip
+        return js.simulate(m, t1=2.0, n_save=21, config=cfg).ys[:, :2]
+
+    mu = jnp.asarray(0.2)
+    y_exact, d_exact = jax.jvp(lambda m: final(m, False), (mu,), (jnp.ones(()),))
+    y_frozen, d_frozen = jax.jvp(lambda m: final(m, True), (mu,), (jnp.ones(()),))
+    np.testing.assert_array_equal(y_frozen, y_exact)
+    rel = float(jnp.linalg.norm(d_frozen - d_exact) / jnp.linalg.norm(d_exact))
+    assert 0 < rel < 1e-2, rel
+    h = 1e-5
+    fd = (final(mu + h, False) - final(mu - h, False)) / (2 * h)
+    np.testing.assert_allclose(d_frozen, fd, rtol=2e-2, atol=2e-2 * float(jnp.abs(fd).max()))
+
+
+def test_frozen_jacobian_needs_a_rosenbrock_solver():
+    with pytest.raises(ValueError, match="differentiate_jacobian=False needs one of jaxslip's"):
+        js.SolverConfig("Kvaerno5", differentiate_jacobian=False)
+    with pytest.raises(ValueError, match="differentiate_jacobian must be True or False"):
+        js.SolverConfig("Rodas4", differentiate_jacobian="no")

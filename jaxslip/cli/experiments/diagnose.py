@@ -41,6 +41,7 @@ from ..config import (
     Flag,
     Integer,
     Plan,
+    SolverSection,
     StrictModel,
     Text,
     TimeConfig,
@@ -51,7 +52,6 @@ from ..output import SUMMARY, append_jsonl, atomic_write_json, atomic_write_text
 from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from .fitting import (
     FitDynamicsConfig,
-    FitDynamicsSolverSection,
     FitInitialState,
     FitModel,
     Names,
@@ -83,6 +83,22 @@ class DiagnoseRun(StrictModel):
     sha256: Text(optional=True) = None
 
 
+class DiagnoseSolverSection(SolverSection):
+    """The diagnosis' ODE solve, defaulting to the library's
+    ``jaxslip.diagnose.DEFAULT_CONFIG`` (Rodas4, rtol 1e-6, atol 1e-8, forward mode, each
+    step's Jacobian held constant under differentiation). Any key may be overridden."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _diagnose_defaults(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            d = dg.DEFAULT_CONFIG
+            defaults = {f.name: getattr(d, f.name) for f in dataclasses.fields(d)}
+            defaults["name"] = defaults.pop("solver")
+            return {**defaults, **data}
+        return data
+
+
 class DiagnoseConfig(_FitConfig):
     """Config of the ``diagnose`` experiment kind (see the module docstring).
 
@@ -100,11 +116,14 @@ class DiagnoseConfig(_FitConfig):
             ``{channel: number}``); every channel needs one (the tests need the noise).
         candidates: effect ids to test (``jaxslip effects`` lists them), or ``all``.
         max_effects: at most this many effects are added.
-        prescreen: candidates fitted in full per round, the best by the score test (plus
-            torque saturation and actuator lag); null fits every candidate.
+        prescreen: candidates fitted in full per round, the best by the score test (and
+            the saturation, limits and lags that rank among them by a prediction from their
+            start); null fits every candidate.
         sparse_fallback: regress an unexplained structured residual on library terms.
         max_steps: Levenberg-Marquardt steps per candidate fit.
-        solver: the ODE solve (default Rodas4, rtol 1e-8, forward mode).
+        solver: the ODE solve (default the library's ``jaxslip.diagnose.DEFAULT_CONFIG``:
+            Rodas4, rtol 1e-6, atol 1e-8, forward mode, each step's Jacobian held constant
+            under differentiation).
         executor: where each round's candidate fits run (:class:`ExecutorConfig`:
             ``in_process``, the default; ``processes``; ``dask``); the result is the same.
         max_time: a wall-clock budget in s (null: none), checked after the calibration
@@ -128,8 +147,8 @@ class DiagnoseConfig(_FitConfig):
     sparse_fallback: Flag() = True
     max_steps: Integer(ge=1, le=10_000) = 15
     max_time: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
-    solver: FitDynamicsSolverSection = Field(
-        default_factory=lambda: FitDynamicsSolverSection.model_validate({})
+    solver: DiagnoseSolverSection = Field(
+        default_factory=lambda: DiagnoseSolverSection.model_validate({})
     )
     executor: ExecutorConfig | None = None
     _runs: list[Any] = PrivateAttr(default_factory=list)

@@ -69,8 +69,9 @@ largest |clean - clean without it| over run 0 is 3.3-25 sigma, its RMS 0.9-10 si
 * ``quadratic_drag``: R = c_d v |v|, c_d = 0.006 N s^2/m^2.
 * ``ground_slope``: the path rises by ``angle`` = 0.006 rad: R = M g sin(angle) and
   N = M g cos(angle).
-* ``body_damping``: R = c v, c = 0.05 N s/m (wheel in grass; no library effect is linear in
-  v: not in the library, an unnamed effect).
+* ``body_damping``: R = c v, c = 0.05 N s/m (wheel in grass): the library's ``linear_drag``;
+  while the wheel rolls it is a viscous bearing's torque with b = c r^2, so the bearing
+  named alone is a wrong name, named with the drag as its alternative a correct one.
 * ``actuator_lag``: the axle torque tau_m follows the command, dtau_m/dt = (tau - tau_m) / T,
   T = 0.08 s.
 * ``rate_limit``: the drive's hard slew limit |dtau_axle/dt| <= R_max = 80 N m/s: the axle
@@ -756,9 +757,8 @@ WHEEL_CASES: dict[str, dict[str, Any]] = {
         ["ground_slope"], "angle = 0.006 rad (0.34 deg): M g sin = 0.12 N", angle=0.006
     ),
     "body_damping": _wheel(
-        [],
-        "c = 0.05 N s/m: R = c v (no library effect is linear in v: an unnamed effect)",
-        in_library=False,
+        ["linear_drag"],
+        "c = 0.05 N s/m: R = c v (while rolling, a bearing's b = c r^2 = 0.0045 N m s)",
         c_lin=0.05,
     ),
     "actuator_lag": _wheel(["actuator_lag"], "T = 0.08 s", lag=0.08),

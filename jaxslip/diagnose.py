@@ -452,6 +452,7 @@ def _typical(e: fx.AbstractEffect, model, data) -> dict[str, float]:
         "delta": 0.01,
         "k": 0.1,
         "c_d": 0.01 * m * g / max(speed, 1e-3) ** 2,
+        "c_v": 0.01 * m * g / max(speed, 1e-3),
         "angle": 0.01,
     }
 

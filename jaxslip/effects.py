@@ -61,6 +61,7 @@ __all__ = [
     "RadiusError",
     "LoadTransfer",
     "PeakSlipShift",
+    "LinearDrag",
     "QuadraticDrag",
     "GroundSlope",
     "SensorBias",
@@ -626,6 +627,36 @@ class LocalAdhesion(AbstractEffect):
 
     def adhesion(self, t):
         return 1.0 + (self.factor - 1.0) * self.window(t)
+
+
+@EFFECTS.register("linear_drag")
+class LinearDrag(AbstractEffect):
+    """Viscous damping of the body's motion, ``F = c_v v`` opposing it (soft ground, grass,
+    a towed load in a fluid at low speed). While the wheel rolls (``v = r w``) it is the
+    same resistance as :class:`ViscousBearingFriction` with ``b = c_v r^2`` (and on the
+    robot, per wheel, a share of it): the two differ only while the wheels slip, where one
+    acts on the body and the other on the wheel."""
+
+    c_v: ScalarLike = param(0.1)
+
+    excitation: ClassVar[str] = (
+        "runs at several speeds with the wheel slipping (spin-up or braking past the "
+        "traction peak): while it rolls, a force c_v v is the torque c_v r^2 w of a bearing"
+    )
+    description: ClassVar[str] = "linear drag: a force c_v * v opposing the motion"
+    neutral: ClassVar[dict[str, float]] = {"c_v": 0.0}
+    parameters: ClassVar[dict[str, str]] = {"c_v": "N s/m: damping coefficient"}
+
+    def __check_init__(self):
+        _check("LinearDrag", nonneg=("c_v",), c_v=self.c_v)
+
+    body_level: ClassVar[bool] = True
+
+    def resistance(self, v, N):
+        return self.c_v * v, 0.0
+
+    def body_force(self, V, psi):
+        return jnp.stack([-self.c_v * V[0], -self.c_v * V[1], 0.0 * V[2]])
 
 
 @EFFECTS.register("quadratic_drag")

@@ -57,6 +57,7 @@ def test_no_effects_is_the_wheel_itself():
         # Rolling at 1 m/s with no traction: only the effect's force/torque changes anything.
         (fx.RollingResistance(c_rr=0.02), -0.02 * 2.0 * G / 2.0, 0.0),
         (fx.QuadraticDrag(c_d=0.5), -0.5 * 1.0 * np.sqrt(1 + 1e-4) / 2.0, 0.0),
+        (fx.LinearDrag(c_v=0.4), -0.4 * 1.0 / 2.0, 0.0),
         (fx.GroundSlope(angle=0.05, mass=2.0), -G * np.sin(0.05), 0.0),
         (fx.ViscousBearingFriction(b=0.01), 0.0, -0.01 * (1 / 0.3) / 0.09),
         (fx.CoulombDrivetrainFriction(T_c=0.1), 0.0, -0.1 * np.tanh((1 / 0.3) / 0.01) / 0.09),
@@ -268,6 +269,9 @@ def test_robot_resistances_by_hand():
     speed = np.sqrt(0.8**2 + 0.3**2 + fx.V_SMOOTH**2)
     want = np.array([-0.5 * speed * 0.8, -0.5 * speed * 0.3, 0.0]) / M
     np.testing.assert_allclose(dr.vector_field(0.0, y, None)[3:6] - d0[3:6], want)
+    ld = js.AugmentedOmniRobot(base, (fx.LinearDrag(c_v=0.7),))
+    want = np.array([-0.7 * 0.8, -0.7 * 0.3, 0.0]) / M
+    np.testing.assert_allclose(ld.vector_field(0.0, y, None)[3:6] - d0[3:6], want)
     # Slope along world X, seen in the body frame at heading 0.4 rad.
     sl = js.AugmentedOmniRobot(base, (fx.GroundSlope(angle=0.05, mass=50.0),))
     f = -50.0 * G * np.sin(0.05)

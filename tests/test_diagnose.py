@@ -409,3 +409,22 @@ def test_residuals_of_the_noise_size_but_correlated_are_not_a_partial_finding():
     text = _verdict("no_missing_effect", [], None, quantised, quantised, 1)
     assert "no missing effect" in text and "correlated (Ljung-Box p = 1e-09)" in text
     assert "correlated" not in _verdict("no_missing_effect", [], None, white, white, 0)
+
+
+def test_a_lag_or_limit_is_fitted_only_when_its_prediction_from_its_start_ranks():
+    # Candidates that start away from absent have no score test; one evaluation at their
+    # start predicts their Gauss-Newton optimum, and they join the prescreened only if it
+    # ranks among them. Against a hidden rolling resistance neither the lag nor the limit does.
+    from jaxslip.diagnose import MeasuredRun, _calibrate, _finalists, _num_free, _setup
+
+    run = measured([fx.RollingResistance(c_rr=0.03)])
+    cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
+    setup = _setup([MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS, cands,
+                   None, 5)  # fmt: skip
+    nf = _num_free(setup, 1)
+    cal = _calibrate(setup, nf)
+    picks, scores = _finalists(setup, [], dict(cal.values), 1, nf)
+    labels = setup.labels
+    assert [labels[i] for i in picks] == ["rolling_resistance"]
+    forced = [labels.index("actuator_lag"), labels.index("torque_limit")]
+    assert all(np.isfinite(scores[i]) and scores[i] > scores[picks[0]] for i in forced)

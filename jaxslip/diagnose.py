@@ -1477,10 +1477,13 @@ def diagnose(
             Default: here, one fit after another (``group_size`` 1) through the one
             compiled program that the calibration and the refits use as well.
         max_time: a wall-clock budget in seconds (compilation included). It is checked
-            after the calibration and after each round (a round is not interrupted):
-            once it is spent, no further round starts and the diagnosis ends with status
-            ``"stopped"``, reporting what the finished rounds found. With ``resume``, it
-            counts from this call.
+            after the calibration, after each round (a round is not interrupted) and
+            before the stages that follow unexplained rounds (the sparse regression, each
+            run's local-change fit): once it is spent, nothing further starts. Spent
+            before or during the rounds, the diagnosis ends with status ``"stopped"``,
+            reporting what the finished rounds found; spent after them, with their verdict
+            (``partial``, ``unexplained``) and what was not run. With ``resume``, it counts
+            from this call.
         checkpoint: a file where the diagnosis keeps its state (pickled, written
             atomically) after the calibration, after each round's screening and after each
             round's decision, so that a killed diagnosis can continue; it is removed when
@@ -1655,13 +1658,16 @@ def diagnose(
             }
         )
     unnamed = None
+    skipped: list[str] = []  # stages after the rounds left out when the budget is spent
     status = "no_missing_effect" if not current else "explained"
     if stopped:
         status = "stopped"
     elif not final.at_noise_floor and not _correlated_at_floor(final):
         # Effects that explain only part of the misfit are partial findings, not names.
         status = "partial" if current else "unexplained"
-        if sparse_fallback:
+        if sparse_fallback and out_of_time():
+            skipped.append("the sparse regression on library terms")
+        elif sparse_fallback:
             t0 = time.perf_counter()
             unnamed = _sparse_terms(setup, current, final)
             timings["sparse_regression"] = time.perf_counter() - t0
@@ -1715,13 +1721,18 @@ def diagnose(
     local: list[LocalChange] = []
     if status in ("partial", "unexplained") and win_before.get("windows"):
         t0 = time.perf_counter()
-        local = _local_changes(setup, params, cal, win_before, config, max_steps)
+        got = _local_changes(setup, params, cal, win_before, config, max_steps, out_of_time)
         timings["local_change"] = time.perf_counter() - t0
+        if got is None:
+            skipped.append("the fit of a local change in the windows")
+        local = got or []
         if local and all(lc.at_noise_floor for lc in local):
             # The runs are explained by a change of the ground in time windows, without the
             # partial findings, which stood in for it.
             status, named = "local_effect", []
     verdict = _verdict(status, named, unnamed, final, baseline, len(rounds), local)
+    if skipped:
+        verdict += f"; not run for lack of time: {' and '.join(skipped)}"
     timings["total"] = time.perf_counter() - t_start
     if store is not None:
         store.remove()
@@ -2073,9 +2084,12 @@ def _finding(n: dict[str, Any]) -> str:
     return f"{n['label']} ({txt})"
 
 
-def _local_changes(setup, params, cal, windows, config, max_steps) -> list[LocalChange]:
+def _local_changes(
+    setup, params, cal, windows, config, max_steps, out_of_time=lambda: False
+) -> list[LocalChange] | None:
     """:func:`fit_local_change` on each training run's worst window of the calibrated
-    baseline (single wheel runs only; none otherwise)."""
+    baseline (single wheel runs only; none otherwise); ``None`` when ``out_of_time()``
+    before a run's fit (the changes are judged together, so a part is not reported)."""
     from .identify import _place
 
     if not all(isinstance(r.model, SingleWheel) for r in setup.train):
@@ -2085,6 +2099,8 @@ def _local_changes(setup, params, cal, windows, config, max_steps) -> list[Local
         mine = [w for w in windows["windows"] if w["run"] == r.name]
         if not mine:
             continue
+        if out_of_time():
+            return None
         w = max(mine, key=lambda w: w["excess"])
         vals = [jnp.asarray(cal.values[f"base.{p}"]) for p in params]
         run = dataclasses.replace(r, model=_place(r.model, list(params), vals))

@@ -428,3 +428,13 @@ def test_a_lag_or_limit_is_fitted_only_when_its_prediction_from_its_start_ranks(
     assert [labels[i] for i in picks] == ["rolling_resistance"]
     forced = [labels.index("actuator_lag"), labels.index("torque_limit")]
     assert all(np.isfinite(scores[i]) and scores[i] > scores[picks[0]] for i in forced)
+
+
+def test_a_spent_budget_skips_the_local_change_fits():
+    from jaxslip.diagnose import MeasuredRun, _local_changes, _setup
+
+    run = measured([])
+    setup = _setup([MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS, [], None, 5)
+    windows = {"windows": [{"run": "a", "excess": 3.0, "t_start": 0.5, "t_end": 0.9}]}
+    assert _local_changes(setup, PARAMS, None, windows, None, 5, lambda: True) is None
+    assert _local_changes(setup, PARAMS, None, {"windows": []}, None, 5, lambda: True) == []

@@ -411,6 +411,30 @@ def test_residuals_of_the_noise_size_but_correlated_are_not_a_partial_finding():
     assert "correlated" not in _verdict("no_missing_effect", [], None, white, white, 0)
 
 
+def test_finalists_take_a_forced_start_candidate_only_when_its_prediction_ranks(monkeypatch):
+    # The rule alone (the fits replaced by given scores; the slow test below fits them).
+    from jaxslip import diagnose as dg
+
+    run = measured([])
+    cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
+    setup = dg._setup([dg.MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS,
+                      cands, None, 5)  # fmt: skip
+    lab = setup.labels.index
+    rr, qd, lag, lim = (lab(n) for n in ("rolling_resistance", "quadratic_drag",
+                                         "actuator_lag", "torque_limit"))  # fmt: skip
+    monkeypatch.setattr(dg, "_scores", lambda *a: ({rr: -50.0, qd: -10.0}, 100.0, 252))
+    probed = {lag: -60.0, lim: -20.0}
+    monkeypatch.setattr(dg, "_probe_scores", lambda s, c, v, nf, todo, chi2, n: {
+        i: probed[i] for i in todo})  # fmt: skip
+    picks, scores = dg._finalists(setup, [], {}, 1, 5)
+    assert picks == [lag, rr] and scores[lim] == -20.0  # the limit ranks below the bar
+    probed[lag] = -40.0
+    assert dg._finalists(setup, [], {}, 1, 5)[0] == [rr]
+    probed[lim] = -55.0
+    assert dg._finalists(setup, [lag], {}, 1, 5)[0] == [lim, rr]  # (lag is in the model)
+
+
+@pytest.mark.slow  # 20-30 s (its own superset); the rule: the test above
 def test_a_lag_or_limit_is_fitted_only_when_its_prediction_from_its_start_ranks():
     # Candidates that start away from absent have no score test; one evaluation at their
     # start predicts their Gauss-Newton optimum, and they join the prescreened only if it

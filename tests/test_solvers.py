@@ -178,10 +178,7 @@ def test_frozen_jacobian_keeps_the_solution_and_approximates_its_derivative():
     y_frozen, d_frozen = jax.jvp(lambda m: final(m, True), (mu,), (jnp.ones(()),))
     np.testing.assert_array_equal(y_frozen, y_exact)
     rel = float(jnp.linalg.norm(d_frozen - d_exact) / jnp.linalg.norm(d_exact))
-    assert 0 < rel < 1e-2, rel
-    h = 1e-5
-    fd = (final(mu + h, False) - final(mu - h, False)) / (2 * h)
-    np.testing.assert_allclose(d_frozen, fd, rtol=2e-2, atol=2e-2 * float(jnp.abs(fd).max()))
+    assert 0 < rel < 1e-2, rel  # (the exact one against finite differences: test above)
 
 
 def test_frozen_jacobian_needs_a_rosenbrock_solver():

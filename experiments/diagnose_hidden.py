@@ -7,8 +7,9 @@ starts from wrong traction parameters (calibrated with every candidate), the who
 library is screened, and the held-out run scores the models. Per case it records whether
 the named effects are the hidden ones, the gap before/after (held-out RMS of the normalised
 residuals, 1 = noise floor) and the wall time. An *unnamed* case hides a linear body damping
-``F = -c v`` (wheel in grass; no library effect has it) to exercise the sparse-regression
-fallback.
+``F = -c v`` (wheel in grass) to exercise the sparse-regression fallback; the library's
+``linear_drag`` now has this form, so the case tests the naming of it instead (not rerun
+since it was added).
 
     python experiments/diagnose_hidden.py --vehicle wheel            # every case
     python experiments/diagnose_hidden.py --vehicle robot --cases rolling_resistance none:0

@@ -227,16 +227,16 @@ def test_diagnose_no_false_positive(seed):
 
 @pytest.mark.slow
 def test_unnamed_effect_is_found_by_sparse_regression():
-    """A linear body damping F = -0.3 v is in no named effect: the diagnosis reports it as
-    an unnamed term instead of a wrong name."""
-    terms = fx.DiscoveredTerms(terms=("F: v",), coefficients=np.asarray([-0.3]))
+    """A drive whose torque constant is 10 % low (a torque -0.1 tau on the wheel) is in no
+    named effect: the diagnosis reports it as an unnamed term instead of a wrong name."""
+    terms = fx.DiscoveredTerms(terms=("T: tau",), coefficients=np.asarray([-0.1]))
     runs = _runs([terms])
     runs_by_name = {r.name: r for r in runs}
     d = dg.diagnose(runs, params=PARAMS, max_effects=1)
     print(d.verdict)
     assert d.status == "unnamed_effect" and not d.named_effects, d.verdict
     terms = {t["term"]: t["coefficient"] for t in d.unnamed["terms"]}
-    assert terms.get("F: v") == pytest.approx(-0.3, rel=0.1)
+    assert terms.get("T: tau") == pytest.approx(-0.1, rel=0.1)
     # The "after" trajectories are those of the model with the discovered term.
     for r in d.final_models:
         got, base = d.final_models[r]["measured"], d.baseline_models[r]["measured"]

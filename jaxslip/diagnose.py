@@ -1509,9 +1509,6 @@ def diagnose(
     t_start = time.perf_counter()
     setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
 
-    def nf_for(n_effects: int) -> int:  # slots for models of n_effects effects
-        return _num_free(setup, n_effects)
-
     store = None
     if checkpoint is not None:
         key = diagnosis_fingerprint(
@@ -1530,7 +1527,7 @@ def diagnose(
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         # (the first round's program: the calibration is its first use)
-        calibrated = _calibrate(setup, nf_for(min(1, max_effects)))
+        calibrated = _calibrate(setup, _num_free(setup, min(1, max_effects)))
         timings["calibrate"] = time.perf_counter() - t0
         # A baseline already at the noise floor needs no screening: its round is the
         # calibration alone (no candidate fitted).
@@ -1563,7 +1560,7 @@ def diagnose(
                     setup,
                     current,
                     st.values,
-                    nf_for(len(current) + 1),
+                    _num_free(setup, len(current) + 1),
                     st.ref,
                     prescreen,
                     st.latest,
@@ -1584,9 +1581,9 @@ def diagnose(
 
         def polish(c: CandidateFit, s=s) -> tuple[CandidateFit, list[int]]:
             trial = [*current, setup.labels.index(c.effect)]
-            p = _polish(setup, trial, c, s.baseline.bic, nf_for(len(trial)))
+            p = _polish(setup, trial, c, s.baseline.bic, _num_free(setup, len(trial)))
             if len(trial) > 1:
-                p = _prune(setup, trial, p, nf_for(len(trial)))  # may drop an earlier one
+                p = _prune(setup, trial, p, _num_free(setup, len(trial)))  # may drop an earlier one
             return p, trial
 
         t0 = time.perf_counter()
@@ -1594,7 +1591,7 @@ def diagnose(
         first = s.contenders[0]
         if rejected and rejected[0].effect == first.effect and len(current) + 2 <= max_effects:
             pair = _pair_with(
-                setup, current, rejected[0], s.baseline.bic, nf_for(len(current) + 2), s
+                setup, current, rejected[0], s.baseline.bic, _num_free(setup, len(current) + 2), s
             )
             if pair is not None and (kept is None or pair[0].bic < kept[0].bic):
                 kept, rejected = pair, rejected[1:]  # the first is named, in the pair

@@ -15,13 +15,18 @@ os.environ.setdefault("JAXSLIP_NO_CACHE", "1")
 
 
 def _cheaper_xla_codegen():
-    """XLA:CPU's legacy elemental emitters instead of its fusion emitters: the same
-    operations (the suite passes either way), compiled in about 30 % less time, which is
-    most of the suite's wall time. A jaxlib that no longer knows the flag aborts the process
-    at backend start, so it is tried once in a subprocess first; the xdist workers and the
-    suite's own subprocesses inherit the result. A user's own ``XLA_FLAGS`` are left alone.
+    """Cheaper XLA:CPU code generation for the suite, whose time is mostly compilation
+    (590 s of compiling and 210 s of tracing in 1000 s of tests, measured) of programs that
+    then run for milliseconds: the legacy elemental emitters instead of the fusion emitters
+    (about 30 % less compile time) and LLVM at optimisation level 0 (the suite in 7.4 min
+    instead of 10.4 on one 2-core machine). XLA's own HLO optimisations are unchanged, so
+    the programs compute the same operations; only rounding differs (no fused
+    multiply-adds), which the tests' tolerances absorb. A jaxlib that no longer knows a flag
+    aborts the process at backend start, so they are tried once in a subprocess first; the
+    xdist workers and the suite's own subprocesses inherit the result. A user's own
+    ``XLA_FLAGS`` are left alone.
     """
-    flag = "--xla_cpu_use_fusion_emitters=false"
+    flag = "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0"
     if "XLA_FLAGS" in os.environ or os.environ.get("JAXSLIP_TEST_XLA_PROBED"):
         return
     import subprocess

@@ -183,7 +183,11 @@ def test_energy_never_increases_without_torque():
     np.testing.assert_allclose(ys, ref, rtol=1e-5, atol=1e-7)
 
 
-GRAD_CFG = SolverConfig(rtol=1e-10, atol=1e-12)
+# A Rosenbrock solver: its derivative is that of a fixed sequence of linear solves. Through
+# Kvaerno5's Newton iterations the derivative moves by up to 5e-4 relative when only the
+# rounding changes (LLVM at -O0 against -O2: 19.658 against 19.668, central differences
+# 19.668), as the iteration counts do; Rodas5 gives 19.66801 against 19.66824.
+GRAD_CFG = SolverConfig("Rodas5", rtol=1e-10, atol=1e-12)
 
 
 def smooth_wheel(mu_peak):

@@ -886,7 +886,11 @@ def _finalists(
 
 
 def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float]]:
-    """Held-out (else training) normalised RMS per channel of each fit."""
+    """Held-out (else training) normalised RMS per channel of each fit.
+
+    Each fit's model is solved alone, through the one batch-of-one program that every call
+    shares: a batch of the round's candidates compiled a program per batch size (14-17 s
+    per round on 3 runs of 2000 samples, for solves of 0.1-0.3 s each)."""
     runs = setup.valid or setup.train
     ok = [f for f in fits if f is not None]
     if not ok:
@@ -902,15 +906,16 @@ def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float
                 continue
             # The fitted run-0 model carries every parameter; move them onto this run.
             members.append(_with_inputs_of(f.model, m0))
-        stacked = stack_models(members)
         ts = np.asarray(run.ts)
         y0 = setup.y0(run, m0)
-        sol = simulate_batch(stacked, y0, t0=ts[0], t1=ts[-1], ts=ts, config=setup.config)
         for j, f in enumerate(fits):
             if f is None or j in bad:
                 continue
             mj = members[j]
-            meas = _measured_along(mj, sol.ts[j], sol.ys[j])[0]
+            sol = simulate_batch(
+                stack_models([mj]), y0, t0=ts[0], t1=ts[-1], ts=ts, config=setup.config
+            )
+            meas = _measured_along(mj, sol.ts[0], sol.ys[0])[0]
             for c, d in run.data.items():
                 s = np.broadcast_to(np.asarray(run.sigma[c], np.float64), ts.shape)
                 r = (np.asarray(meas[c]) - np.asarray(d)) / s

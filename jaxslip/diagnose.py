@@ -885,50 +885,37 @@ def _finalists(
     return [i for i in forced if i in probed and probed[i] <= bar] + picks, scores
 
 
-def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float]]:
-    """Held-out (else training) normalised RMS per channel of each fit.
+def _solve_alone(setup: _Setup, run: MeasuredRun, model):
+    """``model`` (a superset model under ``run``'s inputs) solved on ``run``'s samples
+    through the batch-of-one program that every held-out gap and trajectory shares: a
+    batch of a round's candidates compiled a program per batch size (14-17 s per round on
+    3 runs of 2000 samples, for solves of 0.1-0.3 s each)."""
+    ts = np.asarray(run.ts)
+    sol = simulate_batch(
+        stack_models([model]), setup.y0(run, model), t0=ts[0], t1=ts[-1], ts=ts,
+        config=setup.config,
+    )  # fmt: skip
+    return sol.ts[0], sol.ys[0]
 
-    Each fit's model is solved alone, through the one batch-of-one program that every call
-    shares: a batch of the round's candidates compiled a program per batch size (14-17 s
-    per round on 3 runs of 2000 samples, for solves of 0.1-0.3 s each)."""
+
+def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float]]:
+    """Held-out (else training) normalised RMS per channel of each fit (``{}`` for a fit
+    that is ``None``)."""
     runs = setup.valid or setup.train
-    ok = [f for f in fits if f is not None]
-    if not ok:
-        return [{} for _ in fits]
     sums: list[dict[str, list[float]]] = [dict() for _ in fits]
-    bad: set[int] = set()
     for run in runs:
         m0 = setup.wrap(run.model, setup.effects)
-        members = []
-        for f in fits:
+        for f, acc in zip(fits, sums, strict=True):
             if f is None:
-                members.append(m0)
                 continue
             # The fitted run-0 model carries every parameter; move them onto this run.
-            members.append(_with_inputs_of(f.model, m0))
-        ts = np.asarray(run.ts)
-        y0 = setup.y0(run, m0)
-        for j, f in enumerate(fits):
-            if f is None or j in bad:
-                continue
-            mj = members[j]
-            sol = simulate_batch(
-                stack_models([mj]), y0, t0=ts[0], t1=ts[-1], ts=ts, config=setup.config
-            )
-            meas = _measured_along(mj, sol.ts[0], sol.ys[0])[0]
+            m = _with_inputs_of(f.model, m0)
+            meas = _measured_along(m, *_solve_alone(setup, run, m))[0]
             for c, d in run.data.items():
-                s = np.broadcast_to(np.asarray(run.sigma[c], np.float64), ts.shape)
+                s = np.broadcast_to(np.asarray(run.sigma[c], np.float64), np.shape(run.ts))
                 r = (np.asarray(meas[c]) - np.asarray(d)) / s
-                sums[j].setdefault(c, []).extend(np.where(np.isfinite(r), r, 1e6).tolist())
-    return [
-        {
-            c: (float("inf") if j in bad else float(np.sqrt(np.mean(np.square(v)))))
-            for c, v in s.items()
-        }
-        if j not in bad
-        else {c: float("inf") for c in runs[0].data}
-        for j, s in enumerate(sums)
-    ]
+                acc.setdefault(c, []).extend(np.where(np.isfinite(r), r, 1e6).tolist())
+    return [{c: float(np.sqrt(np.mean(np.square(v)))) for c, v in acc.items()} for acc in sums]
 
 
 def _with_inputs_of(src, dst):
@@ -1389,10 +1376,7 @@ def _trajectories(setup: _Setup, fit: DynamicsFit, runs: list[MeasuredRun]):
     for run in runs:
         m = _with_inputs_of(fit.model, setup.wrap(run.model, setup.effects))
         ts = np.asarray(run.ts)
-        sol = simulate_batch(
-            stack_models([m]), setup.y0(run, m), t0=ts[0], t1=ts[-1], ts=ts, config=setup.config
-        )
-        ys = np.asarray(sol.ys[0])
+        ys = np.asarray(_solve_alone(setup, run, m)[1])
         meas, outs = _measured_along(m, jnp.asarray(ts), jnp.asarray(ys))
         out[run.name] = {
             "model": m,

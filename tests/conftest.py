@@ -18,10 +18,11 @@ def _cheaper_xla_codegen():
     """Cheaper XLA:CPU code generation for the suite, whose time is mostly compilation
     (590 s of compiling and 210 s of tracing in 1000 s of tests, measured) of programs that
     then run for milliseconds: the legacy elemental emitters instead of the fusion emitters
-    (about 30 % less compile time) and LLVM at optimisation level 0 (the suite in 7.4 min
-    instead of 10.4 on one 2-core machine). XLA's own HLO optimisations are unchanged, so
-    the programs compute the same operations; only rounding differs (no fused
-    multiply-adds), which the tests' tolerances absorb. A jaxlib that no longer knows a flag
+    (about 30 % less compile time) and LLVM at optimisation level 0 (about 20 % less wall
+    time again: four test files 148 -> 116 s and 139 -> 114 s, back to back, on a 2-core
+    machine). XLA's own HLO optimisations are unchanged, so the programs compute the same
+    operations; only rounding differs (no fused multiply-adds), which the tests' tolerances
+    absorb (test_single_wheel's gradient check says why it uses Rodas5). A jaxlib that no longer knows a flag
     aborts the process at backend start, so they are tried once in a subprocess first; the
     xdist workers and the suite's own subprocesses inherit the result. A user's own
     ``XLA_FLAGS`` are left alone.

@@ -184,9 +184,9 @@ def test_energy_never_increases_without_torque():
 
 
 # A Rosenbrock solver: its derivative is that of a fixed sequence of linear solves. Through
-# Kvaerno5's Newton iterations the derivative moves by up to 5e-4 relative when only the
-# rounding changes (LLVM at -O0 against -O2: 19.658 against 19.668, central differences
-# 19.668), as the iteration counts do; Rodas5 gives 19.66801 against 19.66824.
+# Kvaerno5's Newton iterations the derivative follows the iteration counts, which the
+# rounding alone changes: dv/dmu_peak at 0.1 is 19.658 with LLVM at -O0 and 19.668 at -O2
+# (central differences 19.668); through Rodas5, 19.66801 and 19.66824.
 GRAD_CFG = SolverConfig("Rodas5", rtol=1e-10, atol=1e-12)
 
 

@@ -22,10 +22,10 @@ def _cheaper_xla_codegen():
     time again: four test files 148 -> 116 s and 139 -> 114 s, back to back, on a 2-core
     machine). XLA's own HLO optimisations are unchanged, so the programs compute the same
     operations; only rounding differs (no fused multiply-adds), which the tests' tolerances
-    absorb (test_single_wheel's gradient check says why it uses Rodas5). A jaxlib that no longer knows a flag
-    aborts the process at backend start, so they are tried once in a subprocess first; the
-    xdist workers and the suite's own subprocesses inherit the result. A user's own
-    ``XLA_FLAGS`` are left alone.
+    absorb (test_single_wheel's gradient check says why it uses Rodas5). A jaxlib that no
+    longer knows a flag aborts the process at backend start, so they are tried once in a
+    subprocess first; the xdist workers and the suite's own subprocesses inherit the
+    result. A user's own ``XLA_FLAGS`` are left alone.
     """
     flag = "--xla_cpu_use_fusion_emitters=false --xla_backend_optimization_level=0"
     if "XLA_FLAGS" in os.environ or os.environ.get("JAXSLIP_TEST_XLA_PROBED"):

@@ -83,6 +83,7 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
 from . import fitting as _fitting
+from ._batching import vmap_skip_one
 from ._precision import float64_entry, float64_mode
 from .models.base import AbstractVehicleModel
 from .simulation import SolverConfig, _solve_one, simulate, stack_models
@@ -461,10 +462,20 @@ class _Problem(eqx.Module):
             def one(y0, t0, t1, ts):
                 return _solve_one(model, y0, t0, t1, ts, None, self.config, False).ys
 
-            ys = jax.vmap(one)(s0, t0, t1, ts)  # (S, m+1, ns)
+            ys = vmap_skip_one(one, (0, 0, 0, 0))(s0, t0, t1, ts)  # (S, m+1, ns)
             return self.predictions(model, ts, ys), ys
 
-        return eqx.filter_vmap(run)(self.model, s0, self.seg_t0, self.seg_t1, self.seg_ts)
+        # Runs one after another, not vmapped: a vmapped solve is a batched while loop,
+        # which JAX rewrites to step every run in lockstep under selects, and that program
+        # costs more to trace and compile (measured on a 3-run wheel fit: XLA compile
+        # 10.3-10.6 s vmapped, 7.6-8.2 s mapped) and runs no faster per step on a CPU.
+        dyn, static = eqx.partition(self.model, eqx.is_array)
+
+        def body(xs):
+            d, *rest = xs
+            return run(eqx.combine(d, static), *rest)
+
+        return jax.lax.map(body, (dyn, s0, self.seg_t0, self.seg_t1, self.seg_ts))
 
     def predictions(self, model, seg_ts, ys):
         S, M, ns = ys.shape

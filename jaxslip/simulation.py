@@ -26,6 +26,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree
 
+from ._batching import vmap_skip_one
 from ._fields import concrete_value
 from ._precision import float64_solve_entry
 from .models.base import AbstractVehicleModel
@@ -296,7 +297,7 @@ def _solve_batched(models, y0, y0_batched, t0, t1, ts, args, config, progress):
     TRACE_COUNTS["simulate_batch"] += 1
     fn = functools.partial(_solve_one, config=config, progress=progress)
     in_axes = (eqx.if_array(0), 0 if y0_batched else None, None, None, None, None)
-    return eqx.filter_vmap(fn, in_axes=in_axes)(models, y0, t0, t1, ts, args)
+    return vmap_skip_one(fn, in_axes)(models, y0, t0, t1, ts, args)
 
 
 def _save_times(t0, t1, ts, n_save):

@@ -1,0 +1,57 @@
+"""``vmap`` that skips a batch of one.
+
+A vmapped diffrax solve is a batched ``lax.while_loop``: JAX's batching rule finds by a
+fixed-point iteration which parts of the loop's carry are batched and rewrites the body
+to step every member in lockstep under ``select``. On a batch of one that buys nothing and
+costs a retrace of the whole loop, nested loops and all: measured on a single-run
+``fit_dynamics`` of the wheel, batching was 14 of 38 s (profiled) of tracing and
+compiling. A fit of one run, a diagnosis' held-out run solved alone, or a sweep of one
+member then traces and compiles the plain solve instead.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import equinox as eqx
+import jax
+
+__all__ = ["vmap_skip_one"]
+
+
+def _leaf_axis(spec, leaf):
+    axis = spec(leaf) if callable(spec) else spec
+    if axis not in (None, 0):
+        raise ValueError(f"vmap_skip_one supports in_axes of 0 or None per leaf, got {axis!r}")
+    return axis
+
+
+def vmap_skip_one(fn: Callable, in_axes: Sequence[Any] | None = None) -> Callable:
+    """``eqx.filter_vmap(fn, in_axes=in_axes)``, or, when every mapped leaf has a leading
+    axis of size 1, ``fn`` on the leaves' first entries with a unit axis put back on every
+    array output.
+
+    ``in_axes``: one entry per positional argument, each ``0``, ``None`` or a callable of
+    a leaf (such as ``eqx.if_array(0)``); default ``eqx.if_array(0)`` for every argument.
+    Shapes are static, so the choice is made at trace time."""
+
+    def wrapped(*args):
+        specs = [eqx.if_array(0)] * len(args) if in_axes is None else list(in_axes)
+        if len(specs) != len(args):
+            raise ValueError(f"in_axes has {len(specs)} entries for {len(args)} arguments")
+        sizes = set()
+        for spec, arg in zip(specs, args, strict=True):
+            for leaf in jax.tree.leaves(arg):
+                if _leaf_axis(spec, leaf) == 0:
+                    sizes.add(leaf.shape[0])
+        if sizes != {1}:
+            return eqx.filter_vmap(fn, in_axes=tuple(specs))(*args)
+
+        def first(spec, arg):
+            return jax.tree.map(lambda x: x[0] if _leaf_axis(spec, x) == 0 else x, arg)
+
+        out = fn(*[first(s, a) for s, a in zip(specs, args, strict=True)])
+        return jax.tree.map(lambda x: x[None] if eqx.is_array(x) else x, out)
+
+    return wrapped

@@ -509,17 +509,29 @@ class _Setup:
     max_steps: int
     executor: Any = None
     group_size: int | None = None
+    # Effects in every model that are never candidates: the sparse regression's library
+    # terms (all zero until it runs), so that it fits through the rounds' compiled program
+    # instead of compiling one of its own for a model with one more effect.
+    extra: tuple[fx.AbstractEffect, ...] = ()
+    extra_absent: tuple[dict[str, Any], ...] = ()
+    # The free-slot counts of the fit programs used so far (each compiled once).
+    programs: set[int] = dataclasses.field(default_factory=set)
+
+    @property
+    def model_effects(self) -> tuple[fx.AbstractEffect, ...]:
+        return (*self.effects, *self.extra)
 
     def cand_paths(self, i: int) -> list[str]:
-        e = self.effects[i]
+        e = self.model_effects[i]
         return [f"effects.{i}.{p}" for p in type(e).fitted_parameters()]
 
     @property
     def all_paths(self) -> list[str]:
-        return self.base_paths + [p for i in range(len(self.effects)) for p in self.cand_paths(i)]
+        n = len(self.model_effects)
+        return self.base_paths + [p for i in range(n) for p in self.cand_paths(i)]
 
     def models(self, runs, effects=None):
-        eff = self.effects if effects is None else effects
+        eff = self.model_effects if effects is None else effects
         return [self.wrap(r.model, eff) for r in runs]
 
     def y0(self, run, model):
@@ -538,6 +550,10 @@ class _Setup:
             for p in self.base_paths
         }
         out.update({p: 1 for i in range(len(self.effects)) for p in self.cand_paths(i)})
+        for j, e in enumerate(self.extra, start=len(self.effects)):
+            out.update(
+                {q: int(np.size(getattr(e, q.rsplit(".", 1)[1]))) for q in self.cand_paths(j)}
+            )
         return out
 
     def start_differs(self, i: int) -> bool:
@@ -547,6 +563,8 @@ class _Setup:
         out = {}
         for i in range(len(self.effects)):
             out.update({f"effects.{i}.{p}": v for p, v in self.absent[i].items()})
+        for j, a in enumerate(self.extra_absent, start=len(self.effects)):
+            out.update({f"effects.{j}.{p}": v for p, v in a.items()})
         return out
 
 
@@ -647,6 +665,7 @@ def _fit_one(
 ) -> DynamicsFit | None:
     """One sub-model of the superset fitted alone (the batch-of-one program, compiled once
     and shared by the calibration and every polish)."""
+    setup.programs.add(num_free)
     models = setup.models(setup.train)
     dat = [_measured(r.data, r.sigma) for r in setup.train]
     y0s = [setup.y0(r, m) for r, m in zip(setup.train, models, strict=True)]
@@ -904,7 +923,7 @@ def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float
     runs = setup.valid or setup.train
     sums: list[dict[str, list[float]]] = [dict() for _ in fits]
     for run in runs:
-        m0 = setup.wrap(run.model, setup.effects)
+        m0 = setup.wrap(run.model, setup.model_effects)
         for f, acc in zip(fits, sums, strict=True):
             if f is None:
                 continue
@@ -1090,7 +1109,9 @@ def _screen(
     )
 
 
-def _setup(runs, params, candidates, config, max_steps, executor=None, group_size=None) -> _Setup:
+def _setup(
+    runs, params, candidates, config, max_steps, executor=None, group_size=None, terms=False
+) -> _Setup:
     runs = list(runs)
     if not runs:
         raise ValueError("runs: give at least one measured run")
@@ -1132,6 +1153,14 @@ def _setup(runs, params, candidates, config, max_steps, executor=None, group_siz
         # this saved a 16 s compilation and ran the round as fast (134 s against 160 s),
         # since a vmapped Levenberg-Marquardt runs every member to the slowest one's steps.
         executor, group_size = InProcessExecutor(), (group_size or 1)
+    extra, extra_absent = (), ()
+    if terms:
+        lib = fx.DiscoveredTerms.library(wrap is AugmentedOmniRobot)
+        zeros = np.zeros(len(lib))
+        extra = (fx.DiscoveredTerms(terms=lib, coefficients=zeros),)
+        extra_absent = ({"coefficients": zeros},)
+        scales = fx.DiscoveredTerms.term_scales(model0, train[0].data, lib)
+        typical[f"effects.{len(effects)}.coefficients"] = scales
     return _Setup(
         wrap,
         effects,
@@ -1146,6 +1175,8 @@ def _setup(runs, params, candidates, config, max_steps, executor=None, group_siz
         max_steps,
         executor,
         group_size,
+        extra,
+        extra_absent,
     )
 
 
@@ -1374,7 +1405,7 @@ def _trajectories(setup: _Setup, fit: DynamicsFit, runs: list[MeasuredRun]):
     """Per run: the fitted model, its trajectory, measured channels and outputs."""
     out = {}
     for run in runs:
-        m = _with_inputs_of(fit.model, setup.wrap(run.model, setup.effects))
+        m = _with_inputs_of(fit.model, setup.wrap(run.model, setup.model_effects))
         ts = np.asarray(run.ts)
         ys = np.asarray(_solve_alone(setup, run, m)[1])
         meas, outs = _measured_along(m, jnp.asarray(ts), jnp.asarray(ys))
@@ -1496,7 +1527,9 @@ def diagnose(
         return max_time is not None and time.perf_counter() - t_start > max_time
 
     t_start = time.perf_counter()
-    setup = _setup(runs, params, candidates, config, max_steps, executor, group_size)
+    setup = _setup(
+        runs, params, candidates, config, max_steps, executor, group_size, terms=sparse_fallback
+    )
 
     store = None
     if checkpoint is not None:
@@ -2200,9 +2233,18 @@ def _sparse_terms(setup: _Setup, current: list[int], final: CandidateFit):
     baseline alone: the named effects were chosen while the unnamed one was missing and
     may stand in for part of it (a viscous friction for a linear body damping, measured),
     so the regression from the baseline can end simpler. The one of lower BIC is kept."""
-    runs = [_sparse_from(setup, current, final)]
+    if not setup.extra:
+        raise ValueError("the sparse regression needs the setup's library terms (terms=True)")
+    # A program already compiled with a free slot for terms beside the current model's
+    # parameters, the smallest such (fewest tangents); else the next round's.
+    need = sum(setup.sizes[p] for p in setup.base_paths) + sum(
+        len(setup.cand_paths(i)) for i in current
+    )
+    ready = sorted(n for n in setup.programs if n > need)
+    num_free = ready[0] if ready else _num_free(setup, len(current) + 1)
+    runs = [_sparse_from(setup, current, final, num_free)]
     if current:
-        alone = _sparse_from(setup, [], final)
+        alone = _sparse_from(setup, [], final, num_free)
         if alone is not None:
             alone["dropped"] = list(current)  # every named effect replaced by the terms
         runs.append(alone)
@@ -2213,61 +2255,136 @@ def _sparse_terms(setup: _Setup, current: list[int], final: CandidateFit):
     return min(acc, key=lambda r: r.get("delta_bic", math.inf))
 
 
-def _sparse_from(setup: _Setup, current: list[int], final: CandidateFit):
-    """:func:`_sparse_terms` with the named effects ``current`` free (the others absent):
-    backward elimination of terms by significance, then of the named effects the terms
-    make unnecessary."""
-    lib = fx.DiscoveredTerms.library(setup.wrap is AugmentedOmniRobot)
-    n_terms = len(lib)
-    scales = fx.DiscoveredTerms.term_scales(setup.train[0].model, setup.train[0].data, lib)
-    term = fx.DiscoveredTerms(terms=lib, coefficients=np.zeros(n_terms))
-    effects = (*setup.effects, term)
+SPARSE_T = 3.0
+"""A library term stays in the sparse regression while its coefficient is more than this
+many standard errors from zero."""
+
+SPARSE_SINGLES = 3
+"""How many single terms, the best by the linearised prediction, are fitted through the ODE
+against the term set the elimination ends on."""
+
+
+def _term_jacobian(setup, base_free, elems, vals, num_free):
+    """Residuals ``r`` at ``vals`` and their Jacobian w.r.t. ``base_free`` (``B``) and each
+    library term in ``elems`` (``U``, one column per term), from one Levenberg-Marquardt
+    evaluation per chunk of terms through the fit program (no solve of its own)."""
+    nb = sum(setup.sizes[p] for p in base_free)
+    per = max(num_free - nb, 1)
+    r = B = None
+    U = np.zeros((0, 0))
+    cols = []
+    for k in range(0, len(elems), per):
+        chunk = elems[k : k + per]
+        f = _fit_one(setup, base_free + chunk, vals, num_free, 1)
+        if f is None:
+            return None
+        J = np.nan_to_num(np.asarray(f.jacobian))
+        names = list(f.element_names)
+        if r is None:
+            r = np.nan_to_num(np.asarray(f.residuals)).reshape(-1)
+            B = J[:, [j for j, e in enumerate(names) if e not in chunk]]
+        cols += [J[:, names.index(e)] for e in chunk]
+    U = np.stack(cols, axis=1)
+    return r, B, U
+
+
+def _linear_elimination(r, B, U, t_min=SPARSE_T):
+    """Backward elimination on the linearised problem ``r + B d + U c = 0`` (Gauss-Newton
+    from the current fit, which the terms enter linearly): drop the least significant
+    active term until every term left has ``|c| / SE > t_min``. Standard errors use the
+    residual variance (at least 1, the normalised noise), so that a misfit far above the
+    noise does not make every term look significant. Returns the active mask and the
+    t-values of the last solve."""
+    n = U.shape[1]
+    active = np.ones(n, bool)
+    t = np.zeros(n)
+    while active.any():
+        X = np.concatenate([B, U[:, active]], axis=1)
+        beta, *_ = np.linalg.lstsq(X, -r, rcond=None)
+        res = r + X @ beta
+        dof = max(X.shape[0] - X.shape[1], 1)
+        s2 = max(float(res @ res) / dof, 1.0)
+        cov = s2 * np.linalg.pinv(X.T @ X)
+        se = np.sqrt(np.clip(np.diag(cov)[B.shape[1] :], 0.0, None))
+        c = beta[B.shape[1] :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta = np.where(se > 0, np.abs(c) / se, 0.0)
+        t = np.zeros(n)
+        t[active] = ta
+        worst = np.flatnonzero(active)[int(np.argmin(ta))]
+        if ta.min() > t_min:
+            break
+        active[worst] = False
+    return active, t
+
+
+def _single_term_gains(r, B, U):
+    """Predicted chi-square reduction of each term alone (the current free parameters
+    refitted beside it), on the linearised problem."""
+    proj = lambda X: X - B @ np.linalg.lstsq(B, X, rcond=None)[0]  # noqa: E731
+    rp, Up = proj(r), proj(U)
+    den = np.einsum("ij,ij->j", Up, Up)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(den > 0, (Up.T @ rp) ** 2 / den, 0.0)
+
+
+def _sparse_from(setup: _Setup, current: list[int], final: CandidateFit, num_free: int):
+    """:func:`_sparse_terms` with the named effects ``current`` free (the others absent).
+
+    The terms enter the dynamics linearly, so they are chosen on the linearised problem at
+    the current fit (its residuals and their sensitivities to every term, from a few
+    evaluations through the rounds' fit program), by backward elimination; the surviving
+    terms are then fitted through the ODE with the same program (its free slots bound how
+    many: the most significant are kept), insignificant ones dropped by refits, the best
+    single terms by the linear prediction tried against the set, and the named effects the
+    terms make unnecessary dropped (backward elimination). Before, every step of the
+    elimination was a fit through the ODE of a program with a slot per term: on 3 runs of
+    2000 samples, 144 s for the first fit (its compilation) and 34 s per refit."""
     k = len(setup.effects)
     path = f"effects.{k}.coefficients"
-    sub = dataclasses.replace(
-        setup,
-        effects=effects,
-        labels=[*setup.labels, "unnamed"],
-        absent=[*setup.absent, {}],
-        start=[*setup.start, {}],
-    )
-    sub.typical = dict(setup.typical) | {path: scales}
-    base_free = sub.base_paths + [p for i in current for p in sub.cand_paths(i)]
+    lib = setup.extra[0].terms
+    n_terms = len(lib)
+    elems = [f"{path}[{i}]" for i in range(n_terms)]
+    base_free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
     keep_eff = tuple(f"effects.{i}." for i in current)
-    fixed = sub.absent_values() | {
+    fixed = setup.absent_values() | {
         p: v
         for p, v in final.values.items()
-        if not p.startswith("effects.") or p.startswith(keep_eff)
+        if (not p.startswith("effects.") or p.startswith(keep_eff)) and p != path
     }
-    active = np.ones(n_terms, bool)
-    elems = [f"{path}[{i}]" for i in range(n_terms)]
-    # Every fitted parameter of the named effects (a Stribeck friction has four), not one
-    # per effect.
-    nf = _base_size(sub) + sum(len(sub.cand_paths(i)) for i in current) + n_terms
-    # Backward elimination by significance: refit, drop the least significant active term
-    # (smallest |c| / SE), until every term left is significant (|c| > 3 SE). Dropping all
-    # insignificant terms at once (plain STLSQ) fails on a collinear library: with every
-    # term free the standard errors are all large and nothing, or everything, survives.
-    vals = fixed | {path: np.zeros(n_terms)}
-    while True:
-        free = base_free + [e for e, a in zip(elems, active, strict=True) if a]
-        f = _fit_one(sub, free, vals, nf, 4 * sub.max_steps)
+    zero = {path: np.zeros(n_terms)}
+    lin = _term_jacobian(setup, base_free, elems, fixed | zero, num_free)
+    if lin is None:
+        return None
+    r, B, U = lin
+    active, t = _linear_elimination(r, B, U)
+    slots = num_free - sum(setup.sizes[p] for p in base_free)
+    if active.sum() > slots:  # the program's free slots: the most significant terms
+        keep = np.argsort(-np.where(active, t, -np.inf))[:slots]
+        active = np.isin(np.arange(n_terms), keep)
+
+    def fit_terms(act, vals):
+        free = base_free + [e for e, a in zip(elems, act, strict=True) if a]
+        return _fit_one(setup, free, vals, num_free, 4 * setup.max_steps)
+
+    f = None
+    vals = fixed | zero
+    while active.any():
+        f = fit_terms(active, vals)
         if f is None:
             return None
         c = np.asarray(f.values[path])
         se = np.asarray(f.standard_errors[path])
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            t = np.where(np.isfinite(se) & (se > 0), np.abs(c) / se, 0.0)
-        t = np.where(active, t, np.inf)
-        worst = int(np.argmin(t))
-        if t[worst] > 3.0:
+            tt = np.where(np.isfinite(se) & (se > 0), np.abs(c) / se, 0.0)
+        tt = np.where(active, tt, np.inf)
+        worst = int(np.argmin(tt))
+        if tt[worst] > SPARSE_T:
             break
         active[worst] = False
-        if not active.any():
-            break
         vals = fixed | dict(f.values) | {path: np.where(active, c, 0.0)}  # warm start
     act = active.copy()
-    if act.sum() == 0:
+    if f is None or act.sum() == 0:
         return {
             "accepted": False,
             "terms": [],
@@ -2275,35 +2392,36 @@ def _sparse_from(setup: _Setup, current: list[int], final: CandidateFit):
             "gap": final.gap,
             "dropped": [],
         }
-    rec = _record("unnamed", f, _gaps(sub, [f])[0], final.bic, sub)
+    rec = _record("unnamed", f, _gaps(setup, [f])[0], final.bic, setup)
     if act.sum() > 1:
         # The elimination can lose the right term early to a collinear one (a body force
         # ~ v against a wheel torque ~ w while the wheel rolls) and end on a larger set:
         # a single term of lower BIC replaces it (one missing effect is the common case).
-        for i in range(n_terms):
+        gains = _single_term_gains(r, B, U)
+        for i in np.argsort(-gains)[:SPARSE_SINGLES]:
             one = np.arange(n_terms) == i
-            fi = _fit_one(sub, base_free + [elems[i]], fixed | {path: np.zeros(n_terms)}, nf,
-                          4 * sub.max_steps)  # fmt: skip
+            fi = fit_terms(one, fixed | zero)
             if fi is None:
                 continue
-            ri = _record("unnamed", fi, _gaps(sub, [fi])[0], final.bic, sub)
+            ri = _record("unnamed", fi, _gaps(setup, [fi])[0], final.bic, setup)
             ci, si = np.asarray(fi.values[path]), np.asarray(fi.standard_errors[path])
-            if ri.usable and ri.bic < rec.bic and abs(ci[i]) > 3.0 * si[i]:
-                f, rec, act, c, se = fi, ri, one, ci, si
+            if ri.usable and ri.bic < rec.bic and abs(ci[i]) > SPARSE_T * si[i]:
+                f, rec, act = fi, ri, one
+    c, se = np.asarray(f.values[path]), np.asarray(f.standard_errors[path])
     # Named effects that only stood in for the unnamed one (they were added while it was
     # missing) are dropped when the terms make them unnecessary (backward elimination).
     dropped = []
     terms_free = [e for e, a in zip(elems, act, strict=True) if a]
     for j in list(current):
         keep = [i for i in current if i != j and i not in dropped]
-        free = sub.base_paths + [p for i in keep for p in sub.cand_paths(i)] + terms_free
-        vals = sub.absent_values() | {
+        free = setup.base_paths + [p for i in keep for p in setup.cand_paths(i)] + terms_free
+        vals = setup.absent_values() | {
             q: v for q, v in f.values.items() if not q.startswith(f"effects.{j}.")
         }
-        fj = _fit_one(sub, free, vals, nf, 4 * sub.max_steps)
+        fj = _fit_one(setup, free, vals, num_free, 4 * setup.max_steps)
         if fj is None:
             continue
-        rj = _record("unnamed", fj, _gaps(sub, [fj])[0], final.bic, sub)
+        rj = _record("unnamed", fj, _gaps(setup, [fj])[0], final.bic, setup)
         if rj.usable and rj.bic < rec.bic + BIC_EVIDENCE:
             dropped.append(j)
             f, rec = fj, rj
@@ -2330,5 +2448,5 @@ def _sparse_from(setup: _Setup, current: list[int], final: CandidateFit):
         "noise_floor_z": rec.noise_floor_z,
         "at_noise_floor": rec.at_noise_floor,
         "fit": f,  # (with "setup": the model with the terms; taken out by diagnose)
-        "setup": sub,
+        "setup": setup,
     }

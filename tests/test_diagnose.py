@@ -245,6 +245,26 @@ def test_unnamed_effect_is_found_by_sparse_regression():
         assert err[0] < 0.2 * err[1]
 
 
+def test_linear_term_elimination_keeps_the_terms_in_the_residual():
+    """The sparse regression's term selection on the linearised problem: residuals made of
+    two of eight collinear-ish library columns (plus unit noise and a free baseline
+    parameter) keep exactly those two; a residual of noise alone keeps none."""
+    rng = np.random.default_rng(3)
+    n = 3000
+    t = np.linspace(0.0, 1.0, n)
+    B = np.stack([np.ones(n)], axis=1)
+    U = np.stack([np.sin(2 * np.pi * (k + 1) * t) + 0.3 * t**k for k in range(8)], axis=1)
+    noise = rng.standard_normal(n)
+    r = -(U[:, 2] * 0.4 - U[:, 5] * 0.25 + 0.7 * B[:, 0]) + noise
+    active, tv = dg._linear_elimination(r, B, U)
+    assert np.flatnonzero(active).tolist() == [2, 5], tv
+    assert np.all(tv[active] > dg.SPARSE_T)
+    active, _ = dg._linear_elimination(noise, B, U)
+    assert not active.any()
+    # The single-term prediction ranks a term in the residual first.
+    assert int(np.argmax(dg._single_term_gains(-U[:, 2] + 0.1 * noise, B, U))) == 2
+
+
 def _row(effect, delta_bic, gap):
     return dg.CandidateFit(effect, {}, {}, 100.0, 90, 100, 2, 0.0, delta_bic, 5.0, True, "ok",
                            gap={"v": gap})  # fmt: skip

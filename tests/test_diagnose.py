@@ -256,13 +256,16 @@ def test_linear_term_elimination_keeps_the_terms_in_the_residual():
     U = np.stack([np.sin(2 * np.pi * (k + 1) * t) + 0.3 * t**k for k in range(8)], axis=1)
     noise = rng.standard_normal(n)
     r = -(U[:, 2] * 0.4 - U[:, 5] * 0.25 + 0.7 * B[:, 0]) + noise
-    active, tv = dg._linear_elimination(r, B, U)
+    active, tv, coef = dg._linear_elimination(r, B, U)
     assert np.flatnonzero(active).tolist() == [2, 5], tv
     assert np.all(tv[active] > dg.SPARSE_T)
-    active, _ = dg._linear_elimination(noise, B, U)
-    assert not active.any()
-    # The single-term prediction ranks a term in the residual first.
-    assert int(np.argmax(dg._single_term_gains(-U[:, 2] + 0.1 * noise, B, U))) == 2
+    np.testing.assert_allclose(coef[[2, 5]], [0.4, -0.25], atol=0.08)  # 3 SE (0.026)
+    assert np.all(coef[~active] == 0.0)
+    active, _, coef = dg._linear_elimination(noise, B, U)
+    assert not active.any() and not coef.any()
+    # The single-term prediction ranks a term in the residual first, at its coefficient.
+    gains, single = dg._single_term_gains(-U[:, 2] + 0.1 * noise, B, U)
+    assert int(np.argmax(gains)) == 2 and single[2] == pytest.approx(1.0, abs=0.01)
 
 
 def _row(effect, delta_bic, gap):

@@ -27,31 +27,53 @@ def _leaf_axis(spec, leaf):
     return axis
 
 
+def _is_spec_leaf(spec) -> bool:
+    return (
+        spec is None
+        or isinstance(spec, int)
+        or (callable(spec) and not isinstance(spec, eqx.Module))
+    )
+
+
+def _map_spec(spec, arg, fn):
+    """``fn(axis_spec, leaf)`` over the array-or-not leaves of ``arg``, where ``spec`` is
+    an axis spec (``0``, ``None``, a callable of a leaf) or a pytree prefix of ``arg``
+    with such specs at its leaves (as ``eqx.filter_vmap`` takes)."""
+    if _is_spec_leaf(spec):
+        return jax.tree.map(lambda x: fn(spec, x), arg)
+    return jax.tree.map(lambda s, x: _map_spec(s, x, fn), spec, arg, is_leaf=_is_spec_leaf)
+
+
 def vmap_skip_one(fn: Callable, in_axes: Sequence[Any] | None = None) -> Callable:
     """``eqx.filter_vmap(fn, in_axes=in_axes)``, or, when every mapped leaf has a leading
     axis of size 1, ``fn`` on the leaves' first entries with a unit axis put back on every
     array output.
 
-    ``in_axes``: one entry per positional argument, each ``0``, ``None`` or a callable of
-    a leaf (such as ``eqx.if_array(0)``); default ``eqx.if_array(0)`` for every argument.
-    Shapes are static, so the choice is made at trace time."""
+    ``in_axes``: one entry per positional argument, each ``0``, ``None``, a callable of a
+    leaf (such as ``eqx.if_array(0)``) or a pytree prefix of the argument with those at
+    its leaves; default ``eqx.if_array(0)`` for every argument. Shapes are static, so the
+    choice is made at trace time."""
 
     def wrapped(*args):
         specs = [eqx.if_array(0)] * len(args) if in_axes is None else list(in_axes)
         if len(specs) != len(args):
             raise ValueError(f"in_axes has {len(specs)} entries for {len(args)} arguments")
         sizes = set()
+
+        def size(spec, leaf):
+            if _leaf_axis(spec, leaf) == 0:
+                sizes.add(leaf.shape[0])
+            return leaf
+
         for spec, arg in zip(specs, args, strict=True):
-            for leaf in jax.tree.leaves(arg):
-                if _leaf_axis(spec, leaf) == 0:
-                    sizes.add(leaf.shape[0])
+            _map_spec(spec, arg, size)
         if sizes != {1}:
             return eqx.filter_vmap(fn, in_axes=tuple(specs))(*args)
 
-        def first(spec, arg):
-            return jax.tree.map(lambda x: x[0] if _leaf_axis(spec, x) == 0 else x, arg)
+        def first(spec, x):
+            return x[0] if _leaf_axis(spec, x) == 0 else x
 
-        out = fn(*[first(s, a) for s, a in zip(specs, args, strict=True)])
+        out = fn(*[_map_spec(s, a, first) for s, a in zip(specs, args, strict=True)])
         return jax.tree.map(lambda x: x[None] if eqx.is_array(x) else x, out)
 
     return wrapped

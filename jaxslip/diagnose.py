@@ -39,8 +39,9 @@ the physics it misses:
    terms of the speeds and torques, forces on the body and torques on the wheels) by
    sparse least squares *through the ODE* (SINDy-style, without differentiating noisy
    data; terms eliminated one at a time, least significant first, until every term left
-   is significant at 3 standard errors), and the discovered terms are reported in closed form as
-   an *unnamed* effect instead of forcing a wrong name.
+   is significant at 3 standard errors, on the fit's linearisation and then through the
+   ODE), and the discovered terms are reported in closed form as an *unnamed* effect
+   instead of forcing a wrong name.
 4. **Identifiability**: the candidates' sensitivities (Jacobian columns of their own
    parameter, the baseline's projected out) are correlated: two effects that look alike
    in these runs (|correlation| > :data:`ALIKE`) cannot be told apart, and the report says

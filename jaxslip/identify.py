@@ -705,7 +705,7 @@ def _lm_solve_nested(problem, z0s, solver, max_steps, jac_mode):
         is_leaf=lambda x: x is None,
     )
     fn = lambda p, z0: _lm_core(p, z0, solver, max_steps, jac_mode)  # noqa: E731
-    return eqx.filter_vmap(fn, in_axes=(axes, 0))(problem, z0s)
+    return vmap_skip_one(fn, (axes, 0))(problem, z0s)
 
 
 @dataclasses.dataclass(frozen=True)

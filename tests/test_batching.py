@@ -34,6 +34,23 @@ def test_equals_filter_vmap(batch, allclose):
     assert got[0].shape == (batch, 2) and got[1] == "m"
 
 
+@pytest.mark.parametrize("batch", [1, 2])
+def test_pytree_prefix_axes(batch, allclose):
+    # As eqx.filter_vmap takes them: a prefix of the argument with 0 / None at its leaves
+    # (the nested fit maps a problem's free-index and fixed-value fields only).
+    m = Scaled(gain=jnp.arange(1.0, batch + 1.0), name="m")
+    pair = (m, jnp.array([3.0, 4.0]))
+    spec = (Scaled(gain=0, name="m"), None)
+    x = jnp.arange(batch * 2.0).reshape(batch, 2)
+
+    def f(p, x):
+        return p[0](x)["y"] + p[1]
+
+    got = vmap_skip_one(f, (spec, 0))(pair, x)
+    want = eqx.filter_vmap(f, in_axes=(spec, 0))(pair, x)
+    assert allclose(got, want, rtol=0, atol=0) and got.shape == (batch, 2)
+
+
 def test_a_batch_of_one_is_not_batched():
     # A loop whose stopping test depends on the mapped value: vmapped, its test is
     # batched (one flag per member, the members stepped in lockstep under selects); a

@@ -1783,6 +1783,11 @@ def diagnose(
     )
 
 
+LOCAL_SCREEN_STEPS = 10
+"""Levenberg-Marquardt steps of each start of :func:`fit_local_change` before the best
+start alone goes on to ``max_steps``."""
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class LocalChange:
     """A change of the ground's adhesion inside a time window of one run, fitted through
@@ -1861,8 +1866,8 @@ def fit_local_change(
         edge: width of the window's smooth edges, s (default two sample intervals).
         config, max_steps: the solve and the Levenberg-Marquardt step budget.
 
-    Four starts (the end at half and all of the window, the factor at 0.5 and 2); the
-    best fit is kept. The factor is fitted in log (stays positive); the
+    Four starts (the end at half and all of the window, the factor at 0.5 and 2), each
+    for :data:`LOCAL_SCREEN_STEPS` steps; the best goes on to ``max_steps``. The factor is fitted in log (stays positive); the
     window's times are bounded by the run's first and last samples. The gap before is the
     baseline's (the run's model without the change).
     """
@@ -1889,27 +1894,38 @@ def fit_local_change(
     k = len(effects)
     names = [f"effects.{k}.{p}" for p in ("factor", "t_on", "t_off")]
     data = {c: np.asarray(x) for c, x in run.data.items()}
+
+    def fit_from(model, budget):
+        return fit_dynamics(
+            model,
+            ts,
+            data,
+            params=[*(f"base.{p}" for p in params), *names],
+            bounds={names[1]: (lo, hi), names[2]: (lo, hi)},
+            sigma=dict(run.sigma),
+            y0=run.y0,
+            config=config,
+            max_steps=budget,
+        )  # one compiled program for every start and budget (both are traced values)
+
     fit = None
     # The residuals' window starts where the change does, but lasts until the states have
     # recovered, past the change's end: the end is searched from several starts, and the
     # factor from below and above 1 (at 1 the window's times have no effect to fit by).
+    # Each start runs a few steps; the best goes on to convergence (four full fits per
+    # run were the longest stage of an out-of-library diagnosis on 3 x 2000 samples).
+    screen = min(LOCAL_SCREEN_STEPS, max_steps)
     for frac in (0.5, 1.0):
         for factor in (0.5, 2.0):
             end = max(a + frac * (b - a), a + 2 * pad)
             local = fx.LocalAdhesion(factor=factor, t_on=a, t_off=end, edge=edge)
-            f = fit_dynamics(
-                AugmentedWheel(run.model, (*effects, local)),
-                ts,
-                data,
-                params=[*(f"base.{p}" for p in params), *names],
-                bounds={names[1]: (lo, hi), names[2]: (lo, hi)},
-                sigma=dict(run.sigma),
-                y0=run.y0,
-                config=config,
-                max_steps=max_steps,
-            )  # one compiled program for every start (the starts are traced values)
+            f = fit_from(AugmentedWheel(run.model, (*effects, local)), screen)
             if fit is None or (np.isfinite(f.cost) and f.cost < fit.cost):
                 fit = f
+    if screen < max_steps and not fit.success:
+        f = fit_from(fit.model, max_steps)
+        if np.isfinite(f.cost) and f.cost <= fit.cost:
+            fit = f
     r = np.asarray(fit.residuals, np.float64)
     n = int(np.sum(np.isfinite(r)))
     dof = max(n - len(fit.element_names), 1)

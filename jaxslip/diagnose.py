@@ -1867,9 +1867,9 @@ def fit_local_change(
         config, max_steps: the solve and the Levenberg-Marquardt step budget.
 
     Four starts (the end at half and all of the window, the factor at 0.5 and 2), each
-    for :data:`LOCAL_SCREEN_STEPS` steps; the best goes on to ``max_steps``. The factor is fitted in log (stays positive); the
-    window's times are bounded by the run's first and last samples. The gap before is the
-    baseline's (the run's model without the change).
+    for :data:`LOCAL_SCREEN_STEPS` steps; the best goes on to ``max_steps``. The factor is
+    fitted in log (stays positive); the window's times are bounded by the run's first and
+    last samples. The gap before is the baseline's (the run's model without the change).
     """
     from .identify import fit_dynamics
 

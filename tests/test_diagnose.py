@@ -330,7 +330,7 @@ def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
     assert "several loads" in v and "reversals" in v
 
 
-def test_max_time_ends_the_diagnosis_after_the_calibration():
+def test_max_time_ends_the_diagnosis_after_the_calibration(tmp_path):
     # The screening test's model, data shapes, candidates, step budget (screen_effects'
     # default of 100, so the calibration's budget is the same) and free slots (one effect):
     # its compiled calibration is reused.
@@ -343,6 +343,14 @@ def test_max_time_ends_the_diagnosis_after_the_calibration():
     assert d.status == "stopped" and d.rounds == [] and d.named_effects == []
     assert "time budget ran out after 0 round(s)" in d.verdict
     assert not d.final.at_noise_floor and "round_1" not in d.timings
+    # The command line's report and ranking figure of a diagnosis without a round.
+    from jaxslip.cli.experiments import _diagnose_plots
+    from jaxslip.cli.experiments import diagnose as cli_diagnose
+
+    report = cli_diagnose.render_report("stopped", d, runs)
+    assert "## Round" not in report and "Wall time" in report
+    _diagnose_plots.plot_ranking(d, runs, tmp_path / "ranking.png", 40)
+    assert (tmp_path / "ranking.png").stat().st_size > 0
     with pytest.raises(ValueError, match="max_time"):
         dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=-1.0)
 

@@ -83,9 +83,13 @@ def plot_ranking(d, runs, path: Path, dpi: int) -> None:
     from jaxslip.diagnose import BIC_EVIDENCE
 
     plt = _plt()
-    fig, axes = plt.subplots(
-        1, len(d.rounds), figsize=(5 * len(d.rounds), 4), layout="constrained", squeeze=False
-    )
+    n = max(len(d.rounds), 1)
+    fig, axes = plt.subplots(1, n, figsize=(5 * n, 4), layout="constrained", squeeze=False)
+    if not d.rounds:  # stopped by its time budget right after the calibration
+        ax = axes[0, 0]
+        ax.text(0.5, 0.5, "no round screened\n(stopped after the calibration)",
+                ha="center", va="center", transform=ax.transAxes)  # fmt: skip
+        ax.set_axis_off()
     for k, s in enumerate(d.rounds):
         ax = axes[0, k]
         rows = [c for c in s.candidates if c.usable]

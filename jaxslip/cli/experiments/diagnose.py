@@ -613,8 +613,8 @@ def render_report(name: str, d: dg.Diagnosis, runs: list[dg.MeasuredRun]) -> str
         lines += [f"- {s}" for s in d.suggestions]
     else:
         lines.append("- no two leading candidates explain the runs equally well.")
-    last = d.rounds[0]
-    weak = [c for c in last.candidates if c.detectable]
+    # (no round: a diagnosis stopped by its time budget right after the calibration)
+    weak = [c for c in d.rounds[0].candidates if c.detectable] if d.rounds else []
     if weak:
         lines += [
             "",

@@ -514,7 +514,6 @@ class _Setup:
     # terms (all zero until it runs), so that it fits through the rounds' compiled program
     # instead of compiling one of its own for a model with one more effect.
     extra: tuple[fx.AbstractEffect, ...] = ()
-    extra_absent: tuple[dict[str, Any], ...] = ()
     # The free-slot counts of the fit programs used so far (each compiled once).
     programs: set[int] = dataclasses.field(default_factory=set)
 
@@ -564,8 +563,9 @@ class _Setup:
         out = {}
         for i in range(len(self.effects)):
             out.update({f"effects.{i}.{p}": v for p, v in self.absent[i].items()})
-        for j, a in enumerate(self.extra_absent, start=len(self.effects)):
-            out.update({f"effects.{j}.{p}": v for p, v in a.items()})
+        sizes = self.sizes if self.extra else {}
+        for j in range(len(self.effects), len(self.model_effects)):  # absent: zero terms
+            out.update({q: np.zeros(sizes[q]) for q in self.cand_paths(j)})
         return out
 
 
@@ -801,38 +801,57 @@ def _linearised(setup: _Setup, current: list[int], values: dict[str, Any], num_f
     compilation out of the 13 s the separate linearisation cost on 3 runs of 2000 samples,
     measured)."""
     base_free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
-    nb = sum(setup.sizes[p] for p in base_free)
     todo = [i for i in range(len(setup.effects)) if i not in current and not setup.start_differs(i)]
-    chunks, cur, used = [], [], 0
-    for i in todo:
-        n = len(setup.cand_paths(i))
-        if cur and used + n > num_free - nb:
+    got = _jacobian_columns(
+        setup, base_free, [setup.cand_paths(i) for i in todo], setup.absent_values() | dict(values),
+        num_free,
+    )  # fmt: skip
+    if got is None:
+        raise ValueError("the current model's fit failed: its values do not solve")
+    r, B, U = got
+    bounds = np.cumsum([0] + [len(setup.cand_paths(i)) for i in todo])
+    return r, B, {i: U[:, a:b] for i, a, b in zip(todo, bounds[:-1], bounds[1:], strict=True)}
+
+
+def _split_jacobian(f: DynamicsFit, elems: list[str]):
+    """A fit's residuals (flat), its Jacobian's columns of every element but ``elems``, and
+    those of ``elems`` in their order."""
+    names = list(f.element_names)
+    J = np.nan_to_num(np.asarray(f.jacobian))
+    cols = [names.index(e) for e in elems]
+    rest = [j for j in range(J.shape[1]) if j not in cols]
+    return np.nan_to_num(np.asarray(f.residuals)).reshape(-1), J[:, rest], J[:, cols]
+
+
+def _jacobian_columns(setup, base_free, groups, vals, num_free):
+    """Residuals ``r`` at ``vals``, their Jacobian ``B`` w.r.t. ``base_free`` and ``U``
+    w.r.t. every element of ``groups`` (lists of scalar paths, in order), from the fit
+    program itself: one Levenberg-Marquardt step evaluates the residuals and their Jacobian
+    at the start, then stops; as many groups per call as the program has free slots beside
+    ``base_free``, a few calls in all, instead of a differentiated solve of its own (a
+    program of its own: 9 s of tracing and compilation out of the 13 s the separate
+    linearisation cost on 3 runs of 2000 samples, measured). ``None`` if the start does not
+    solve."""
+    room = num_free - sum(setup.sizes[p] for p in base_free)
+    chunks, cur = [], []
+    for g in groups:
+        if cur and len(cur) + len(g) > room:
             chunks.append(cur)
-            cur, used = [], 0
-        cur.append(i)
-        used += n
-    if cur:
+            cur = []
+        cur = cur + list(g)
+    if cur or not chunks:
         chunks.append(cur)
-    vals = setup.absent_values() | dict(values)
     r = B = None
-    cols: dict[int, np.ndarray] = {}
-    for chunk in chunks or [[]]:
-        free = base_free + [p for i in chunk for p in setup.cand_paths(i)]
-        f = _fit_one(setup, free, vals, num_free, 1)
+    blocks = []
+    for chunk in chunks:
+        f = _fit_one(setup, base_free + chunk, vals, num_free, 1)
         if f is None:
-            raise ValueError("the current model's fit failed: its values do not solve")
-        J = np.nan_to_num(np.asarray(f.jacobian))
+            return None
+        rc, Bc, Uc = _split_jacobian(f, chunk)
         if r is None:
-            r = np.nan_to_num(np.asarray(f.residuals)).reshape(-1)
-            if r.shape[0] != J.shape[0]:  # pragma: no cover - a layout the fit never gives
-                raise RuntimeError("residuals and Jacobian rows disagree")
-            B = J[:, :nb]
-        k = nb
-        for i in chunk:
-            n = len(setup.cand_paths(i))
-            cols[i] = J[:, k : k + n]
-            k += n
-    return r, B, cols
+            r, B = rc, Bc
+        blocks.append(Uc)
+    return r, B, np.concatenate(blocks, axis=1)
 
 
 def _scores(
@@ -1159,12 +1178,10 @@ def _setup(
         # this saved a 16 s compilation and ran the round as fast (134 s against 160 s),
         # since a vmapped Levenberg-Marquardt runs every member to the slowest one's steps.
         executor, group_size = InProcessExecutor(), (group_size or 1)
-    extra, extra_absent = (), ()
+    extra = ()
     if terms:
         lib = fx.DiscoveredTerms.library(wrap is AugmentedOmniRobot)
-        zeros = np.zeros(len(lib))
-        extra = (fx.DiscoveredTerms(terms=lib, coefficients=zeros),)
-        extra_absent = ({"coefficients": zeros},)
+        extra = (fx.DiscoveredTerms(terms=lib, coefficients=np.zeros(len(lib))),)
         scales = fx.DiscoveredTerms.term_scales(model0, train[0].data, lib)
         typical[f"effects.{len(effects)}.coefficients"] = scales
     return _Setup(
@@ -1182,7 +1199,6 @@ def _setup(
         executor,
         group_size,
         extra,
-        extra_absent,
     )
 
 
@@ -2304,36 +2320,10 @@ better than the torque term, their effects cancelling to a net drive of 3 N."""
 def _cancellation(f: DynamicsFit, elems: list[str], c: np.ndarray) -> float:
     """``sum_k |J_k c_k| / |sum_k J_k c_k|`` over the fitted terms ``elems`` (1 for one
     term; large when large terms cancel)."""
-    names = list(f.element_names)
-    J = np.nan_to_num(np.asarray(f.jacobian))
-    parts = [J[:, names.index(e)] * ck for e, ck in zip(elems, c, strict=True)]
+    parts = list((_split_jacobian(f, elems)[2] * np.asarray(c)).T)
     joint = float(np.linalg.norm(np.sum(parts, axis=0)))
     total = float(sum(np.linalg.norm(p) for p in parts))
     return total / joint if joint > 0 else (1.0 if total == 0 else math.inf)
-
-
-def _term_jacobian(setup, base_free, elems, vals, num_free):
-    """Residuals ``r`` at ``vals`` and their Jacobian w.r.t. ``base_free`` (``B``) and each
-    library term in ``elems`` (``U``, one column per term), from one Levenberg-Marquardt
-    evaluation per chunk of terms through the fit program (no solve of its own)."""
-    nb = sum(setup.sizes[p] for p in base_free)
-    per = max(num_free - nb, 1)
-    r = B = None
-    U = np.zeros((0, 0))
-    cols = []
-    for k in range(0, len(elems), per):
-        chunk = elems[k : k + per]
-        f = _fit_one(setup, base_free + chunk, vals, num_free, 1)
-        if f is None:
-            return None
-        J = np.nan_to_num(np.asarray(f.jacobian))
-        names = list(f.element_names)
-        if r is None:
-            r = np.nan_to_num(np.asarray(f.residuals)).reshape(-1)
-            B = J[:, [j for j, e in enumerate(names) if e not in chunk]]
-        cols += [J[:, names.index(e)] for e in chunk]
-    U = np.stack(cols, axis=1)
-    return r, B, U
 
 
 def _linear_elimination(r, B, U, c0=None, t_min=SPARSE_T):
@@ -2416,7 +2406,7 @@ def _sparse_from(
         m0 = setup.train[0].model
         fixed |= {p: np.asarray(_get(m0, _parts(p[len("base.") :]))) for p in setup.base_paths}
     zero = {path: np.zeros(n_terms)}
-    lin = _term_jacobian(setup, base_free, elems, fixed | zero, num_free)
+    lin = _jacobian_columns(setup, base_free, [[e] for e in elems], fixed | zero, num_free)
     if lin is None:
         return None
     r, B, U = lin
@@ -2455,13 +2445,8 @@ def _sparse_from(
         if tt.min() > SPARSE_T:
             break
         idx = np.flatnonzero(active)
-        names = list(f.element_names)
-        J = np.nan_to_num(np.asarray(f.jacobian))
-        cols = [names.index(elems[i]) for i in idx]
-        Bf = J[:, [j for j in range(J.shape[1]) if j not in cols]]
-        sub, _, _ = _linear_elimination(
-            np.nan_to_num(np.asarray(f.residuals)).reshape(-1), Bf, J[:, cols], c[idx]
-        )
+        rf, Bf, Uf = _split_jacobian(f, [elems[i] for i in idx])
+        sub, _, _ = _linear_elimination(rf, Bf, Uf, c[idx])
         if sub.all():
             sub[int(np.argmin(tt[idx]))] = False
         active[idx[~sub]] = False

@@ -1843,20 +1843,6 @@ class LocalChange:
         )
 
 
-def _rms_misfit(model, run: MeasuredRun, config: SolverConfig | None = None) -> float:
-    """RMS of ``(model - data) / sigma`` over the run's samples and channels."""
-    from .simulation import simulate
-
-    ts = np.asarray(run.ts, np.float64)
-    sol = simulate(model, ts=ts, t1=float(ts[-1]), y0=run.y0, config=config)
-    pred = model.measured(sol.ts, sol.ys)
-    r = [
-        (np.asarray(pred[c]) - np.asarray(x)) / np.asarray(run.sigma[c])
-        for c, x in run.data.items()
-    ]
-    return float(np.sqrt(np.mean(np.square(r))))
-
-
 @float64_entry
 def fit_local_change(
     run: MeasuredRun,
@@ -1885,7 +1871,10 @@ def fit_local_change(
     Four starts (the end at half and all of the window, the factor at 0.5 and 2), each
     for :data:`LOCAL_SCREEN_STEPS` steps; the best goes on to ``max_steps``. The factor is
     fitted in log (stays positive); the window's times are bounded by the run's first and
-    last samples. The gap before is the baseline's (the run's model without the change).
+    last samples. The refit of the best start stops once a step promises less than
+    ``1 / max_steps`` of the chi-square still above the noise floor's bound (the change
+    cannot reach the floor at that pace). The gap before is the baseline's (the run's
+    model without the change: the factor at 1).
     """
     from .identify import fit_dynamics
 
@@ -1911,7 +1900,7 @@ def fit_local_change(
     names = [f"effects.{k}.{p}" for p in ("factor", "t_on", "t_off")]
     data = {c: np.asarray(x) for c, x in run.data.items()}
 
-    def fit_from(model, budget):
+    def fit_from(model, budget, stall=None):
         return fit_dynamics(
             model,
             ts,
@@ -1922,8 +1911,18 @@ def fit_local_change(
             y0=run.y0,
             config=config,
             max_steps=budget,
-        )  # one compiled program for every start and budget (both are traced values)
+            stall_chi2=stall,
+        )  # one compiled program for every start, budget and stall (all traced values)
 
+    def window_at(factor, end):
+        return AugmentedWheel(
+            run.model, (*effects, fx.LocalAdhesion(factor=factor, t_on=a, t_off=end, edge=edge))
+        )
+
+    # The gap before: the start cost of the same program with the change neutral (factor
+    # 1 is the run's model), not a solve of the model without it (a program of its own).
+    n_data = sum(int(np.size(x)) for x in data.values())
+    gap_before = math.sqrt(2.0 * fit_from(window_at(1.0, b), 1).initial_cost / max(n_data, 1))
     fit = None
     # The residuals' window starts where the change does, but lasts until the states have
     # recovered, past the change's end: the end is searched from several starts, and the
@@ -1933,18 +1932,22 @@ def fit_local_change(
     screen = min(LOCAL_SCREEN_STEPS, max_steps)
     for frac in (0.5, 1.0):
         for factor in (0.5, 2.0):
-            end = max(a + frac * (b - a), a + 2 * pad)
-            local = fx.LocalAdhesion(factor=factor, t_on=a, t_off=end, edge=edge)
-            f = fit_from(AugmentedWheel(run.model, (*effects, local)), screen)
+            f = fit_from(window_at(factor, max(a + frac * (b - a), a + 2 * pad)), screen)
             if fit is None or (np.isfinite(f.cost) and f.cost < fit.cost):
                 fit = f
+    dof = max(n_data - len(fit.element_names), 1)
+    floor = dof + NOISE_FLOOR_Z * math.sqrt(2.0 * dof)  # the chi-square test's bound
     if screen < max_steps and not fit.success:
-        f = fit_from(fit.model, max_steps)
+        # A step promising less than 1/max_steps of the way down to the noise floor ends
+        # the refit: at that pace the budget cannot reach the floor, and the change does
+        # not explain the run (measured: an actuator deadband's windows, 90 steps gaining
+        # 0.02 % of a chi-square 7x the floor).
+        stall = max(REFIT_STALL, (2.0 * fit.cost - floor) / max_steps)
+        f = fit_from(fit.model, max_steps, stall)
         if np.isfinite(f.cost) and f.cost <= fit.cost:
             fit = f
     r = np.asarray(fit.residuals, np.float64)
     n = int(np.sum(np.isfinite(r)))
-    dof = max(n - len(fit.element_names), 1)
     chi2 = float(np.nansum(r**2))
     val = {p: float(np.asarray(fit.values[p])) for p in names}
     se = {p.split(".")[-1]: float(np.asarray(fit.standard_errors[p])) for p in names}
@@ -1955,7 +1958,7 @@ def fit_local_change(
         t_on=val[names[1]],
         t_off=val[names[2]],
         standard_errors=se,
-        gap_before=_rms_misfit(AugmentedWheel(run.model, effects), run, config),
+        gap_before=gap_before,
         gap_after=float(np.sqrt(chi2 / max(n, 1))),
         at_noise_floor=bool((chi2 - dof) / math.sqrt(2.0 * dof) < NOISE_FLOOR_Z),
         values=values,

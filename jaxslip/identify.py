@@ -1104,6 +1104,7 @@ def fit_dynamics(
     max_steps: int = 100,
     rtol: float = 1e-8,
     atol: float = 1e-8,
+    stall_chi2: float | None = None,
 ) -> DynamicsFit:
     """Fit model parameters to measured time series through the ODE solve.
 
@@ -1136,6 +1137,10 @@ def fit_dynamics(
             forward-mode adjoint); its ``adjoint`` picks forward- or reverse-mode Jacobians.
         max_steps, rtol, atol: Levenberg-Marquardt step budget and tolerances (on the
             unconstrained variables, of order one, and on the cost).
+        stall_chi2: also stop at an accepted point whose next trial step would lower the
+            chi-square (twice the cost) by less than this, by the Gauss-Newton model
+            (default: never); such a fit counts as converged. A traced value: fits that
+            differ only in it share one compiled program.
 
     Returns:
         A :class:`DynamicsFit`; it does not raise when the optimiser fails: check
@@ -1148,7 +1153,7 @@ def fit_dynamics(
     problem = prep.problem
     ns = problem.y0.shape[1]
     z0 = jnp.asarray(np.concatenate([prep.z0_theta, np.zeros((prep.n_seg - 1) * ns)]))
-    solver = _lm_solver(rtol, atol)
+    solver = _lm_solver(rtol, atol, stall_chi2)
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
     out = _lm_solve(problem, z0, solver, jnp.asarray(max_steps), jac_mode)
     return _finish(prep, problem, *out)

@@ -25,14 +25,15 @@ def wheel():
     return js.SingleWheel(curve=CURVE, torque=js.Sampled(times=TS, values=torque(TS)))
 
 
-def generate(seed=0):
+def generate(seed=0, patch=PATCH, drag=0.0):
     """The wheel of Balakrishna & Ghosal on a patch of other ground: eq. (1)-(4) in NumPy,
     the patch a hard step in time, integrated piecewise (SciPy Radau, rtol 1e-10) so that
-    no step straddles its edges; 1 % noise."""
+    no step straddles its edges; 1 % noise. ``drag``: a constant resisting torque on the
+    wheel (N m) all along the run."""
     w0 = wheel()
     m, r = float(w0.mass), float(w0.radius)
     J, N, eps = float(w0.inertia), float(w0.normal_load), float(w0.slip_eps)
-    t_on, t_off, k = PATCH
+    t_on, t_off, k = patch
     tau_samples = torque(TS)
 
     def rhs(t, y, scale):
@@ -42,7 +43,7 @@ def generate(seed=0):
         lam = (w - wg) / den
         mu = float(np.asarray(CURVE(lam))) * scale
         tau = np.interp(t, TS, tau_samples)  # the same linear input the model sees
-        return [v, mu * N / m, w, (tau - r * mu * N) / J]
+        return [v, mu * N / m, w, (tau - drag - r * mu * N) / J]
 
     y, ys = np.zeros(4), []
     for a, b, scale in ((0.0, t_on, 1.0), (t_on, t_off, k), (t_off, TS[-1], 1.0)):
@@ -131,3 +132,15 @@ def test_diagnosis_reports_a_local_effect_not_a_wrong_name(run):
     (lc,) = d.local_changes
     assert lc.factor == pytest.approx(PATCH[2], rel=0.05) and lc.at_noise_floor
     assert d.verdict.startswith("local effect") and "x 0.4" in d.verdict
+
+
+def test_a_change_that_cannot_reach_the_noise_floor_ends_its_refit_early():
+    # A resisting torque all along the run, no patch: a window of other adhesion cannot
+    # explain it, and the refit stops once its steps gain too little to reach the floor.
+    other = generate(seed=1, patch=(1.2, 1.8, 1.0), drag=0.6)
+    cfg = js.SolverConfig("Rodas4", rtol=1e-6, atol=1e-8, adjoint="forward")
+    lc = dg.fit_local_change(other, params=PARAMS, window=(1.0, 2.0), config=cfg, max_steps=60)
+    print(lc.formula, lc.gap_before, lc.gap_after, lc.fit.num_steps)
+    assert not lc.at_noise_floor and lc.gap_after > 2.0
+    assert lc.gap_after <= lc.gap_before
+    assert lc.fit.num_steps < 20, "stopped by the stall, not the budget"

@@ -1649,6 +1649,8 @@ def diagnose(
             st.final = s.baseline
             break
         best, current[:] = kept
+        for i in current:
+            st.named_in.setdefault(setup.labels[i], len(rounds) - 1)
         st.alternatives[best.effect] = _equivalents(best.effect, s.candidates)
         st.values = dict(best.values)
         st.latest = best
@@ -1662,6 +1664,15 @@ def diagnose(
         store.save(st)
     final, stopped, vetoed, alternatives = st.final, st.stopped, st.vetoed, st.alternatives
     baseline = rounds[0].baseline if rounds else cal
+    skipped: list[str] = []  # stages after the rounds left out when the budget is spent
+    if len(current) > 1 and not stopped:
+        if out_of_time():
+            skipped.append("the check of each named effect's alternatives beside the others")
+        else:
+            t0 = time.perf_counter()
+            final, swapped = _swaps(setup, current, final, rounds, st.named_in)
+            alternatives = {**alternatives, **swapped}
+            timings["alternatives"] = time.perf_counter() - t0
     named = []
     for i in current:
         e = setup.effects[i]
@@ -1699,7 +1710,6 @@ def diagnose(
             }
         )
     unnamed = None
-    skipped: list[str] = []  # stages after the rounds left out when the budget is spent
     status = "no_missing_effect" if not current else "explained"
     if stopped:
         status = "stopped"
@@ -1986,9 +1996,10 @@ class _LoopState:
     pending: Screening | None = None
     final: CandidateFit | None = None
     stopped: bool = False
+    named_in: dict[str, int] = dataclasses.field(default_factory=dict)  # label -> round
 
 
-_CHECKPOINT_FORMAT = 1
+_CHECKPOINT_FORMAT = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -2094,6 +2105,72 @@ def diagnosis_fingerprint(
         _hash_tree(h, list(candidates))
     h.update(repr((max_effects, sparse_fallback, prescreen, max_steps, config)).encode())
     return h.hexdigest()
+
+
+MAX_SWAPS = 3
+"""Candidates tried in place of each named effect once the others are named (each costs a
+fit): the best of the round that named it, by BIC."""
+
+
+def _swaps(setup: _Setup, current: list[int], final: CandidateFit, rounds, named_in):
+    """Each named effect's alternatives judged beside the effects named after it.
+
+    A round judges its candidates against the model of that round, in which a later-named
+    effect is still missing and distorts them: measured, an actuator lag hidden beside a
+    Coulomb torque, Stribeck friction (which holds Coulomb as a limit) named first with no
+    alternative, as it alone absorbed part of the lag. So each named effect is swapped for
+    the :data:`MAX_SWAPS` best candidates of its round that explained much there, the
+    others kept, and each swap refitted: those whose predictions on the training runs are
+    the final model's within :data:`EQUIVALENT_CHI2` are its alternatives. A swap that
+    lowers the BIC by more than :data:`BIC_EVIDENCE` without worsening the held-out gap
+    replaces it. ``current`` is updated in place; returns ``(final, {label: [(fit,
+    prediction chi2)]})``."""
+    num_free = _num_free(setup, len(current))
+    out: dict[str, list[tuple[CandidateFit, float]]] = {}
+    for i in list(current):
+        lab = setup.labels[i]
+        k = named_in.get(lab)
+        if k is None or k >= len(rounds):
+            continue
+        pool = [
+            c
+            for c in rounds[k].candidates
+            if c.usable
+            and c.delta_bic < -BIC_EVIDENCE
+            and c.effect != lab
+            and setup.labels.index(c.effect) not in current
+        ]
+        tried = []
+        for c in sorted(pool, key=lambda c: c.bic)[:MAX_SWAPS]:
+            j = setup.labels.index(c.effect)
+            trial = [j if x == i else x for x in current]
+            free = setup.base_paths + [p for x in trial for p in setup.cand_paths(x)]
+            vals = (
+                setup.absent_values()
+                | {q: v for q, v in final.values.items() if not q.startswith(f"effects.{i}.")}
+                | {q: v for q, v in c.values.items() if q.startswith(f"effects.{j}.")}
+            )
+            f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps))
+            rec = _record(c.effect, f, _gaps(setup, [f])[0] if f else {}, None, setup)
+            if rec.usable:
+                tried.append((rec, j))
+        better = [
+            (r, j)
+            for r, j in tried
+            if r.bic < final.bic - BIC_EVIDENCE and not _worsens_heldout(final, r)
+        ]
+        if better:
+            (r, j), old = min(better, key=lambda x: x[0].bic), final
+            current[current.index(i)] = j
+            # (the replaced one, labelled as itself, is now one of the alternatives tried)
+            tried = [(dataclasses.replace(old, effect=lab), i)] + [
+                (t, m) for t, m in tried if m != j
+            ]
+            final = dataclasses.replace(r, delta_bic=r.bic - (old.bic - old.delta_bic))
+            lab = r.effect
+        eq = [(r, d2) for r, _ in tried if (d2 := _prediction_chi2(final, r)) < EQUIVALENT_CHI2]
+        out[lab] = sorted(eq, key=lambda x: x[1])
+    return final, out
 
 
 MAX_CONTENDERS = 3

@@ -493,3 +493,55 @@ def test_a_spent_budget_skips_the_local_change_fits():
     windows = {"windows": [{"run": "a", "excess": 3.0, "t_start": 0.5, "t_end": 0.9}]}
     assert _local_changes(setup, PARAMS, None, windows, None, 5, lambda: True) is None
     assert _local_changes(setup, PARAMS, None, {"windows": []}, None, 5, lambda: True) == []
+
+
+def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
+    # Stribeck friction named first (a round in which a second effect was still missing),
+    # then a sensor bias: with the bias in, Coulomb friction (the truth) and the moment form
+    # of rolling resistance (at one load, the same torque) predict the runs as Stribeck
+    # does, and are its alternatives; a swap that fits much better replaces it.
+    from jaxslip.diagnose import MeasuredRun, Screening, _fit_one, _gaps, _num_free, _record
+
+    run = measured([fx.CoulombDrivetrainFriction(T_c=0.3), fx.SensorBias(bias=0.05, channel="v")])
+    m = start()
+    ids = ("coulomb_drivetrain_friction", "stribeck_friction", "rolling_resistance_moment",
+           "sensor_bias")  # fmt: skip
+    cands = [c for c in pick(m, *ids) if dg.candidate_label(c) != "sensor_bias:thetadot"]
+    setup = dg._setup([MeasuredRun("a", m, run.ts, run.data, run.sigma)], PARAMS, cands, None, 5)
+    lab = setup.labels.index
+    cou, stri, mom, bias = (lab(n) for n in ("coulomb_drivetrain_friction", "stribeck_friction",
+                            "rolling_resistance_moment", "sensor_bias:v"))  # fmt: skip
+    nf = _num_free(setup, 2)
+
+    def fitted(effects, steps):
+        free = setup.base_paths + [p for i in effects for p in setup.cand_paths(i)]
+        v = setup.absent_values() | {f"effects.{i}.{p}": x for i in effects
+                                     for p, x in setup.start[i].items()}  # fmt: skip
+        f = _fit_one(setup, free, v, nf, steps)
+        return _record("sensor_bias:v", f, _gaps(setup, [f])[0], None, setup)
+
+    # The round that named Stribeck: Coulomb and the moment explained much there as well.
+    rows = [dataclasses.replace(_row(setup.labels[i], -100.0, 1.0), usable=True,
+            values={f"effects.{i}.{p}": x for p, x in setup.start[i].items()})
+            for i in (cou, mom)]  # fmt: skip
+    rounds = [Screening(baseline=_row("baseline", 0.0, 1.0), candidates=rows)]
+
+    final = fitted([stri, bias], 200)
+    current = [stri, bias]
+    same, alts = dg._swaps(setup, current, final, rounds, {"stribeck_friction": 0})
+    print({k: [(c.effect, d2) for c, d2 in v] for k, v in alts.items()})
+    assert current == [stri, bias] and same is final  # no swap fits much better
+    got = dict((c.effect, d2) for c, d2 in alts["stribeck_friction"])
+    assert set(got) == {"coulomb_drivetrain_friction", "rolling_resistance_moment"}
+    assert all(d2 < dg.EQUIVALENT_CHI2 for d2 in got.values())
+
+    # Stribeck stopped far from its optimum: Coulomb or the moment (either may be a hair
+    # lower) fits much better beside the bias and takes its place.
+    early = fitted([stri, bias], 2)
+    current = [stri, bias]
+    new, alts = dg._swaps(setup, current, early, rounds, {"stribeck_friction": 0})
+    assert current[1] == bias and current[0] in (cou, mom)
+    assert new.bic < early.bic - dg.BIC_EVIDENCE
+    named, other = setup.labels[current[0]], setup.labels[({cou, mom} - {current[0]}).pop()]
+    assert other in {c.effect for c, _ in alts[named]}
+    assert "stribeck_friction" not in {c.effect for c, _ in alts[named]}

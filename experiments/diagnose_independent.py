@@ -160,8 +160,22 @@ def run_case(
         "generate_s": t_gen,
         "timings": {k: round(float(v), 2) for k, v in d.timings.items()},
     }
+    row["commit"], row["date"] = _commit(), time.strftime("%Y-%m-%d")
     row["score"] = score(row)
     return row
+
+
+def _commit() -> str:
+    """The repository's commit, with ``+dirty`` when its tracked files are modified."""
+    here = Path(__file__).parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
+                             capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return rev + ("+dirty" if dirty else "")
 
 
 # ------------------------------------------------------------------ scoring and the table
@@ -252,7 +266,8 @@ def summary(rows: list[dict]) -> str:
         f"{sum(r['score'] == 'honest' for r in out)}/{len(out)} (wrong name "
         f"{sum(r['score'] == 'false_positive' for r in out)}); killed at the timeout "
         f"{sum(r['score'] == 'timeout' for r in rows)}; wall time median "
-        f"{np.median(walls):.0f} s, max {np.max(walls):.0f} s."
+        f"{np.median(walls):.0f} s, max {np.max(walls):.0f} s. Commits: "
+        f"{', '.join(sorted({r.get('commit', 'unrecorded') for r in rows}))}."
     )
 
 
@@ -283,6 +298,7 @@ def _timed_out(vehicle: str, case: str, spec: dict, key: tuple, wall: float) -> 
         "gap_after_rms": float("nan"),
         "wall_s": wall,
     }
+    row["commit"], row["date"] = _commit(), time.strftime("%Y-%m-%d")
     row["score"] = score(row)
     return row
 

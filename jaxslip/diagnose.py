@@ -27,13 +27,17 @@ the physics it misses:
    and the best is added when it lowers the BIC by more than :data:`BIC_EVIDENCE` (strong
    evidence). A round's fits only rank, so they converge loosely (:data:`SCREENING_TOL`,
    :data:`SCREENING_STALL`: chi-squares within 1e-3 of converged fits, measured); the best
-   is then refitted alone to convergence, and an effect added earlier that
-   the new one makes unnecessary is dropped (backward elimination). This repeats (greedy
+   is then refitted alone with a larger budget (:data:`DECIDE_STALL`), and an effect added
+   earlier that the new one makes unnecessary is dropped (backward elimination). This repeats (greedy
    forward selection: two hidden effects are found one after the other) until the
    residuals are at the noise floor, which is tested by the chi-square statistic
    (``z = (chi2 - dof) / sqrt(2 dof) < 3``) and by the residuals' whiteness (Ljung-Box on
    the first :data:`WHITENESS_LAGS` lags per channel and run, Bonferroni-corrected at
-   0.1 %). The final model must also beat the baseline on the held-out runs.
+   0.1 %). The final model must also beat the baseline on the held-out runs. With two or
+   more effects named, each is then swapped for the best other candidates of its round
+   with the rest kept: those that predict the runs alike are its alternatives, one that
+   fits much better replaces it (a round judges its candidates while a later effect is
+   still missing). The final model is refitted to convergence (:data:`REFIT_STALL`).
 3. **When no named effect does**: the residual dynamics are regressed on a library of
    candidate terms (:class:`~jaxslip.effects.DiscoveredTerms`: polynomial and smooth-sign
    terms of the speeds and torques, forces on the body and torques on the wheels) by
@@ -707,8 +711,21 @@ def _calibrate(setup: _Setup, num_free: int) -> DynamicsFit:
     return fit
 
 
+DECIDE_STALL = 0.1
+"""The stall threshold (chi-square) of the fits that decide between models (a chosen
+candidate's refit, the pairs, the pruning, the swaps): a hundredth of :data:`BIC_EVIDENCE`.
+The final model is then refitted at :data:`REFIT_STALL`, as its values are reported
+(measured: a Stribeck friction standing in for quadratic drag, 200 steps and 91 s at
+1e-3, crawling along a valley of parameters the runs hardly pin)."""
+
+
 def _polish(
-    setup: _Setup, current: list[int], best: CandidateFit, ref_bic: float, num_free: int
+    setup: _Setup,
+    current: list[int],
+    best: CandidateFit,
+    ref_bic: float,
+    num_free: int,
+    stall: float = DECIDE_STALL,
 ) -> CandidateFit:
     """The chosen candidate refitted alone from its batch optimum with a generous budget
     (the batch's fits stop at ``max_steps``); the better of the two is kept."""
@@ -719,6 +736,7 @@ def _polish(
         setup.absent_values() | dict(best.values),
         num_free,
         max(200, 4 * setup.max_steps),
+        stall,
     )
     if f is None:
         return best
@@ -756,7 +774,7 @@ def _pair_with(
             else {f"effects.{i2}.{p}": v for p, v in setup.start[i2].items()}
         )
         vals = setup.absent_values() | dict(first.values) | start
-        f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps))
+        f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps), DECIDE_STALL)
         if f is None:
             continue
         label = f"{first.effect}+{setup.labels[i2]}"
@@ -779,7 +797,7 @@ def _prune(setup: _Setup, current: list[int], best: CandidateFit, num_free: int)
         vals = setup.absent_values() | {
             k: v for k, v in best.values.items() if not k.startswith(f"effects.{j}.")
         }
-        f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps))
+        f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps), DECIDE_STALL)
         if f is None:
             continue
         rec = _record(best.effect, f, _gaps(setup, [f])[0], best.bic - best.delta_bic, setup)
@@ -1673,6 +1691,11 @@ def diagnose(
             final, swapped = _swaps(setup, current, final, rounds, st.named_in)
             alternatives = {**alternatives, **swapped}
             timings["alternatives"] = time.perf_counter() - t0
+    if current and not stopped and not out_of_time():
+        t0 = time.perf_counter()
+        final = _polish(setup, current, final, final.bic - final.delta_bic,
+                        _num_free(setup, len(current)), REFIT_STALL)  # fmt: skip
+        timings["final_refit"] = time.perf_counter() - t0
     named = []
     for i in current:
         e = setup.effects[i]
@@ -2150,7 +2173,7 @@ def _swaps(setup: _Setup, current: list[int], final: CandidateFit, rounds, named
                 | {q: v for q, v in final.values.items() if not q.startswith(f"effects.{i}.")}
                 | {q: v for q, v in c.values.items() if q.startswith(f"effects.{j}.")}
             )
-            f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps))
+            f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps), DECIDE_STALL)
             rec = _record(c.effect, f, _gaps(setup, [f])[0] if f else {}, None, setup)
             if rec.usable:
                 tried.append((rec, j))

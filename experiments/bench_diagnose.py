@@ -16,6 +16,10 @@ rest is running the compiled programs and Python.
 
     python experiments/bench_diagnose.py                          # 500 and 2000 samples, 3 runs
     python experiments/bench_diagnose.py --samples 500 2000 8000 --runs 1 3 10 --effects none lag
+    python experiments/bench_diagnose.py --samples 500 2000 8000 --runs 1 3 10 --cross
+
+``--cross`` varies one size at a time around the middle of each list (samples at the
+middle number of runs, runs at the middle number of samples) instead of every pair.
 
 Results are appended per case to ``experiments/results/bench_diagnose.jsonl`` (a crash
 keeps the finished cases) and printed as a table.
@@ -176,7 +180,22 @@ def run_case(samples: int, runs: int, effect: str, seed: int, group_size: int = 
         "lower_s": spent["jaxpr_to_mlir_module_duration"],
         "compile_s": spent["backend_compile_duration"],
         "stages": {k: round(v, 2) for k, v in d.timings.items()},
+        "commit": _commit(),
+        "date": time.strftime("%Y-%m-%d"),
     }
+
+
+def _commit() -> str:
+    """The repository's commit, with ``+dirty`` when its tracked files are modified."""
+    here = Path(__file__).parent
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
+                             capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               cwd=here, capture_output=True, text=True).stdout.strip()  # fmt: skip
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return rev + ("+dirty" if dirty else "")
 
 
 def _names(r: dict) -> str:
@@ -217,6 +236,11 @@ def main() -> None:
         default=0,
         help="candidate fits per program (0: a round's fits in one program)",
     )
+    ap.add_argument(
+        "--cross",
+        action="store_true",
+        help="vary one size at a time around the middle of --samples and --runs",
+    )
     ap.add_argument("--case", nargs=5, metavar=("SAMPLES", "RUNS", "EFFECT", "SEED", "GROUP"),
                     help=argparse.SUPPRESS)  # fmt: skip
     ap.add_argument("--out", type=Path, default=RESULTS / "bench_diagnose.jsonl")
@@ -227,22 +251,26 @@ def main() -> None:
         return
     args.out.parent.mkdir(parents=True, exist_ok=True)
     rows = []
+    if args.cross:
+        s0, r0 = args.samples[len(args.samples) // 2], args.runs[len(args.runs) // 2]
+        sizes = [(s, r0) for s in args.samples] + [(s0, r) for r in args.runs if r != r0]
+    else:
+        sizes = [(s, r) for r in args.runs for s in args.samples]
     for effect in args.effects:
-        for runs in args.runs:
-            for samples in args.samples:
-                cmd = [sys.executable, __file__, "--case", str(samples), str(runs), effect,
-                       str(args.seed), str(args.group_size)]  # fmt: skip
-                t0 = time.perf_counter()
-                proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
-                if proc.returncode != 0:
-                    print(f"case {samples}x{runs} {effect} failed after "
-                          f"{time.perf_counter() - t0:.0f} s:\n{proc.stderr[-2000:]}")  # fmt: skip
-                    continue
-                row = json.loads(proc.stdout.strip().splitlines()[-1])
-                rows.append(row)
-                with args.out.open("a") as f:
-                    f.write(json.dumps(row) + "\n")
-                print(table([row]).splitlines()[-1], flush=True)
+        for samples, runs in sizes:
+            cmd = [sys.executable, __file__, "--case", str(samples), str(runs), effect,
+                   str(args.seed), str(args.group_size)]  # fmt: skip
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+            if proc.returncode != 0:
+                print(f"case {samples}x{runs} {effect} failed after "
+                      f"{time.perf_counter() - t0:.0f} s:\n{proc.stderr[-2000:]}")  # fmt: skip
+                continue
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            rows.append(row)
+            with args.out.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+            print(table([row]).splitlines()[-1], flush=True)
     print(table(rows))
 
 

@@ -166,13 +166,15 @@ def run_case(
 
 
 def _commit() -> str:
-    """The repository's commit, with ``+dirty`` when its tracked files are modified."""
+    """The repository's commit, with ``+dirty`` when tracked files outside ``results/``
+    are modified."""
     here = Path(__file__).parent
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
                              capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                               cwd=here, capture_output=True, text=True).stdout.strip()  # fmt: skip
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
+                                ":(top)", ":(top,exclude)experiments/results"], cwd=here, capture_output=True,
+                               text=True).stdout.strip()  # fmt: skip
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return rev + ("+dirty" if dirty else "")

@@ -28,9 +28,9 @@ the physics it misses:
    evidence). A round's fits only rank, so they converge loosely (:data:`SCREENING_TOL`,
    :data:`SCREENING_STALL`: chi-squares within 1e-3 of converged fits, measured); the best
    is then refitted alone with a larger budget (:data:`DECIDE_STALL`), and an effect added
-   earlier that the new one makes unnecessary is dropped (backward elimination). This repeats (greedy
-   forward selection: two hidden effects are found one after the other) until the
-   residuals are at the noise floor, which is tested by the chi-square statistic
+   earlier that the new one makes unnecessary is dropped (backward elimination). This
+   repeats (greedy forward selection: two hidden effects are found one after the other)
+   until the residuals are at the noise floor, which is tested by the chi-square statistic
    (``z = (chi2 - dof) / sqrt(2 dof) < 3``) and by the residuals' whiteness (Ljung-Box on
    the first :data:`WHITENESS_LAGS` lags per channel and run, Bonferroni-corrected at
    0.1 %). The final model must also beat the baseline on the held-out runs. With two or
@@ -744,6 +744,10 @@ def _polish(
     return pol if pol.usable and pol.bic <= best.bic else best
 
 
+MAX_PAIRS = 4
+"""Candidates tried beside a vetoed first contender, at most (see :func:`_pair_with`)."""
+
+
 def _pair_with(
     setup: _Setup,
     current: list[int],
@@ -751,6 +755,7 @@ def _pair_with(
     ref_bic: float,
     num_free: int,
     s: Screening,
+    out_of_time=lambda: False,
 ) -> tuple[CandidateFit, list[int]] | None:
     """The round's strongest contender ``first`` was vetoed (it worsens the held-out runs):
     it may still be right, distorted by a second missing effect that the calibration
@@ -758,13 +763,25 @@ def _pair_with(
     lag alone 99 -> 280 held out, the pair to the noise floor). Each other candidate,
     fitted or not this round, is added beside it and the pair refitted; the pair with the
     lowest BIC that does not worsen the held-out gap is returned (``None`` if none does).
-    Each pair is one fit through the shared program (about 0.5 s each once compiled)."""
+    Each pair is one fit through the shared program.
+
+    The partners tried are the :data:`MAX_PAIRS` best of the round: its fitted candidates by
+    BIC, then the others by their score test. Every candidate of the library beside it was
+    most of a diagnosis (measured on an adhesion patch, no pair kept: 183 s of 233 s; with
+    four partners, 24 s); none are tried once ``out_of_time()``."""
     i1 = setup.labels.index(first.effect)
     fitted = {c.effect: c for c in s.candidates if c.usable}
+    order = sorted(fitted.values(), key=lambda c: c.bic)
+    partners = [setup.labels.index(c.effect) for c in order]
+    partners += sorted(
+        (setup.labels.index(k) for k in s.scores if k not in fitted),
+        key=lambda i: s.scores[setup.labels[i]],
+    )
+    partners = [i for i in partners if i not in current and i != i1][:MAX_PAIRS]
     best: tuple[CandidateFit, list[int]] | None = None
-    for i2 in range(len(setup.effects)):
-        if i2 in current or i2 == i1:
-            continue
+    for i2 in partners:
+        if out_of_time():
+            break
         trial = [*current, i1, i2]
         free = setup.base_paths + [p for i in trial for p in setup.cand_paths(i)]
         other = fitted.get(setup.labels[i2])
@@ -1653,7 +1670,13 @@ def diagnose(
         first = s.contenders[0]
         if rejected and rejected[0].effect == first.effect and len(current) + 2 <= max_effects:
             pair = _pair_with(
-                setup, current, rejected[0], s.baseline.bic, _num_free(setup, len(current) + 2), s
+                setup,
+                current,
+                rejected[0],
+                s.baseline.bic,
+                _num_free(setup, len(current) + 2),
+                s,
+                out_of_time,
             )
             if pair is not None and (kept is None or pair[0].bic < kept[0].bic):
                 kept, rejected = pair, rejected[1:]  # the first is named, in the pair
@@ -1683,7 +1706,10 @@ def diagnose(
     final, stopped, vetoed, alternatives = st.final, st.stopped, st.vetoed, st.alternatives
     baseline = rounds[0].baseline if rounds else cal
     skipped: list[str] = []  # stages after the rounds left out when the budget is spent
-    if len(current) > 1 and not stopped:
+    # Alternatives matter for names: effects of a model that leaves a misfit are partial
+    # findings, not names (the swaps cost 17-36 s on such models, measured).
+    explains = final.at_noise_floor or _correlated_at_floor(final)
+    if len(current) > 1 and not stopped and explains:
         if out_of_time():
             skipped.append("the check of each named effect's alternatives beside the others")
         else:

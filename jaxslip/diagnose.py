@@ -353,9 +353,10 @@ class Diagnosis:
     ``{round, effect, gap, current_gap}``."""
     local_changes: list[LocalChange] = dataclasses.field(default_factory=list)
     """When no global effect explains the runs (``partial`` / ``unexplained``) and the
-    baseline's residuals are concentrated in time windows (single wheel): per training run,
-    its worst window fitted as a local change of adhesion (:func:`fit_local_change`) on the
-    calibrated baseline. If every one reaches the noise floor, the status is
+    baseline's residuals are concentrated in time windows (single wheel): per training run
+    that the calibrated baseline leaves above the noise floor, its worst window fitted as a
+    local change of adhesion (:func:`fit_local_change`) on the calibrated baseline. If
+    every one reaches the noise floor, the status is
     ``"local_effect"`` and no effect is named."""
 
 
@@ -2011,11 +2012,17 @@ def fit_local_change(
     val = {p: float(np.asarray(fit.values[p])) for p in names}
     se = {p.split(".")[-1]: float(np.asarray(fit.standard_errors[p])) for p in names}
     values = {p.removeprefix("base."): v for p, v in fit.values.items()}
+    factor, t_on, t_off = val[names[0]], val[names[1]], val[names[2]]
+    if t_on > t_off and factor < 2.0:
+        # Ends crossed: h(t) is minus the window from t_off to t_on, so the same adhesion
+        # is the factor 2 - factor there (the fit's own values stay as fitted).
+        factor, t_on, t_off = 2.0 - factor, t_off, t_on
+        se["t_on"], se["t_off"] = se["t_off"], se["t_on"]
     return LocalChange(
         run=run.name,
-        factor=val[names[0]],
-        t_on=val[names[1]],
-        t_off=val[names[2]],
+        factor=factor,
+        t_on=t_on,
+        t_off=t_off,
         standard_errors=se,
         gap_before=gap_before,
         gap_after=float(np.sqrt(chi2 / max(n, 1))),
@@ -2273,17 +2280,23 @@ def _finding(n: dict[str, Any]) -> str:
 def _local_changes(
     setup, params, cal, windows, config, max_steps, out_of_time=lambda: False
 ) -> list[LocalChange] | None:
-    """:func:`fit_local_change` on each training run's worst window of the calibrated
-    baseline (single wheel runs only; none otherwise); ``None`` when ``out_of_time()``
-    before a run's fit (the changes are judged together, so a part is not reported)."""
+    """:func:`fit_local_change` on the worst window of each training run that the calibrated
+    baseline leaves above the noise floor (single wheel runs only; none otherwise); ``None``
+    when ``out_of_time()`` before a run's fit (the changes are judged together, so a part
+    is not reported). A run at the noise floor has nothing to explain: its windows are the
+    noise's excursions (measured: a patch in one run of three, and changes of factor 0.99
+    and 1.01 fitted in the two others)."""
     from .identify import _place
 
     if not all(isinstance(r.model, SingleWheel) for r in setup.train):
         return []
+    res = np.asarray(cal.fit.residuals, np.float64)
     out = []
-    for r in setup.train:
+    for k, r in enumerate(setup.train):
         mine = [w for w in windows["windows"] if w["run"] == r.name]
-        if not mine:
+        rk = res[k][np.isfinite(res[k])]
+        z = (float(rk @ rk) - rk.size) / math.sqrt(2.0 * max(rk.size, 1))
+        if not mine or z < NOISE_FLOOR_Z:
             continue
         if out_of_time():
             return None

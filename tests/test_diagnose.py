@@ -1,6 +1,7 @@
 """Screening candidate effects against a run with a hidden effect (jaxslip.diagnose)."""
 
 import dataclasses
+import types
 
 import numpy as np
 import pytest
@@ -491,8 +492,16 @@ def test_a_spent_budget_skips_the_local_change_fits():
     run = measured([])
     setup = _setup([MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS, [], None, 5)
     windows = {"windows": [{"run": "a", "excess": 3.0, "t_start": 0.5, "t_end": 0.9}]}
-    assert _local_changes(setup, PARAMS, None, windows, None, 5, lambda: True) is None
-    assert _local_changes(setup, PARAMS, None, {"windows": []}, None, 5, lambda: True) == []
+
+    def cal(size):  # a calibration whose residuals are ``size`` times the noise
+        return types.SimpleNamespace(
+            fit=types.SimpleNamespace(residuals=np.full((1, len(run.ts), 2), size))
+        )
+
+    assert _local_changes(setup, PARAMS, cal(3.0), windows, None, 5, lambda: True) is None
+    assert _local_changes(setup, PARAMS, cal(3.0), {"windows": []}, None, 5, lambda: True) == []
+    # A run the baseline leaves at the noise floor has nothing to fit (no fit is tried).
+    assert _local_changes(setup, PARAMS, cal(1.0), windows, None, 5, lambda: False) == []
 
 
 def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():

@@ -355,9 +355,10 @@ class Diagnosis:
     """When no global effect explains the runs (``partial`` / ``unexplained``) and the
     baseline's residuals are concentrated in time windows (single wheel): per training run
     that the calibrated baseline leaves above the noise floor, its worst window fitted as a
-    local change of adhesion (:func:`fit_local_change`) on the calibrated baseline. If
-    every one reaches the noise floor, the status is
-    ``"local_effect"`` and no effect is named."""
+    local change of adhesion (:func:`fit_local_change`), the worst run first on the
+    calibrated baseline, the others from its fitted baseline values and only if still
+    above the floor there (none once the first falls short). If every one reaches the
+    noise floor, the status is ``"local_effect"`` and no effect is named."""
 
 
 def _short(path: str) -> str:
@@ -1913,7 +1914,8 @@ def fit_local_change(
     edge: float | None = None,
     config: SolverConfig | None = None,
     max_steps: int = 100,
-) -> LocalChange:
+    only_if_needed: bool = False,
+) -> LocalChange | None:
     """Fit a time-local change of adhesion to one run of the single wheel: the run's model
     (with ``effects`` added) times a :class:`~jaxslip.effects.LocalAdhesion`, whose
     ``factor``, ``t_on`` and ``t_off`` are fitted through the ODE together with ``params``
@@ -1927,6 +1929,8 @@ def fit_local_change(
         effects: effects already in the model (at their values).
         edge: width of the window's smooth edges, s (default two sample intervals).
         config, max_steps: the solve and the Levenberg-Marquardt step budget.
+        only_if_needed: return ``None``, fitting nothing, when the run's model without the
+            change is already at the noise floor (the chi-square test below).
 
     Four starts (the end at half and all of the window, the factor at 0.5 and 2), each
     for :data:`LOCAL_SCREEN_STEPS` steps; the best goes on to ``max_steps``. The factor is
@@ -1982,7 +1986,11 @@ def fit_local_change(
     # The gap before: the start cost of the same program with the change neutral (factor
     # 1 is the run's model), not a solve of the model without it (a program of its own).
     n_data = sum(int(np.size(x)) for x in data.values())
-    gap_before = math.sqrt(2.0 * fit_from(window_at(1.0, b), 1).initial_cost / max(n_data, 1))
+    chi2_before = 2.0 * fit_from(window_at(1.0, b), 1).initial_cost
+    gap_before = math.sqrt(chi2_before / max(n_data, 1))
+    dof0 = max(n_data - len(params), 1)
+    if only_if_needed and (chi2_before - dof0) / math.sqrt(2.0 * dof0) < NOISE_FLOOR_Z:
+        return None
     fit = None
     # The residuals' window starts where the change does, but lasts until the states have
     # recovered, past the change's end: the end is searched from several starts, and the
@@ -2291,27 +2299,41 @@ def _local_changes(
     if not all(isinstance(r.model, SingleWheel) for r in setup.train):
         return []
     res = np.asarray(cal.fit.residuals, np.float64)
-    out = []
+    todo = []
     for k, r in enumerate(setup.train):
         mine = [w for w in windows["windows"] if w["run"] == r.name]
         rk = res[k][np.isfinite(res[k])]
         z = (float(rk @ rk) - rk.size) / math.sqrt(2.0 * max(rk.size, 1))
-        if not mine or z < NOISE_FLOOR_Z:
-            continue
+        if mine and z >= NOISE_FLOOR_Z:
+            todo.append((z, r, max(mine, key=lambda w: w["excess"])))
+    # The worst run first. A change in one run distorts the calibration of all of them (a
+    # patch in one run of three left the two others above the floor), so the others start
+    # from its fit's baseline values and are fitted only if still above the floor there;
+    # if the worst run's change does not reach the floor, no run's can make the diagnosis
+    # a local effect, and the others are not fitted.
+    out: list[LocalChange] = []
+    vals = None
+    for _, r, w in sorted(todo, key=lambda x: -x[0]):
         if out_of_time():
             return None
-        w = max(mine, key=lambda w: w["excess"])
-        vals = [jnp.asarray(cal.values[f"base.{p}"]) for p in params]
-        run = dataclasses.replace(r, model=_place(r.model, list(params), vals))
-        out.append(
-            fit_local_change(
-                run,
-                params=params,
-                window=(w["t_start"], w["t_end"]),
-                config=config,
-                max_steps=max(100, max_steps),
-            )
+        if vals is None:
+            vals = {p: jnp.asarray(cal.values[f"base.{p}"]) for p in params}
+        run = dataclasses.replace(r, model=_place(r.model, list(params), list(vals.values())))
+        lc = fit_local_change(
+            run,
+            params=params,
+            window=(w["t_start"], w["t_end"]),
+            config=config,
+            max_steps=max(100, max_steps),
+            only_if_needed=bool(out),
         )
+        if lc is None:
+            continue
+        out.append(lc)
+        if not lc.at_noise_floor:
+            break
+        if len(out) == 1:
+            vals = {p: jnp.asarray(lc.values[p]) for p in params}
     return out
 
 

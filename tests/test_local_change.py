@@ -144,3 +144,13 @@ def test_a_change_that_cannot_reach_the_noise_floor_ends_its_refit_early():
     assert not lc.at_noise_floor and lc.gap_after > 2.0
     assert lc.gap_after <= lc.gap_before
     assert lc.fit.num_steps < 20, "stopped by the stall, not the budget"
+
+
+def test_a_run_already_at_the_noise_floor_needs_no_change():
+    cfg = js.SolverConfig("Rodas4", rtol=1e-6, atol=1e-8, adjoint="forward")
+    plain = generate(seed=2, patch=(1.2, 1.8, 1.0))  # the right curve, no patch
+    kw = dict(params=PARAMS, window=(1.0, 2.0), config=cfg, max_steps=5)
+    assert dg.fit_local_change(plain, only_if_needed=True, **kw) is None
+    patched = generate(seed=2)
+    lc = dg.fit_local_change(patched, only_if_needed=True, **kw)
+    assert lc is not None and lc.gap_before > 3.0

@@ -37,6 +37,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _provenance import commit  # (this folder is on sys.path when this file runs)
 
 RESULTS = Path(__file__).parent / "results"
 FS = 100.0  # Hz, the logging rate
@@ -180,24 +181,9 @@ def run_case(samples: int, runs: int, effect: str, seed: int, group_size: int = 
         "lower_s": spent["jaxpr_to_mlir_module_duration"],
         "compile_s": spent["backend_compile_duration"],
         "stages": {k: round(v, 2) for k, v in d.timings.items()},
-        "commit": _commit(),
+        "commit": commit(),
         "date": time.strftime("%Y-%m-%d"),
     }
-
-
-def _commit() -> str:
-    """The repository's commit, with ``+dirty`` when tracked files outside ``results/``
-    are modified."""
-    here = Path(__file__).parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
-                             capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                ":(top)", ":(top,exclude)experiments/results"], cwd=here, capture_output=True,
-                               text=True).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return rev + ("+dirty" if dirty else "")
 
 
 def _names(r: dict) -> str:

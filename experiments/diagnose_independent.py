@@ -54,6 +54,7 @@ from pathlib import Path
 # The generator, from this folder (it is on sys.path when this file runs as a script).
 import independent_runs as ir
 import numpy as np
+from _provenance import commit
 
 RESULTS = Path(__file__).parent / "results"
 PARAMS = ["curve.mu_peak"]
@@ -160,24 +161,9 @@ def run_case(
         "generate_s": t_gen,
         "timings": {k: round(float(v), 2) for k, v in d.timings.items()},
     }
-    row["commit"], row["date"] = _commit(), time.strftime("%Y-%m-%d")
+    row["commit"], row["date"] = commit(), time.strftime("%Y-%m-%d")
     row["score"] = score(row)
     return row
-
-
-def _commit() -> str:
-    """The repository's commit, with ``+dirty`` when tracked files outside ``results/``
-    are modified."""
-    here = Path(__file__).parent
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here,
-                             capture_output=True, text=True, check=True).stdout.strip()  # fmt: skip
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--",
-                                ":(top)", ":(top,exclude)experiments/results"], cwd=here, capture_output=True,
-                               text=True).stdout.strip()  # fmt: skip
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return rev + ("+dirty" if dirty else "")
 
 
 # ------------------------------------------------------------------ scoring and the table
@@ -300,7 +286,7 @@ def _timed_out(vehicle: str, case: str, spec: dict, key: tuple, wall: float) -> 
         "gap_after_rms": float("nan"),
         "wall_s": wall,
     }
-    row["commit"], row["date"] = _commit(), time.strftime("%Y-%m-%d")
+    row["commit"], row["date"] = commit(), time.strftime("%Y-%m-%d")
     row["score"] = score(row)
     return row
 

@@ -120,6 +120,15 @@ a chi-square within 1e-3 of the optimum puts the parameters within 0.03 standard
 of it."""
 NOISE_FLOOR_Z = 3.0
 """Chi-square z-score below which residuals are at the noise floor."""
+
+
+def _floor_z(chi2: float, dof: int) -> float:
+    """The chi-square test's z-score ``(chi2 - dof) / sqrt(2 dof)`` (below
+    :data:`NOISE_FLOOR_Z`: at the noise floor)."""
+    dof = max(dof, 1)
+    return (chi2 - dof) / math.sqrt(2.0 * dof)
+
+
 WHITENESS_LAGS = 10
 """Lags of the Ljung-Box whiteness test."""
 WHITENESS_ALPHA = 1e-3
@@ -1053,7 +1062,7 @@ def _record(label: str, f: DynamicsFit | None, gap, k_ref: float | None, setup: 
         k=k,
         bic=bic,
         delta_bic=0.0 if k_ref is None else bic - k_ref,
-        noise_floor_z=(chi2 - dof) / math.sqrt(2 * dof),
+        noise_floor_z=_floor_z(chi2, dof),
         success=bool(f.success),
         status=(
             f"not identifiable with the baseline's parameters ({', '.join(degenerate)})"
@@ -1988,8 +1997,7 @@ def fit_local_change(
     n_data = sum(int(np.size(x)) for x in data.values())
     chi2_before = 2.0 * fit_from(window_at(1.0, b), 1).initial_cost
     gap_before = math.sqrt(chi2_before / max(n_data, 1))
-    dof0 = max(n_data - len(params), 1)
-    if only_if_needed and (chi2_before - dof0) / math.sqrt(2.0 * dof0) < NOISE_FLOOR_Z:
+    if only_if_needed and _floor_z(chi2_before, n_data - len(params)) < NOISE_FLOOR_Z:
         return None
     fit = None
     # The residuals' window starts where the change does, but lasts until the states have
@@ -2034,7 +2042,7 @@ def fit_local_change(
         standard_errors=se,
         gap_before=gap_before,
         gap_after=float(np.sqrt(chi2 / max(n, 1))),
-        at_noise_floor=bool((chi2 - dof) / math.sqrt(2.0 * dof) < NOISE_FLOOR_Z),
+        at_noise_floor=bool(_floor_z(chi2, dof) < NOISE_FLOOR_Z),
         values=values,
         fit=fit,
     )
@@ -2303,7 +2311,7 @@ def _local_changes(
     for k, r in enumerate(setup.train):
         mine = [w for w in windows["windows"] if w["run"] == r.name]
         rk = res[k][np.isfinite(res[k])]
-        z = (float(rk @ rk) - rk.size) / math.sqrt(2.0 * max(rk.size, 1))
+        z = _floor_z(float(rk @ rk), rk.size)
         if mine and z >= NOISE_FLOOR_Z:
             todo.append((z, r, max(mine, key=lambda w: w["excess"])))
     # The worst run first. A change in one run distorts the calibration of all of them (a

@@ -28,7 +28,11 @@ the physics it misses:
    evidence). A round's fits only rank, so they converge loosely (:data:`SCREENING_TOL`,
    :data:`SCREENING_STALL`: chi-squares within 1e-3 of converged fits, measured); the best
    is then refitted alone with a larger budget (:data:`DECIDE_STALL`), and an effect added
-   earlier that the new one makes unnecessary is dropped (backward elimination). This
+   earlier that the new one makes unnecessary is dropped (backward elimination). A refit
+   is refused, and the next contender refitted, if it makes the held-out gap worse or
+   if its fitted size is not physical (a parameter outside the effect's ``plausible``
+   range by more than three standard errors: a friction that drives the wheel, a drag
+   that pushes); implausible fits are no one's alternatives either. This
    repeats (greedy forward selection: two hidden effects are found one after the other)
    until the residuals are at the noise floor, which is tested by the chi-square statistic
    (``z = (chi2 - dof) / sqrt(2 dof) < 3``) and by the residuals' whiteness (Ljung-Box on
@@ -266,7 +270,7 @@ class Screening:
         """The candidates that explain enough (BIC below the current model's by
         :data:`BIC_EVIDENCE`), best first. Which of them is added is decided after each
         is refitted to convergence (:func:`diagnose`: one that makes the held-out gap
-        worse is vetoed)."""
+        worse, or whose fitted size is not physical, is vetoed)."""
         return [c for c in self.candidates if c.usable and c.delta_bic < -BIC_EVIDENCE]
 
     @property
@@ -358,8 +362,9 @@ class Diagnosis:
     final_models: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False)
     baseline_models: dict[str, Any] = dataclasses.field(default_factory=dict, repr=False)
     vetoed: list[dict[str, Any]] = dataclasses.field(default_factory=list)
-    """Effects refused because, refitted, they made the held-out gap worse:
-    ``{round, effect, gap, current_gap}``."""
+    """Effects refused because, refitted, they were physically implausible (a parameter
+    outside its :attr:`~jaxslip.effects.AbstractEffect.plausible` range) or made the
+    held-out gap worse: ``{round, effect, reason, gap, current_gap}``."""
     local_changes: list[LocalChange] = dataclasses.field(default_factory=list)
     """When no global effect explains the runs (``partial`` / ``unexplained``) and the
     baseline's residuals are concentrated in time windows (single wheel): per training run
@@ -773,8 +778,9 @@ def _pair_with(
     absorbs (measured on the shipped wheel runs, rolling resistance and a lag hidden: the
     lag alone 99 -> 280 held out, the pair to the noise floor). Each other candidate,
     fitted or not this round, is added beside it and the pair refitted; the pair with the
-    lowest BIC that does not worsen the held-out gap is returned (``None`` if none does).
-    Each pair is one fit through the shared program.
+    lowest BIC that does not worsen the held-out gap and whose two effects are physically
+    plausible is returned (``None`` if none is). Each pair is one fit through the shared
+    program.
 
     The partners tried are the :data:`MAX_PAIRS` best of the round: its fitted candidates by
     BIC, then the others by their score test. Every candidate of the library beside it was
@@ -808,6 +814,8 @@ def _pair_with(
         label = f"{first.effect}+{setup.labels[i2]}"
         rec = _record(label, f, _gaps(setup, [f])[0], ref_bic, setup)
         if not rec.usable or rec.delta_bic >= -BIC_EVIDENCE or _worsens_heldout(s.baseline, rec):
+            continue
+        if _implausible(setup, rec, [i1, i2]):
             continue
         if best is None or rec.bic < best[0].bic:
             best = (rec, trial)
@@ -1125,10 +1133,14 @@ def _prediction_chi2(a: CandidateFit, b: CandidateFit) -> float:
     return float(np.sum(d[np.isfinite(d)])) if np.isfinite(d).any() else math.inf
 
 
-def _equivalents(chosen: str, rows: list[CandidateFit]) -> list[tuple[CandidateFit, float]]:
+def _equivalents(
+    chosen: str, rows: list[CandidateFit], implausible=lambda c: []
+) -> list[tuple[CandidateFit, float]]:
     """The round's other contenders whose predictions on the training runs are those of
     ``chosen``'s fit within :data:`EQUIVALENT_CHI2` (judged on the round's fits, which
-    share one set of runs), with that distance, closest first."""
+    share one set of runs), with that distance, closest first; not those whose fit is
+    not physical (``implausible(c)`` not empty: a Stribeck friction with a negative
+    breakaway torque is no alternative to a viscous one, measured on the robot)."""
     ref = next((c for c in rows if c.effect == chosen and c.fit is not None), None)
     if ref is None:
         return []
@@ -1136,7 +1148,7 @@ def _equivalents(chosen: str, rows: list[CandidateFit]) -> list[tuple[CandidateF
     for c in rows:
         if c.effect == chosen or c.fit is None or not c.usable:
             continue
-        if c.delta_bic >= -BIC_EVIDENCE:
+        if c.delta_bic >= -BIC_EVIDENCE or implausible(c):
             continue
         d2 = _prediction_chi2(ref, c)
         if d2 < EQUIVALENT_CHI2:
@@ -1564,14 +1576,14 @@ def diagnose(
             score tests and refits stay here. The result is the same as in-process.
             Default: here, one fit after another (``group_size`` 1) through the one
             compiled program that the calibration and the refits use as well.
-        max_time: a wall-clock budget in seconds (compilation included). It is checked
-            after the calibration, after each round (a round is not interrupted) and
-            before the stages that follow unexplained rounds (the sparse regression, each
-            run's local-change fit): once it is spent, nothing further starts. Spent
-            before or during the rounds, the diagnosis ends with status ``"stopped"``,
-            reporting what the finished rounds found; spent after them, with their verdict
-            (``partial``, ``unexplained``) and what was not run. With ``resume``, it counts
-            from this call.
+        max_time: a wall-clock budget in seconds (compilation included). It is checked after
+            the calibration, after each round (a round is not interrupted), before each
+            refit of a round's contenders after the first, and before the stages that follow
+            unexplained rounds (the sparse regression, each run's local-change fit): once it
+            is spent, nothing further starts. Spent before or during the rounds, the
+            diagnosis ends with status ``"stopped"``, reporting what the finished rounds
+            found; spent after them, with their verdict (``partial``, ``unexplained``) and
+            what was not run. With ``resume``, it counts from this call.
         checkpoint: a file where the diagnosis keeps its state (pickled, written
             atomically) after the calibration, after each round's screening and after each
             round's decision, so that a killed diagnosis can continue; it is removed when
@@ -1677,13 +1689,19 @@ def diagnose(
             return p, trial
 
         t0 = time.perf_counter()
-        kept, rejected = _first_kept(s.contenders[:MAX_CONTENDERS], polish, s.baseline)
+        kept, rejected = _first_kept(
+            s.contenders[:MAX_CONTENDERS],
+            polish,
+            s.baseline,
+            lambda fit, trial: _implausible(setup, fit, trial),
+            out_of_time,
+        )
         first = s.contenders[0]
-        if rejected and rejected[0].effect == first.effect and len(current) + 2 <= max_effects:
+        if rejected and rejected[0][0].effect == first.effect and len(current) + 2 <= max_effects:
             pair = _pair_with(
                 setup,
                 current,
-                rejected[0],
+                rejected[0][0],
                 s.baseline.bic,
                 _num_free(setup, len(current) + 2),
                 s,
@@ -1693,17 +1711,21 @@ def diagnose(
                 kept, rejected = pair, rejected[1:]  # the first is named, in the pair
         timings[f"polish_{len(rounds)}"] = time.perf_counter() - t0
         st.vetoed += [
-            {"round": len(rounds), "effect": r.effect, "gap": r.gap_rms,
+            {"round": len(rounds), "effect": r.effect, "reason": why, "gap": r.gap_rms,
              "current_gap": s.baseline.gap_rms}
-            for r in rejected
+            for r, why in rejected
         ]  # fmt: skip
-        if kept is None:  # every contender worsens the held-out runs
+        if kept is None:  # every contender is implausible or worsens the held-out runs
             st.final = s.baseline
             break
         best, current[:] = kept
         for i in current:
             st.named_in.setdefault(setup.labels[i], len(rounds) - 1)
-        st.alternatives[best.effect] = _equivalents(best.effect, s.candidates)
+        st.alternatives[best.effect] = _equivalents(
+            best.effect,
+            s.candidates,
+            lambda c: _implausible(setup, c, [setup.labels.index(c.effect)]),
+        )
         st.values = dict(best.values)
         st.latest = best
         st.pending = None
@@ -2192,8 +2214,9 @@ def _swaps(setup: _Setup, current: list[int], final: CandidateFit, rounds, named
     Coulomb torque, Stribeck friction (which holds Coulomb as a limit) named first with no
     alternative, as it alone absorbed part of the lag. So each named effect is swapped for
     the :data:`MAX_SWAPS` best candidates of its round that explained much there, the
-    others kept, and each swap refitted: those whose predictions on the training runs are
-    the final model's within :data:`EQUIVALENT_CHI2` are its alternatives. A swap that
+    others kept, and each swap refitted: those physically plausible whose predictions on
+    the training runs are the final model's within :data:`EQUIVALENT_CHI2` are its
+    alternatives. A swap that
     lowers the BIC by more than :data:`BIC_EVIDENCE` without worsening the held-out gap
     replaces it. ``current`` is updated in place; returns ``(final, {label: [(fit,
     prediction chi2)]})``."""
@@ -2224,7 +2247,7 @@ def _swaps(setup: _Setup, current: list[int], final: CandidateFit, rounds, named
             )
             f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps), DECIDE_STALL)
             rec = _record(c.effect, f, _gaps(setup, [f])[0] if f else {}, None, setup)
-            if rec.usable:
+            if rec.usable and not _implausible(setup, rec, trial):
                 tried.append((rec, j))
         better = [
             (r, j)
@@ -2254,22 +2277,51 @@ def _worsens_heldout(current: CandidateFit, c: CandidateFit) -> bool:
     return bool(np.isfinite(base) and np.isfinite(cand) and cand > base)
 
 
-def _first_kept(contenders, polish, current: CandidateFit):
-    """The first contender whose converged refit (``polish(c) -> (fit, effects)``) does
-    not make the held-out gap worse than ``current``'s: ``((fit, effects) | None,
-    vetoed fits)``. A model that fits the training runs better but the held-out runs worse
-    is a wrong or overfitted effect. Judged after the refit, not on the round's batch
-    fits, which stop at ``max_steps``: with two effects missing, the first added can worsen
-    the held-out run while the other still distorts the calibration (measured: lag alone
-    99 -> 280 with rolling resistance also hidden), and then the other is taken first."""
+def _first_kept(
+    contenders,
+    polish,
+    current: CandidateFit,
+    implausible=lambda fit, effects: [],
+    out_of_time=lambda: False,
+):
+    """The first contender whose converged refit (``polish(c) -> (fit, effects)``) is
+    physically plausible (``implausible(fit, effects)`` empty) and does not make the
+    held-out gap worse than ``current``'s: ``((fit, effects) | None, [(vetoed fit,
+    reason)])``. A model that fits the training runs better but the held-out runs worse
+    is a wrong or overfitted effect; one that fits them with a friction that drives the
+    wheel or a drag that pushes it is a stand-in for another effect, however much it
+    explains (measured: Stribeck friction with a negative breakaway torque, reported as
+    an alternative to viscous bearing friction on the robot). Contenders after the first
+    are refitted only while not ``out_of_time()`` (each refit cost 40-50 s on the robot,
+    measured). Judged after the refit, not on the round's batch fits, which stop at
+    ``max_steps``: with two effects missing, the first added can worsen the held-out run
+    while the other still distorts the calibration (measured: lag alone 99 -> 280 with
+    rolling resistance also hidden), and then the other is taken first."""
     vetoed = []
-    for c in contenders:
+    for n, c in enumerate(contenders):
+        if n and out_of_time():
+            break
         fit, effects = polish(c)
-        if _worsens_heldout(current, fit):
-            vetoed.append(fit)
-            continue
-        return (fit, effects), vetoed
+        why = implausible(fit, effects)
+        if why:
+            vetoed.append((fit, "implausible: " + "; ".join(why)))
+        elif _worsens_heldout(current, fit):
+            vetoed.append((fit, "worsens the held-out gap"))
+        else:
+            return (fit, effects), vetoed
     return None, vetoed
+
+
+def _implausible(setup: _Setup, c: CandidateFit, idx) -> list[str]:
+    """Why the fitted effects ``idx`` (indices into ``setup.model_effects``) of ``c`` are
+    not physical (:meth:`jaxslip.effects.AbstractEffect.implausible`); empty if they are."""
+    out = []
+    for i in idx:
+        pre = f"effects.{i}."
+        vals = {k[len(pre) :]: v for k, v in c.values.items() if k.startswith(pre)}
+        ses = {k[len(pre) :]: v for k, v in c.standard_errors.items() if k.startswith(pre)}
+        out += type(setup.model_effects[i]).implausible(vals, ses)
+    return out
 
 
 def _relevant(alike, rounds):

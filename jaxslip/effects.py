@@ -85,6 +85,12 @@ W_SMOOTH = 0.01
 
 STANDARD_GRAVITY = 9.80665
 
+_Ranges = dict[str, tuple[float | None, float | None]]
+
+PLAUSIBLE_Z = 3.0
+"""Standard errors by which a fitted parameter must lie outside its physical range to be
+implausible (:meth:`AbstractEffect.implausible`)."""
+
 
 def _smooth_sign(x, scale):
     return jnp.tanh(x / scale)
@@ -110,6 +116,10 @@ class AbstractEffect(eqx.Module):
         command_scaled: parameters with no neutral value that scale with the largest
             commanded torque: ``{name: (start, absent)}``, the multiples of it at which a
             screening fit starts and at which the effect is (numerically) absent.
+        plausible: the physical range ``{name: (lo, hi)}`` of fitted parameters (``None``:
+            unbounded on that side), in the parameter's units: a fit outside it is not this
+            effect (a friction torque that drives the wheel, a drag that pushes), whatever
+            it does to the residuals (:meth:`implausible`).
 
     Drivetrain hooks and states act per actuator: on the robot ``tau`` and ``w`` have shape
     ``(3,)`` and an effect's states are ``num_states`` per wheel.
@@ -125,6 +135,7 @@ class AbstractEffect(eqx.Module):
     neutral: ClassVar[dict[str, float]] = {}
     excitation: ClassVar[str] = ""
     command_scaled: ClassVar[dict[str, tuple[float, float]]] = {}
+    plausible: ClassVar[_Ranges] = {}
     screened: ClassVar[bool] = True
     """Whether the diagnosis screens it as a candidate (a local effect, which needs a time
     window from the data, is fitted separately)."""
@@ -134,6 +145,35 @@ class AbstractEffect(eqx.Module):
         """The parameters a fit of this effect estimates (all but :attr:`fixed` ones and
         static fields such as a sensor's ``channel``)."""
         return tuple(p for p in cls.parameters if p not in cls.fixed and p != "channel")
+
+    @classmethod
+    def implausible(
+        cls,
+        values: dict[str, Any],
+        standard_errors: dict[str, Any] | None = None,
+        z: float = PLAUSIBLE_Z,
+    ) -> list[str]:
+        """Why fitted ``values`` (parameter name -> value, scalar or per actuator) are not
+        this effect physically: each parameter outside its :attr:`plausible` range by more
+        than ``z`` of its ``standard_errors`` (so that an effect the runs pin at a bound,
+        a Stribeck friction with no viscous part, stays plausible). Empty if plausible."""
+        out = []
+        ses = standard_errors or {}
+        for p, (lo, hi) in cls.plausible.items():
+            if p not in values:
+                continue
+            v = np.asarray(values[p], dtype=float).ravel()
+            se = np.broadcast_to(np.asarray(ses.get(p, 0.0), dtype=float).ravel(), v.shape)
+            se = np.where(np.isfinite(se), se, 0.0)  # no error estimate: the value alone
+            below = lo is not None and bool(np.any(v + z * se < lo))
+            above = hi is not None and bool(np.any(v - z * se > hi))
+            if below or above or not np.all(np.isfinite(v)):
+                shown = ", ".join(f"{a:.4g} +- {b:.2g}" for a, b in zip(v, se, strict=True))
+                rng = (
+                    f"[{'-inf' if lo is None else f'{lo:g}'}, {'inf' if hi is None else f'{hi:g}'}]"
+                )
+                out.append(f"{cls.__name__}.{p} = {shown} outside its physical range {rng}")
+        return out
 
     def drive(self, tau, w, z):
         """Applied axle torque(s), N m (same shape as ``tau``)."""
@@ -217,6 +257,7 @@ class RollingResistance(AbstractEffect):
     )
     description: ClassVar[str] = "rolling resistance: a force c_rr * N opposing the motion"
     neutral: ClassVar[dict[str, float]] = {"c_rr": 0.0}
+    plausible: ClassVar[_Ranges] = {"c_rr": (0.0, 0.5)}
     parameters: ClassVar[dict[str, str]] = {"c_rr": "1: resistance per unit normal load"}
 
     def __check_init__(self):
@@ -244,6 +285,7 @@ class RollingResistanceMoment(AbstractEffect):
         "rolling resistance as a wheel moment: -f * N * r * sign(wheel rate)"
     )
     neutral: ClassVar[dict[str, float]] = {"f": 0.0}
+    plausible: ClassVar[_Ranges] = {"f": (0.0, 0.5)}
     parameters: ClassVar[dict[str, str]] = {"f": "1: moment per unit normal load and radius"}
 
     def __check_init__(self):
@@ -264,6 +306,7 @@ class ViscousBearingFriction(AbstractEffect):
     )
     description: ClassVar[str] = "viscous bearing friction: a torque -b * wheel rate"
     neutral: ClassVar[dict[str, float]] = {"b": 0.0}
+    plausible: ClassVar[_Ranges] = {"b": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {"b": "N m s/rad: viscous coefficient"}
 
     def __check_init__(self):
@@ -285,6 +328,7 @@ class CoulombDrivetrainFriction(AbstractEffect):
     )
     description: ClassVar[str] = "Coulomb drivetrain friction: a torque -T_c * sign(wheel rate)"
     neutral: ClassVar[dict[str, float]] = {"T_c": 0.0}
+    plausible: ClassVar[_Ranges] = {"T_c": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {"T_c": "N m: friction torque"}
 
     def __check_init__(self):
@@ -326,6 +370,12 @@ class StribeckFriction(AbstractEffect):
         "Stribeck drivetrain friction: -(T_c + (T_s - T_c) exp(-(w/w_s)^2)) sign(w) - b w"
     )
     neutral: ClassVar[dict[str, float]] = {"T_c": 0.0, "T_s": 0.0, "w_s": 0.1, "b": 0.0}
+    plausible: ClassVar[_Ranges] = {
+        "T_c": (0.0, None),
+        "T_s": (0.0, None),
+        "w_s": (0.0, None),
+        "b": (0.0, None),
+    }
     parameters: ClassVar[dict[str, str]] = {
         "T_c": "N m: Coulomb (sliding) friction torque",
         "T_s": "N m: static (breakaway) friction torque",
@@ -356,6 +406,7 @@ class TorqueSaturation(AbstractEffect):
 
     excitation: ClassVar[str] = "commands near and above the actuator's limit"
     description: ClassVar[str] = "actuator torque saturation at +-tau_max (smooth tanh)"
+    plausible: ClassVar[_Ranges] = {"tau_max": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {"tau_max": "N m: saturation torque"}
     # Absent at 1000x the largest command: tanh(1e-3) = 1e-3 (1 - 3e-7).
     command_scaled: ClassVar[dict[str, tuple[float, float]]] = {"tau_max": (0.8, 1e3)}
@@ -380,6 +431,7 @@ class TorqueLimit(AbstractEffect):
         "smaller commands unchanged, where a smooth saturation already bends below it"
     )
     description: ClassVar[str] = "hard actuator torque limit: the command clipped at +-tau_max"
+    plausible: ClassVar[_Ranges] = {"tau_max": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {"tau_max": "N m: torque limit"}
     command_scaled: ClassVar[dict[str, tuple[float, float]]] = {"tau_max": (0.8, 1e3)}
 
@@ -400,6 +452,7 @@ class ActuatorLag(AbstractEffect):
 
     excitation: ClassVar[str] = "fast torque steps (the response is delayed by T)"
     description: ClassVar[str] = "actuator lag: applied torque follows the command, time constant T"
+    plausible: ClassVar[_Ranges] = {"T": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {"T": "s: motor time constant"}
     num_states: ClassVar[int] = 1
     state_names_: ClassVar[tuple[str, ...]] = ("tau_m",)
@@ -465,6 +518,10 @@ class ActuatorRateLimit(AbstractEffect):
     )
     neutral: ClassVar[dict[str, float]] = {"R": 1e6, "T_f": 0.0}
     fixed: ClassVar[tuple[str, ...]] = ("T_min",)
+    plausible: ClassVar[_Ranges] = {
+        "R": (0.0, None),
+        "T_f": (0.0, None),
+    }
     parameters: ClassVar[dict[str, str]] = {
         "R": "N m/s: largest rate of change of the applied torque",
         "T_f": "s: time constant of the response to small steps",
@@ -511,6 +568,7 @@ class RadiusError(AbstractEffect):
     )
     description: ClassVar[str] = "effective wheel-radius error: rolling radius r * (1 + delta)"
     neutral: ClassVar[dict[str, float]] = {"delta": 0.0}
+    plausible: ClassVar[_Ranges] = {"delta": (-0.5, 0.5)}
     parameters: ClassVar[dict[str, str]] = {"delta": "1: relative radius error"}
 
     def __check_init__(self):
@@ -535,6 +593,7 @@ class LoadTransfer(AbstractEffect):
     description: ClassVar[str] = "normal-load transfer with acceleration: N = N0 + k * M * a"
     fixed: ClassVar[tuple[str, ...]] = ("mass",)
     neutral: ClassVar[dict[str, float]] = {"k": 0.0}
+    plausible: ClassVar[_Ranges] = {"k": (-2.0, 2.0)}
     parameters: ClassVar[dict[str, str]] = {
         "k": "1: centre-of-mass height / wheelbase (signed)",
         "mass": "kg: the mass whose acceleration moves the load (fixed, not fitted)",
@@ -572,6 +631,7 @@ class PeakSlipShift(AbstractEffect):
     excitation: ClassVar[str] = "slip swept past the traction peak (spinning or locking the wheel)"
     description: ClassVar[str] = "wrong traction-curve shape: peak slip scaled by `scale`"
     neutral: ClassVar[dict[str, float]] = {"scale": 1.0}
+    plausible: ClassVar[_Ranges] = {"scale": (0.1, 10.0)}
     parameters: ClassVar[dict[str, str]] = {"scale": "1: true / modelled slip at the peak"}
 
     def __check_init__(self):
@@ -606,6 +666,7 @@ class LocalAdhesion(AbstractEffect):
         "adhesion multiplied by `factor` between `t_on` and `t_off` (a patch of other ground)"
     )
     neutral: ClassVar[dict[str, float]] = {"factor": 1.0}
+    plausible: ClassVar[_Ranges] = {"factor": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {
         "factor": "1: traction coefficient inside the window / outside",
         "t_on": "s: the window's start",
@@ -645,6 +706,7 @@ class LinearDrag(AbstractEffect):
     )
     description: ClassVar[str] = "linear drag: a force c_v * v opposing the motion"
     neutral: ClassVar[dict[str, float]] = {"c_v": 0.0}
+    plausible: ClassVar[_Ranges] = {"c_v": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {"c_v": "N s/m: damping coefficient"}
 
     def __check_init__(self):
@@ -668,6 +730,7 @@ class QuadraticDrag(AbstractEffect):
     excitation: ClassVar[str] = "runs at several speeds (a force growing with v^2)"
     description: ClassVar[str] = "quadratic drag: a force c_d * v * |v| opposing the motion"
     neutral: ClassVar[dict[str, float]] = {"c_d": 0.0}
+    plausible: ClassVar[_Ranges] = {"c_d": (0.0, None)}
     parameters: ClassVar[dict[str, str]] = {"c_d": "N s^2/m^2: drag coefficient"}
 
     def __check_init__(self):
@@ -700,6 +763,7 @@ class GroundSlope(AbstractEffect):
     description: ClassVar[str] = "ground slope: gravity component M g sin(angle) along the path"
     fixed: ClassVar[tuple[str, ...]] = ("mass", "gravity")
     neutral: ClassVar[dict[str, float]] = {"angle": 0.0}
+    plausible: ClassVar[_Ranges] = {"angle": (-0.6, 0.6)}
     parameters: ClassVar[dict[str, str]] = {
         "angle": "rad: slope, positive uphill along +x",
         "mass": "kg: the mass on the slope (fixed, not fitted)",
@@ -759,6 +823,7 @@ class SensorScale(_SensorEffect):
     )
     description: ClassVar[str] = "sensor scale error: channel reads x * (1 + scale_error)"
     neutral: ClassVar[dict[str, float]] = {"scale_error": 0.0}
+    plausible: ClassVar[_Ranges] = {"scale_error": (-0.5, 0.5)}
     parameters: ClassVar[dict[str, str]] = {
         "scale_error": "1: relative gain error",
         "channel": "name of the measured channel (static)",

@@ -291,9 +291,37 @@ def test_a_candidate_that_worsens_the_heldout_gap_is_vetoed():
 
     (fit, effects), vetoed = dg._first_kept(s.contenders, polish, base)
     assert fit is refit["rolling_resistance"] and effects == ["rolling_resistance"]
-    assert vetoed == [refit["quadratic_drag"]] and polished == ["quadratic_drag", effects[0]]
+    assert vetoed == [(refit["quadratic_drag"], "worsens the held-out gap")]
+    assert polished == ["quadratic_drag", effects[0]]
     kept, vetoed = dg._first_kept([worse], polish, base)
-    assert kept is None and vetoed == [refit["quadratic_drag"]]
+    assert kept is None and [v for v, _ in vetoed] == [refit["quadratic_drag"]]
+    # Out of time after the first refit: the others are not refitted.
+    polished.clear()
+    kept, vetoed = dg._first_kept(s.contenders, polish, base, out_of_time=lambda: True)
+    assert kept is None and polished == ["quadratic_drag"]
+
+
+def test_a_refit_outside_the_effects_physical_range_is_vetoed():
+    # A refit that explains the runs with an unphysical size is a stand-in, not a name:
+    # the next contender is refitted instead, and the veto says why.
+    base = _row("baseline", 0.0, 2.0)
+    fake = dataclasses.replace(_row("stribeck_friction", -90.0, 1.0), values={"effects.0.T_s":
+                               -3.4}, standard_errors={"effects.0.T_s": 0.2})  # fmt: skip
+    true = dataclasses.replace(_row("viscous_bearing", -80.0, 1.0), values={"effects.1.b": 0.02},
+                               standard_errors={"effects.1.b": 1e-4})  # fmt: skip
+    setup = types.SimpleNamespace(
+        model_effects=(fx.StribeckFriction(), fx.ViscousBearingFriction())
+    )
+
+    def polish(c):
+        return c, [0 if c is fake else 1]
+
+    (fit, _), vetoed = dg._first_kept(
+        [fake, true], polish, base, lambda f, idx: dg._implausible(setup, f, idx)
+    )
+    assert fit is true and [v for v, _ in vetoed] == [fake]
+    assert vetoed[0][1].startswith("implausible: StribeckFriction.T_s = -3.4")
+    assert dg._implausible(setup, true, [1]) == []
 
 
 def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
@@ -317,6 +345,8 @@ def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
     eq = dg._equivalents("coulomb_drivetrain_friction", rows)
     assert [c.effect for c, _ in eq] == ["rolling_resistance_moment"]
     assert eq[0][1] == pytest.approx(800 * 1e-4)
+    # An alternative whose fit is not physical is none.
+    assert dg._equivalents(chosen.effect, rows, lambda c: ["no"] if c is twin else []) == []
     assert dg._prediction_chi2(chosen, other) == pytest.approx(800 * 0.09)
     # A BIC margin far beyond the evidence threshold does not separate alike predictions.
     far = fitted("rolling_resistance_moment", -300.0, 0.01)

@@ -519,3 +519,24 @@ def test_new_effects_are_diagnosis_candidates():
         assert float(rl.T_min) == pytest.approx(0.005)  # half the 10 ms default interval
     assert fx.StribeckFriction.fitted_parameters() == ("T_c", "T_s", "w_s", "b")
     assert fx.ActuatorRateLimit.fitted_parameters() == ("R", "T_f")
+
+
+def test_a_fit_outside_an_effects_physical_range_is_implausible():
+    # Outside the range by more than PLAUSIBLE_Z standard errors; at a bound within its
+    # errors (a Stribeck friction with no viscous part) it is plausible.
+    S = fx.StribeckFriction
+    assert S.implausible({"T_c": 0.1, "T_s": 0.2, "w_s": 0.05, "b": 0.0}) == []
+    assert S.implausible({"b": -0.002}, {"b": 0.001}) == []  # 2 SE below zero
+    (why,) = S.implausible({"T_s": -3.38, "b": 0.01}, {"T_s": 0.5, "b": 0.001})
+    assert why.startswith("StribeckFriction.T_s = -3.38 +- 0.5 outside") and "[0, inf]" in why
+    assert fx.RollingResistance.implausible({"c_rr": 0.9}) != []  # above the upper bound
+    assert fx.RadiusError.implausible({"delta": -0.02}) == []  # signed: either way
+    assert fx.ViscousBearingFriction.implausible({"b": np.nan}) != []
+    # Per wheel (the robot): one wheel out is enough, NaN errors count as none.
+    assert fx.CoulombDrivetrainFriction.implausible(
+        {"T_c": np.array([0.1, -0.3, 0.1])}, {"T_c": np.array([0.01, np.nan, 0.01])}
+    )
+    # Every fitted parameter with a physical sign has a range; none names a parameter
+    # that does not exist.
+    for name, cls in fx.EFFECTS.items():
+        assert set(cls.plausible) <= set(cls.fitted_parameters()), name

@@ -735,6 +735,10 @@ The final model is then refitted at :data:`REFIT_STALL`, as its values are repor
 1e-3, crawling along a valley of parameters the runs hardly pin)."""
 
 
+POLISH_CHUNK = 40
+"""Levenberg-Marquardt steps of a refit between two looks at the clock (:func:`_polish`)."""
+
+
 def _polish(
     setup: _Setup,
     current: list[int],
@@ -742,18 +746,34 @@ def _polish(
     ref_bic: float,
     num_free: int,
     stall: float = DECIDE_STALL,
+    out_of_time=lambda: False,
+    cut: list[str] | None = None,
 ) -> CandidateFit:
     """The chosen candidate refitted alone from its batch optimum with a generous budget
-    (the batch's fits stop at ``max_steps``); the better of the two is kept."""
+    (the batch's fits stop at ``max_steps``); the better of the two is kept.
+
+    The budget is spent in chunks of :data:`POLISH_CHUNK` steps, each from the last one's
+    optimum (the step budget is traced: one program), and no further chunk starts once
+    ``out_of_time()``; a refit cut short that way is named in ``cut``. An effect the runs
+    hold converges in a few steps (0.7-1.6 s on the wheel, measured), one standing in for
+    physics it does not have may not converge in 200 (131 s on the robot with uneven
+    wheel loads, measured, past a 170 s budget)."""
     free = setup.base_paths + [p for i in current for p in setup.cand_paths(i)]
-    f = _fit_one(
-        setup,
-        free,
-        setup.absent_values() | dict(best.values),
-        num_free,
-        max(200, 4 * setup.max_steps),
-        stall,
-    )
+    vals = setup.absent_values() | dict(best.values)
+    left, f = max(200, 4 * setup.max_steps), None
+    while left > 0:
+        n = min(POLISH_CHUNK, left)
+        g = _fit_one(setup, free, vals, num_free, n, stall)
+        if g is None:
+            break
+        f, left = g, left - n
+        if g.num_steps < n:  # converged or stalled
+            break
+        if out_of_time():
+            if cut is not None:
+                cut.append(f"the refit of {best.effect} to convergence (cut short)")
+            break
+        vals = setup.absent_values() | dict(g.values)
     if f is None:
         return best
     pol = _record(best.effect, f, _gaps(setup, [f])[0], ref_bic, setup)
@@ -1133,14 +1153,24 @@ def _prediction_chi2(a: CandidateFit, b: CandidateFit) -> float:
     return float(np.sum(d[np.isfinite(d)])) if np.isfinite(d).any() else math.inf
 
 
+def _generalises(general: str, special: str) -> bool:
+    """Whether the candidate labelled ``general`` holds ``special`` as a special case
+    (:attr:`jaxslip.effects.AbstractEffect.special_cases`; labels are effect ids, a sensor
+    effect's with ``:channel``)."""
+    cls = fx.EFFECTS[general.split(":")[0]]
+    return special.split(":")[0] in cls.special_cases
+
+
 def _equivalents(
     chosen: str, rows: list[CandidateFit], implausible=lambda c: []
 ) -> list[tuple[CandidateFit, float]]:
     """The round's other contenders whose predictions on the training runs are those of
     ``chosen``'s fit within :data:`EQUIVALENT_CHI2` (judged on the round's fits, which
     share one set of runs), with that distance, closest first; not those whose fit is
-    not physical (``implausible(c)`` not empty: a Stribeck friction with a negative
-    breakaway torque is no alternative to a viscous one, measured on the robot)."""
+    not physical (``implausible(c)`` not empty) and not those that hold ``chosen`` as a
+    special case: a Stribeck friction that predicts the runs as a viscous one is that
+    viscous friction (measured on the robot: T_c = -2e-4, w_s = 4e-4 rad/s and an
+    undetermined T_s = -3.4 N m reported as the alternative to b = 0.030 N m s/rad)."""
     ref = next((c for c in rows if c.effect == chosen and c.fit is not None), None)
     if ref is None:
         return []
@@ -1148,7 +1178,7 @@ def _equivalents(
     for c in rows:
         if c.effect == chosen or c.fit is None or not c.usable:
             continue
-        if c.delta_bic >= -BIC_EVIDENCE or implausible(c):
+        if c.delta_bic >= -BIC_EVIDENCE or _generalises(c.effect, chosen) or implausible(c):
             continue
         d2 = _prediction_chi2(ref, c)
         if d2 < EQUIVALENT_CHI2:
@@ -1607,6 +1637,7 @@ def diagnose(
         return max_time is not None and time.perf_counter() - t_start > max_time
 
     t_start = time.perf_counter()
+    cut: list[str] = []  # refits cut short and stages left out once max_time is spent
     setup = _setup(
         runs, params, candidates, config, max_steps, executor, group_size, terms=sparse_fallback
     )
@@ -1683,7 +1714,8 @@ def diagnose(
 
         def polish(c: CandidateFit, s=s) -> tuple[CandidateFit, list[int]]:
             trial = [*current, setup.labels.index(c.effect)]
-            p = _polish(setup, trial, c, s.baseline.bic, _num_free(setup, len(trial)))
+            p = _polish(setup, trial, c, s.baseline.bic, _num_free(setup, len(trial)),
+                        out_of_time=out_of_time, cut=cut)  # fmt: skip
             if len(trial) > 1:
                 p = _prune(setup, trial, p, _num_free(setup, len(trial)))  # may drop an earlier one
             return p, trial
@@ -1738,7 +1770,7 @@ def diagnose(
         store.save(st)
     final, stopped, vetoed, alternatives = st.final, st.stopped, st.vetoed, st.alternatives
     baseline = rounds[0].baseline if rounds else cal
-    skipped: list[str] = []  # stages after the rounds left out when the budget is spent
+    skipped: list[str] = cut  # stages left out (or cut short) when the budget is spent
     # Alternatives matter for names: effects of a model that leaves a misfit are partial
     # findings, not names (the swaps cost 17-36 s on such models, measured).
     explains = final.at_noise_floor or _correlated_at_floor(final)
@@ -1753,7 +1785,7 @@ def diagnose(
     if current and not stopped and not out_of_time():
         t0 = time.perf_counter()
         final = _polish(setup, current, final, final.bic - final.delta_bic,
-                        _num_free(setup, len(current)), REFIT_STALL)  # fmt: skip
+                        _num_free(setup, len(current)), REFIT_STALL, out_of_time, cut)  # fmt: skip
         timings["final_refit"] = time.perf_counter() - t0
     named = []
     for i in current:
@@ -2263,7 +2295,12 @@ def _swaps(setup: _Setup, current: list[int], final: CandidateFit, rounds, named
             ]
             final = dataclasses.replace(r, delta_bic=r.bic - (old.bic - old.delta_bic))
             lab = r.effect
-        eq = [(r, d2) for r, _ in tried if (d2 := _prediction_chi2(final, r)) < EQUIVALENT_CHI2]
+        eq = [
+            (r, d2)
+            for r, _ in tried
+            if not _generalises(r.effect, lab)
+            and (d2 := _prediction_chi2(final, r)) < EQUIVALENT_CHI2
+        ]
         out[lab] = sorted(eq, key=lambda x: x[1])
     return final, out
 

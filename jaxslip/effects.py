@@ -136,6 +136,10 @@ class AbstractEffect(eqx.Module):
     excitation: ClassVar[str] = ""
     command_scaled: ClassVar[dict[str, tuple[float, float]]] = {}
     plausible: ClassVar[_Ranges] = {}
+    special_cases: ClassVar[tuple[str, ...]] = ()
+    """Ids of the effects this one holds as a special case (Stribeck friction: Coulomb and
+    viscous friction): fitting the runs alike, it is the same finding, not an alternative
+    to them (the simpler is named)."""
     screened: ClassVar[bool] = True
     """Whether the diagnosis screens it as a candidate (a local effect, which needs a time
     window from the data, is fitted separately)."""
@@ -376,6 +380,10 @@ class StribeckFriction(AbstractEffect):
         "w_s": (0.0, None),
         "b": (0.0, None),
     }
+    special_cases: ClassVar[tuple[str, ...]] = (
+        "coulomb_drivetrain_friction",
+        "viscous_bearing_friction",
+    )
     parameters: ClassVar[dict[str, str]] = {
         "T_c": "N m: Coulomb (sliding) friction torque",
         "T_s": "N m: static (breakaway) friction torque",
@@ -522,6 +530,7 @@ class ActuatorRateLimit(AbstractEffect):
         "R": (0.0, None),
         "T_f": (0.0, None),
     }
+    special_cases: ClassVar[tuple[str, ...]] = ("actuator_lag",)  # R -> inf, T = T_f
     parameters: ClassVar[dict[str, str]] = {
         "R": "N m/s: largest rate of change of the applied torque",
         "T_f": "s: time constant of the response to small steps",

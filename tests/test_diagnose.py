@@ -345,6 +345,11 @@ def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
     eq = dg._equivalents("coulomb_drivetrain_friction", rows)
     assert [c.effect for c, _ in eq] == ["rolling_resistance_moment"]
     assert eq[0][1] == pytest.approx(800 * 1e-4)
+    # Nor is an effect that holds the chosen one as a special case and fits as it does.
+    visc = fitted("viscous_bearing_friction", -900.0, 0.0)
+    stri = fitted("stribeck_friction", -899.0, 0.01)
+    assert dg._equivalents(visc.effect, [visc, stri]) == []
+    assert [c.effect for c, _ in dg._equivalents(stri.effect, [stri, visc])] == [visc.effect]
     # An alternative whose fit is not physical is none.
     assert dg._equivalents(chosen.effect, rows, lambda c: ["no"] if c is twin else []) == []
     assert dg._prediction_chi2(chosen, other) == pytest.approx(800 * 0.09)
@@ -384,6 +389,33 @@ def test_max_time_ends_the_diagnosis_after_the_calibration(tmp_path):
     assert (tmp_path / "ranking.png").stat().st_size > 0
     with pytest.raises(ValueError, match="max_time"):
         dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=-1.0)
+
+
+def test_a_refit_looks_at_the_clock_between_chunks_and_is_cut_short(monkeypatch):
+    # The max_time test's problem. Chunked, the refit reaches the optimum of one long fit
+    # (each chunk starts from the last one's); out of time, no chunk after the first.
+    run = measured([fx.RollingResistance(c_rr=0.03)])
+    runs = [dg.MeasuredRun("train", start(), run.ts, run.data, run.sigma)]
+    setup = dg._setup(runs, PARAMS, pick(start(), "rolling_resistance", "quadratic_drag"),
+                      None, 100)  # fmt: skip
+    i = setup.labels.index("rolling_resistance")
+    nf = dg._num_free(setup, 1)
+    free = setup.base_paths + setup.cand_paths(i)
+    f0 = dg._fit_one(setup, free, setup.absent_values() | {f"effects.{i}.c_rr": 0.2}, nf, 1)
+    row = dg._record("rolling_resistance", f0, dg._gaps(setup, [f0])[0], None, setup)
+    whole = dg._polish(setup, [i], row, row.bic, nf)
+    calls = []
+    fit_one = dg._fit_one
+    monkeypatch.setattr(dg, "_fit_one", lambda *a: calls.append(a[4]) or fit_one(*a))
+    monkeypatch.setattr(dg, "POLISH_CHUNK", 2)
+    chunked = dg._polish(setup, [i], row, row.bic, nf)
+    assert len(calls) > 1 and calls[0] == 2
+    assert abs(chunked.chi2 - whole.chi2) < dg.DECIDE_STALL  # both stopped at the stall
+    calls.clear()
+    cut = []
+    short = dg._polish(setup, [i], row, row.bic, nf, out_of_time=lambda: True, cut=cut)
+    assert calls == [2] and cut == ["the refit of rolling_resistance to convergence (cut short)"]
+    assert short.chi2 <= row.chi2
 
 
 def test_a_killed_diagnosis_resumes_from_its_checkpoint_to_the_same_result(tmp_path):

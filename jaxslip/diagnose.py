@@ -780,6 +780,42 @@ def _polish(
     return pol if pol.usable and pol.bic <= best.bic else best
 
 
+def _restarted(setup: _Setup, trial: list[int], p: CandidateFit, ref_bic: float,
+               out_of_time=lambda: False, cut=None) -> CandidateFit:  # fmt: skip
+    """``p``, the refit of the model ``trial`` whose last effect is the candidate, or, if
+    that effect's fitted size is not physical, its best plausible refit from the effect's
+    :attr:`~jaxslip.effects.AbstractEffect.restarts` (each from ``p``'s values projected
+    into the plausible ranges, with the restart's values), even at a higher BIC: a
+    nonlinear parameter can take the fit to an unphysical optimum (measured: a Stribeck
+    friction with w_s = 1 rad/s fitted from w_s = 0.1 to w_s = 0.019, T_s = -0.58 N m and a
+    negative viscous part standing in for the decay). ``p`` if none is plausible."""
+    i = trial[-1]
+    cls = type(setup.effects[i])
+    if not cls.restarts or not _implausible(setup, p, [i]):
+        return p
+    pre = f"effects.{i}."
+    projected = {}
+    for k, v in p.values.items():
+        lo, hi = (
+            cls.plausible.get(k[len(pre) :], (None, None)) if k.startswith(pre) else (None, None)
+        )
+        projected[k] = np.clip(v, -np.inf if lo is None else lo, np.inf if hi is None else hi)
+    best = None
+    for r in cls.restarts:
+        if out_of_time():
+            break
+        start = dataclasses.replace(
+            p, values=projected | {pre + q: v for q, v in r.items()}, bic=math.inf
+        )
+        q = _polish(setup, trial, start, ref_bic, _num_free(setup, len(trial)),
+                    out_of_time=out_of_time, cut=cut)  # fmt: skip
+        if q is start or not q.usable or _implausible(setup, q, [i]):
+            continue
+        if best is None or q.bic < best.bic:
+            best = q
+    return p if best is None else best
+
+
 MAX_PAIRS = 4
 """Candidates tried beside a vetoed first contender, at most (see :func:`_pair_with`)."""
 
@@ -814,7 +850,18 @@ def _pair_with(
         (setup.labels.index(k) for k in s.scores if k not in fitted),
         key=lambda i: s.scores[setup.labels[i]],
     )
-    partners = [i for i in partners if i not in current and i != i1][:MAX_PAIRS]
+    # Not an effect the first holds as a special case, or one that holds it: the pair has
+    # a direction that moves neither prediction (Stribeck's viscous part against a viscous
+    # friction, measured: b = -0.0017 and +0.0015 N m s/rad, each "plausible" within its
+    # inflated errors, named together for a Stribeck friction with no viscous part).
+    partners = [
+        i
+        for i in partners
+        if i not in current
+        and i != i1
+        and not _generalises(first.effect, setup.labels[i])
+        and not _generalises(setup.labels[i], first.effect)
+    ][:MAX_PAIRS]
     best: tuple[CandidateFit, list[int]] | None = None
     for i2 in partners:
         if out_of_time():
@@ -987,13 +1034,26 @@ def _finalists(
     The second rule: those candidates were fitted in every round, and the dynamic ones
     cost the most, on runs without them too (measured on the robot: an actuator lag 49 s
     and a rate limit 39 s for 15 steps each, out of a 130 s round, neither improving on
-    the baseline by much; the effects of the library, 4-7 steps and 4-8 s each)."""
+    the baseline by much; the effects of the library, 4-7 steps and 4-8 s each).
+
+    Not fitted: a candidate that holds an effect of the current model as a special case,
+    or that one holds (Coulomb friction beside Stribeck friction): the two share a
+    direction that changes no prediction, and would be named together."""
     n = len(setup.effects)
-    forced = [i for i in range(n) if setup.start_differs(i)]
-    if prescreen is None or prescreen + len(forced) >= n:
-        return [i for i in range(n)], {}
+    lab = setup.labels
+    nested = {
+        i
+        for i in range(n)
+        for j in current
+        if i != j and (_generalises(lab[i], lab[j]) or _generalises(lab[j], lab[i]))
+    }
+    forced = [i for i in range(n) if setup.start_differs(i) and i not in nested]
+    if prescreen is None or prescreen + len(forced) >= n - len(nested):
+        return [i for i in range(n) if i not in nested], {}
     scores, chi2, n_res = _scores(setup, current, values, num_free)
-    ranked = sorted((i for i in scores if i not in forced), key=lambda i: scores[i])
+    ranked = sorted(
+        (i for i in scores if i not in forced and i not in nested), key=lambda i: scores[i]
+    )
     picks = ranked[:prescreen]
     probed = _probe_scores(
         setup, current, values, num_free, [i for i in forced if i not in current], chi2, n_res
@@ -1716,6 +1776,7 @@ def diagnose(
             trial = [*current, setup.labels.index(c.effect)]
             p = _polish(setup, trial, c, s.baseline.bic, _num_free(setup, len(trial)),
                         out_of_time=out_of_time, cut=cut)  # fmt: skip
+            p = _restarted(setup, trial, p, s.baseline.bic, out_of_time, cut)
             if len(trial) > 1:
                 p = _prune(setup, trial, p, _num_free(setup, len(trial)))  # may drop an earlier one
             return p, trial

@@ -136,6 +136,10 @@ class AbstractEffect(eqx.Module):
     excitation: ClassVar[str] = ""
     command_scaled: ClassVar[dict[str, tuple[float, float]]] = {}
     plausible: ClassVar[_Ranges] = {}
+    restarts: ClassVar[tuple[dict[str, float], ...]] = ()
+    """Other starts of a diagnosis refit that ends outside the :attr:`plausible` ranges:
+    values of nonlinear parameters whose scale the data do not tell the first fit
+    (Stribeck's ``w_s``); the others start from that fit's, moved into their ranges."""
     special_cases: ClassVar[tuple[str, ...]] = ()
     """Ids of the effects this one holds as a special case (Stribeck friction: Coulomb and
     viscous friction): fitting the runs alike, it is the same finding, not an alternative
@@ -380,6 +384,7 @@ class StribeckFriction(AbstractEffect):
         "w_s": (0.0, None),
         "b": (0.0, None),
     }
+    restarts: ClassVar[tuple[dict[str, float], ...]] = ({"w_s": 1.0}, {"w_s": 10.0})
     special_cases: ClassVar[tuple[str, ...]] = (
         "coulomb_drivetrain_friction",
         "viscous_bearing_friction",

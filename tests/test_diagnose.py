@@ -324,6 +324,60 @@ def test_a_refit_outside_the_effects_physical_range_is_vetoed():
     assert dg._implausible(setup, true, [1]) == []
 
 
+def test_an_implausible_refit_is_restarted_from_the_effects_other_starts(monkeypatch):
+    # A Stribeck refit at an unphysical optimum (a negative viscous part standing in for the
+    # decay) is refitted from w_s = 1 and 10 rad/s, the other values moved into their
+    # ranges; the best plausible refit is kept even at a higher BIC.
+    setup = types.SimpleNamespace(effects=(fx.StribeckFriction(),))
+    setup.model_effects = setup.effects
+    pre = "effects.0."
+    bad = dataclasses.replace(
+        _row("stribeck_friction", -90.0, 1.0),
+        values={pre + "T_c": 0.044, pre + "T_s": -0.58, pre + "w_s": 0.019, pre + "b": -0.0017},
+        standard_errors={pre + "T_s": 0.1, pre + "b": 1e-4},
+    )
+    starts = []
+
+    def polish(setup, trial, start, ref_bic, num_free, **kw):
+        starts.append(dict(start.values))
+        w_s = start.values[pre + "w_s"]
+        good = w_s == 1.0  # the fit from 1 rad/s is the truth; from 10, unphysical again
+        v = {**start.values, pre + "T_s": 0.12 if good else -0.5}
+        return dataclasses.replace(start, values=v, bic=bad.bic + (5.0 if good else 1.0))
+
+    monkeypatch.setattr(dg, "_polish", polish)
+    monkeypatch.setattr(dg, "_num_free", lambda setup, k: 4)
+    got = dg._restarted(setup, [0], bad, 0.0)
+    assert [s_[pre + "w_s"] for s_ in starts] == [1.0, 10.0]
+    assert starts[0][pre + "b"] == 0.0 and starts[0][pre + "T_s"] == 0.0  # projected
+    assert starts[0][pre + "T_c"] == 0.044
+    assert got.values[pre + "T_s"] == 0.12 and got.bic == bad.bic + 5.0
+    # A plausible refit is not restarted; an effect without restarts neither.
+    starts.clear()
+    fine = dataclasses.replace(bad, values={**bad.values, pre + "b": 0.001, pre + "T_s": 0.1})
+    assert dg._restarted(setup, [0], fine, 0.0) is fine and starts == []
+
+
+def test_an_effect_and_its_special_case_are_never_fitted_together():
+    # Beside Stribeck friction, Coulomb and viscous friction add a direction that changes
+    # no prediction: not candidates of the next round (nor partners of a vetoed Stribeck).
+    m = start()
+    cands = pick(m, "stribeck_friction", "coulomb_drivetrain_friction",
+                 "viscous_bearing_friction", "rolling_resistance")  # fmt: skip
+    labels = [dg.candidate_label(c) for c in cands]
+    setup = types.SimpleNamespace(
+        effects=tuple(cands), labels=labels, start_differs=lambda i: False
+    )
+    stri = labels.index("stribeck_friction")
+    got, _ = dg._finalists(setup, [stri], {}, None, 2)
+    assert sorted(labels[i] for i in got) == ["rolling_resistance", "stribeck_friction"]
+    got, _ = dg._finalists(setup, [labels.index("viscous_bearing_friction")], {}, None, 2)
+    assert "stribeck_friction" not in {labels[i] for i in got}
+    assert dg._generalises("stribeck_friction", "coulomb_drivetrain_friction")
+    assert not dg._generalises("coulomb_drivetrain_friction", "stribeck_friction")
+    assert dg._generalises("actuator_rate_limit", "actuator_lag")
+
+
 def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
     # Judged by the fits' predictions on the training runs (their normalised residuals
     # differ by the prediction difference in noise units), not by a BIC margin.
@@ -385,6 +439,11 @@ def test_max_time_ends_the_diagnosis_after_the_calibration(tmp_path):
 
     report = cli_diagnose.render_report("stopped", d, runs)
     assert "## Round" not in report and "Wall time" in report
+    assert "## Effects refused" not in report
+    veto = {"round": 1, "effect": "stribeck_friction", "reason": "implausible: T_s < 0",
+            "gap": 1.0, "current_gap": 2.0}  # fmt: skip
+    report = cli_diagnose.render_report("stopped", dataclasses.replace(d, vetoed=[veto]), runs)
+    assert "- round 1: **stribeck_friction**: implausible: T_s < 0 (held-out gap 2 -> 1)" in report
     _diagnose_plots.plot_ranking(d, runs, tmp_path / "ranking.png", 40)
     assert (tmp_path / "ranking.png").stat().st_size > 0
     with pytest.raises(ValueError, match="max_time"):

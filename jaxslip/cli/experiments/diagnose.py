@@ -576,6 +576,13 @@ def render_report(name: str, d: dg.Diagnosis, runs: list[dg.MeasuredRun]) -> str
                 )
     else:
         lines.append("- none")
+    if d.vetoed:
+        lines += ["", "## Effects refused (refitted, then not added)", ""]
+        for v in d.vetoed:
+            lines.append(
+                f"- round {v['round']}: **{v['effect']}**: {v.get('reason', 'vetoed')} "
+                f"(held-out gap {v['current_gap']:.3g} -> {v['gap']:.3g})"
+            )
     if d.unnamed is not None:
         lines += ["", "## Unnamed effect (sparse regression of the residual dynamics)", ""]
         lines.append(f"- terms: `{d.unnamed['formula']}`; accepted: {d.unnamed['accepted']}")

@@ -5,7 +5,7 @@
 #
 # The data are SYNTHETIC: data/goodyear_60psi_fx_nominal.csv holds the braking force of the
 # shipped Goodyear 335/65R22.5 G275 MSA 60 psi .tir file's MF 5.2 model
-# (jaxslip.tir.MagicFormula52) at its nominal load FNOMIN = 21674 N, mirrored to positive slip,
+# (jaxslip.tires.tir.MagicFormula52) at its nominal load FNOMIN = 21674 N, mirrored to positive slip,
 # at 41 slips on [0, 0.8], with Gaussian noise of 0.5 % of the load on the force (written by
 # experiments/make_wheel_data.py; the recipe is in the file's header). At a fixed load the MF
 # 5.2 Fx0 is itself a 4-parameter Magic Formula, so the truth is known: B = 5.8124,

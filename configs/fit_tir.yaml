@@ -1,5 +1,5 @@
 # jaxslip's traction curves fitted to the Goodyear truck tyre's Magic Formula Fx0(kappa)
-# (jaxslip.tirfit.fit_tir; the same fits as experiments/fit_tir.py).
+# (jaxslip.identification.tire_fit.fit_tir; the same fits as experiments/fit_tir.py).
 #
 #   jaxslip run configs/fit_tir.yaml --out /tmp/fit_tir
 #

@@ -1,5 +1,5 @@
 # The slipping omni robot through a course of 8-mm poles, fed by the sonar ring
-# (jaxslip.avoidance.run_course; the course of experiments/sonar_course.py).
+# (jaxslip.sensing.avoidance.run_course; the course of experiments/sonar_course.py).
 #
 #   jaxslip run configs/sonar_course.yaml --out /tmp/sonar_course
 #

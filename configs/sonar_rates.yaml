@@ -1,6 +1,6 @@
 # EERUF's claim, measured: erroneous-reading and missed-obstacle rates of conventional firing
 # and Borenstein & Koren's Error Eliminating Rapid Ultrasonic Firing against the firing rate
-# 1/T_p of a 24-sensor ring (jaxslip.sonar; the same Monte-Carlo as experiments/eeruf_rates.py,
+# 1/T_p of a 24-sensor ring (jaxslip.sensing.sonar; the same Monte-Carlo as experiments/eeruf_rates.py,
 # whose defaults and seeds these are: it measured the table of SONAR_NOTES.md in 74 s).
 #
 #   jaxslip run configs/sonar_rates.yaml --out /tmp/sonar_rates
@@ -13,7 +13,7 @@
 #
 # From the paper: the ring of 24 sensors at 15 deg, the timing quantities and EERUF's test
 # |T_echo[n] - T_echo[n-1]| <= T_delta. NOT given in the fragment, chosen here (see
-# jaxslip/sonar.py): beam width, echo threshold, the noise rates, the EERUF delays
+# jaxslip/sensing/sonar.py): beam width, echo threshold, the noise rates, the EERUF delays
 # (T_wait_a = 0, T_wait_b = 1.5 T_delta (5 i mod 12)), the firing order, the rooms.
 name: sonar_rates
 description: EERUF vs conventional firing, error rates against firing rate (24-sensor ring)

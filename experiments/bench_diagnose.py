@@ -1,4 +1,4 @@
-"""Where a diagnosis spends its time at the sizes of real logs (jaxslip.diagnose.diagnose).
+"""Where a diagnosis spends its time at the sizes of real logs (jaxslip.identification.diagnosis.diagnose).
 
 The measured runs come from a generator written independently of jaxslip: the single
 wheel of Balakrishna & Ghosal (eq. (1)-(4), the eq. (23) curve written piecewise, not as
@@ -131,7 +131,7 @@ def run_case(samples: int, runs: int, effect: str, seed: int, group_size: int = 
         lambda event, dur, **_: spent.update({event.rsplit("/", 1)[-1]: dur})
     )
     import jaxslip as js
-    from jaxslip import diagnose as dg
+    from jaxslip.identification import diagnosis as dg
 
     t0 = time.perf_counter()
     measured = []
@@ -148,7 +148,7 @@ def run_case(samples: int, runs: int, effect: str, seed: int, group_size: int = 
     t0 = time.perf_counter()
     # group_size 0: each round's candidate fits in one vmapped program; G: in groups of G,
     # one after another, through the program of the calibration and the refits (G = 1).
-    from jaxslip.sweeps import InProcessExecutor
+    from jaxslip.simulation.sweeps import InProcessExecutor
 
     grouped = {"executor": InProcessExecutor(), "group_size": group_size} if group_size else {}
     d = dg.diagnose(measured, params=["curve.mu_peak"], **grouped)

@@ -53,7 +53,7 @@ def circle(n: int, chunk: int, take: int = 0) -> dict:
     from bench_sweep import ATOL, N_SAVE, RTOL, T1, build, grid, metrics
 
     import jaxslip as js
-    from jaxslip.sweeps import MemberList
+    from jaxslip.simulation.sweeps import MemberList
 
     M, K, _, _ = grid(n)
     if take:

@@ -29,7 +29,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import jaxslip
-from jaxslip.loader_opt import ride_models
+from jaxslip.identification.loader_opt import ride_models
 
 OUT = Path(__file__).parent / "results" / "loader"
 RTOL, ATOL = 1e-5, 1e-7

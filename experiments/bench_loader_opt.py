@@ -35,7 +35,7 @@ import jax
 import numpy as np
 
 import jaxslip
-from jaxslip.loader_opt import loader_objective
+from jaxslip.identification.loader_opt import loader_objective
 
 OUT = Path(__file__).parent / "results" / "loader"
 NAMES = ("c1", "c2", "delta", "ballast_mass")

@@ -1,6 +1,6 @@
 """What a fit's Jacobian costs through the solve, exact or with each step's Jacobian held
 constant (``SolverConfig(differentiate_jacobian=False)``, see
-:class:`jaxslip.solvers.AbstractRosenbrock`).
+:class:`jaxslip.simulation.solvers.AbstractRosenbrock`).
 
 The models are the diagnosis' superset models (every candidate effect of the library, at
 its start value) of the single wheel and the omni robot, on one run of
@@ -37,7 +37,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxslip as js  # noqa: E402
-from jaxslip import diagnose as dg  # noqa: E402
+from jaxslip.identification import diagnosis as dg  # noqa: E402
 
 CASE = {"wheel": "rolling_resistance", "robot": "viscous_bearing"}
 

@@ -1,4 +1,4 @@
-"""Hidden-effect benchmark of the discrepancy workflow (jaxslip.diagnose.diagnose).
+"""Hidden-effect benchmark of the discrepancy workflow (jaxslip.identification.diagnosis.diagnose).
 
 For the single wheel and the omni robot, "measured" runs are made by
 ``experiments/hidden_effects.py`` from a richer model with zero, one or two effects switched
@@ -34,8 +34,8 @@ jax.config.update("jax_enable_x64", True)
 import hidden_effects as he  # noqa: E402
 
 import jaxslip as js  # noqa: E402
-from jaxslip import diagnose as dg  # noqa: E402
-from jaxslip import effects as fx  # noqa: E402
+from jaxslip.identification import diagnosis as dg  # noqa: E402
+from jaxslip.vehicles import effects as fx  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 # The baseline's free parameter: mu_peak (started 25-30 % off). lambda_peak is held at its

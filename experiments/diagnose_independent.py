@@ -1,4 +1,4 @@
-"""The diagnosis benchmark on runs that jaxslip did not generate (jaxslip.diagnose.diagnose).
+"""The diagnosis benchmark on runs that jaxslip did not generate (jaxslip.identification.diagnosis.diagnose).
 
 The measured runs come from ``experiments/independent_runs.py``, a NumPy/SciPy generator
 written without jaxslip: the single wheel or the omni robot of Balakrishna & Ghosal with
@@ -71,7 +71,7 @@ def measured_runs(vehicle: str, case: str, samples: int, runs: int, seed: int):
     """The generator's ``runs + 1`` runs of ``case`` as ``dg.MeasuredRun``s (the last held
     out) on the baseline model."""
     import jaxslip as js
-    from jaxslip import diagnose as dg
+    from jaxslip.identification import diagnosis as dg
 
     out = []
     gen = ir.make_case(vehicle, case, samples, runs + 1, seed)
@@ -102,8 +102,8 @@ def run_case(
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from jaxslip import diagnose as dg
-    from jaxslip import effects as fx
+    from jaxslip.identification import diagnosis as dg
+    from jaxslip.vehicles import effects as fx
 
     spec = ir.cases(vehicle)[case]
     unknown = [h for h in spec["hidden"] if h not in fx.EFFECTS.names()]

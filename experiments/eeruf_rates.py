@@ -2,7 +2,7 @@
 
 Borenstein & Koren report that EERUF fires 5 to 10 times faster than conventional schedules
 with one to two orders of magnitude fewer erroneous readings. This script runs the
-Monte-Carlo of :func:`jaxslip.sonar.rate_sweep` (random rooms with poles of 8 mm to 0.1 m and
+Monte-Carlo of :func:`jaxslip.sensing.sonar.rate_sweep` (random rooms with poles of 8 mm to 0.1 m and
 another robot; crosstalk, Poisson noise, a periodic foreign robot; both schedules on the
 same scenes and noise) for several seeds and writes
 
@@ -26,7 +26,7 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxslip import sonar  # noqa: E402
+from jaxslip.sensing import sonar  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "sonar"
 T_P = [1.0, 0.5, 0.3, 0.2, 0.15, 0.1, 0.07, 0.05, 0.035]

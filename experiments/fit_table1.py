@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxslip as js
-from jaxslip.sweeps import MemberList
+from jaxslip.simulation.sweeps import MemberList
 
 jax.config.update("jax_enable_x64", True)  # this script's own JAX code (the LM fit) too
 

@@ -2,7 +2,7 @@
 
 For each shipped ``.tir`` file (335/65R22.5 G275 MSA at 40, 60, 70 and 95 psi) and three
 loads (0.5, 1.0 and 1.5 x FNOMIN, clipped to the file's [FZMIN, FZMAX]), the pure
-longitudinal force of the file's MF 5.2 model (:class:`jaxslip.tir.MagicFormula52`) is
+longitudinal force of the file's MF 5.2 model (:class:`jaxslip.tires.tir.MagicFormula52`) is
 sampled on the braking side, which is the only slip range the files were fitted on
 (KPUMIN..KPUMAX = -0.8..0). jaxslip's curves are odd in slip, so the data are mirrored:
 
@@ -17,7 +17,7 @@ and five curves are fitted to ``mu(s)`` (81 points) by least squares with
 * ``Burckhardt``             (c1, c2, c3);
 * ``MagicFormula``           (B, C, D, E; zero shifts): a "simple" MF.
 
-The fitting lives in :func:`jaxslip.tirfit.fit_tir` (shared with ``jaxslip run
+The fitting lives in :func:`jaxslip.identification.tire_fit.fit_tir` (shared with ``jaxslip run
 configs/fit_tir.yaml``): start values from the MF's own peak (``longitudinal_peak``) and the
 initial slope of the data; per fit the rmse and max abs error on the samples, the fitted
 peak (``curve.peak()``, on slip in [0, 1]) against the reference MF peak, the solver status,
@@ -40,8 +40,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from jaxslip.tir import BUILTIN_TIR_FILES
-from jaxslip.tirfit import DEFAULT_LOAD_FACTORS, draw_fits, draw_peaks, fit_tir
+from jaxslip.identification.tire_fit import DEFAULT_LOAD_FACTORS, draw_fits, draw_peaks, fit_tir
+from jaxslip.tires.tir import BUILTIN_TIR_FILES
 
 OUT = Path(__file__).resolve().parent / "results" / "fit_tir"
 

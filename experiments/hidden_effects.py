@@ -2,7 +2,7 @@
 
 For the discrepancy workflow: the runs come from :class:`jaxslip.AugmentedWheel` (the paper's
 wheel, M = 2 kg, r = 0.3 m, SmoothPiecewiseLinear mu_peak 0.8, lambda_peak 0.15) with zero,
-one or two effects of :mod:`jaxslip.effects` at the strengths below, under three torque
+one or two effects of :mod:`jaxslip.vehicles.effects` at the strengths below, under three torque
 programmes that excite different physics:
 
 * ``spin``: a 9 N m trapezoid that drives the slip past the traction peak (curve shape,
@@ -11,7 +11,7 @@ programmes that excite different physics:
 * ``reverse``: +3 N m then -3 N m (direction-dependent effects, Coulomb friction).
 
 Each run samples ``v`` (m/s) and ``thetadot`` (rad/s) at 100 Hz with 1% noise (per sample
-``sigma = 0.01 max(|y|, 0.01 max|y|)``, :func:`jaxslip.synthetic.synthetic_run`); sensor
+``sigma = 0.01 max(|y|, 0.01 max|y|)``, :func:`jaxslip.simulation.synthetic.synthetic_run`); sensor
 effects act on what is sampled. Files: ``<run>.csv`` (``t``, ``torque``, ``v``,
 ``thetadot``, ``sigma_v``, ``sigma_thetadot``) and ``truth.json`` (the hidden effects and
 their parameters: for scoring a diagnosis, not for the diagnosis itself).
@@ -33,7 +33,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxslip as js  # noqa: E402
-from jaxslip import effects as fx  # noqa: E402
+from jaxslip.vehicles import effects as fx  # noqa: E402
 
 # Strengths at which each effect is clearly above 1% noise in at least one programme.
 STRENGTHS: dict[str, dict[str, float | str]] = {
@@ -120,7 +120,7 @@ def make_robot_runs(ids: list[str], seed: int = 0, noise: float = 0.01, extra=()
             wheel_angles=False,
         )
         model = js.AugmentedOmniRobot(base, effects)
-        run = js.synthetic.synthetic_run(model, ts, ROBOT_CHANNELS, noise=noise,
+        run = js.simulation.synthetic.synthetic_run(model, ts, ROBOT_CHANNELS, noise=noise,
                                          seed=1000 * seed + k)  # fmt: skip
         out[name] = (run, taus)
     return out
@@ -159,7 +159,7 @@ def make_runs(ids: list[str], seed: int = 0, noise: float = 0.01, extra=()):
         )
         model = js.AugmentedWheel(base, effects)
         ts = np.linspace(0.0, DURATION[name], int(round(100 * DURATION[name])) + 1)
-        runs[name] = js.synthetic.synthetic_run(
+        runs[name] = js.simulation.synthetic.synthetic_run(
             model, ts, CHANNELS, noise=noise, seed=1000 * seed + k
         )
     return runs

@@ -2,7 +2,7 @@
 
 Nothing here imports jaxslip: the vehicles, the hidden effects and the sensors are written
 again from the papers (Balakrishna & Ghosal, "Modeling of slip for wheeled mobile robots",
-IEEE T-RA 1995) in NumPy, in other formulas than :mod:`jaxslip.effects` uses where the
+IEEE T-RA 1995) in NumPy, in other formulas than :mod:`jaxslip.vehicles.effects` uses where the
 physics allows it, and integrated by SciPy (LSODA, rtol 1e-9, atol 1e-11). A diagnosis
 that names the right effect on these runs is not just recognising its own generator.
 

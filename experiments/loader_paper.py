@@ -26,7 +26,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 import jaxslip
-from jaxslip.loader_opt import ride_metrics, ride_models
+from jaxslip.identification.loader_opt import ride_metrics, ride_models
 
 OUT = Path(__file__).parent / "results" / "loader"
 CONFIG = jaxslip.SolverConfig(

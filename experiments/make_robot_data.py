@@ -64,7 +64,7 @@ def robot_run(path) -> None:
         torques=tuple(js.Sampled(times=TS, values=tau, method="linear") for tau in taus),
         wheel_angles=False,
     )
-    run = js.synthetic.synthetic_run(robot, TS, CHANNELS, seed=0, config=CFG)
+    run = js.simulation.synthetic.synthetic_run(robot, TS, CHANNELS, seed=0, config=CFG)
     outs = robot.evaluate_outputs(run.ts, run.solution.ys)
     peak = [float(np.max(np.abs(np.asarray(outs[f"slip{i}"])))) for i in (1, 2, 3)]
     assert min(peak) > 2 * TRUE["lambda_peak"], peak  # every wheel well past the peak

@@ -12,7 +12,7 @@ and ``sigma_thetadot``. Solved with Rodas4, rtol 1e-8, atol 1e-10; noise seed 0.
 
 ``configs/data/goodyear_60psi_fx_nominal.csv`` (for ``configs/fit_curve.yaml``): the
 braking longitudinal force of the shipped Goodyear 335/65R22.5 G275 MSA 60 psi ``.tir``
-file's MF 5.2 model (``jaxslip.tir.MagicFormula52``) at its nominal load
+file's MF 5.2 model (``jaxslip.tires.tir.MagicFormula52``) at its nominal load
 ``FNOMIN = 21674 N``, mirrored to positive slip (``s = -kappa``, ``force = -Fx0(-s)``), at
 41 slips on [0, 0.8], with Gaussian noise of 0.5 % of the load on the force (``sigma_mu =
 0.005``; seed 1). At a fixed load and zero camber the MF 5.2 ``Fx0`` is a 4-parameter Magic
@@ -32,7 +32,7 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxslip as js  # noqa: E402
-from jaxslip.tir import MagicFormula52  # noqa: E402
+from jaxslip.tires.tir import MagicFormula52  # noqa: E402
 
 DATA = Path(__file__).resolve().parent.parent / "configs" / "data"
 
@@ -44,7 +44,7 @@ TS = np.linspace(0.0, 2.5, 401)
 
 def wheel_run(path: Path) -> None:
     wheel = js.SingleWheel(curve=js.SmoothPiecewiseLinear(**TRUE), torque=TORQUE)
-    run = js.synthetic.synthetic_run(wheel, TS, ("v", "thetadot"), seed=0, config=CFG)
+    run = js.simulation.synthetic.synthetic_run(wheel, TS, ("v", "thetadot"), seed=0, config=CFG)
     slip = np.asarray(wheel.evaluate_outputs(run.ts, run.solution.ys)["slip"])
     cols = run.columns("t")
     header = [
@@ -80,7 +80,7 @@ def tire_samples(path: Path) -> None:
     header = [
         "Synthetic tire samples written by experiments/make_wheel_data.py (do not edit).",
         "Braking longitudinal force of the Goodyear 335/65R22.5 G275 MSA 60 psi .tir file",
-        "(jaxslip.tir.MagicFormula52, shipped as 335_65R22_5_G275MSA_60psi) at its nominal",
+        "(jaxslip.tires.tir.MagicFormula52, shipped as 335_65R22_5_G275MSA_60psi) at its nominal",
         f"load FNOMIN = {fz:.0f} N, mirrored: slip s = -kappa [-], force = -Fx0(-s) [N],",
         "load [N]; 41 slips on [0, 0.8]; Gaussian noise of 0.005 * load on the force (seed 1).",
         f"Noise-free truth as jaxslip.MagicFormula: B = {B:.6f}, C = {C:.6f}, D = {D:.6f},",

@@ -2,7 +2,7 @@
 
 Three firing set-ups (EERUF at T_p = 50 ms; conventional at the same 50 ms; conventional
 at its crosstalk-free ~1 s period) x mu_peak 0.8 / 0.3 / 0.1 x a few course seeds, each a
-``jaxslip.avoidance.run_course`` closed loop (vmapped over mu_peak and seeds). Writes
+``jaxslip.sensing.avoidance.run_course`` closed loop (vmapped over mu_peak and seeds). Writes
 ``experiments/results/sonar/course.json`` / ``course.md`` / ``course.png``.
 
     python experiments/sonar_course.py [--seeds 3]
@@ -21,10 +21,10 @@ import numpy as np
 
 jax.config.update("jax_enable_x64", True)
 
-from jaxslip import avoidance as A  # noqa: E402
-from jaxslip import sonar as S  # noqa: E402
-from jaxslip.models import OmniRobot  # noqa: E402
-from jaxslip.traction import SmoothPiecewiseLinear  # noqa: E402
+from jaxslip.sensing import avoidance as A  # noqa: E402
+from jaxslip.sensing import sonar as S  # noqa: E402
+from jaxslip.tires.traction import SmoothPiecewiseLinear  # noqa: E402
+from jaxslip.vehicles import OmniRobot  # noqa: E402
 
 OUT = Path(__file__).resolve().parent / "results" / "sonar"
 MU = [0.8, 0.3, 0.1]

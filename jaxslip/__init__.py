@@ -4,52 +4,35 @@ jaxslip computes in float64 inside its entry points without changing JAX's globa
 default (see :mod:`jaxslip._precision`).
 """
 
-from . import (
-    analysis,
-    control,
-    diagnose,
-    effects,
-    fitting,
-    identify,
-    inputs,
-    loader_opt,
-    metrics,
-    models,
-    references,
-    roads,
-    slip,
-    solvers,
-    synthetic,
-    tir,
-    tirfit,
-    traction,
-    tuning,
+from jaxslip import control, identification, sensing, simulation, tires, vehicles
+from jaxslip._precision import float64_mode
+from jaxslip._registry import Registry, UnknownNameError
+from jaxslip.control import ClosedLoop
+from jaxslip.control.laws import CONTROLLERS, AbstractController, CartesianPID, ModelBased
+from jaxslip.control.references import (
+    REFERENCES,
+    AbstractReference,
+    Circle,
+    FigureEight,
+    SplinePath,
+    StraightLine,
 )
-from ._precision import float64_mode
-from ._registry import Registry, UnknownNameError
-from .control import CONTROLLERS, AbstractController, CartesianPID, ModelBased
-from .effects import EFFECTS, AbstractEffect
-from .fitting import CurveFit, IdentifiabilityWarning, fit_curve
-from .identify import DynamicsFit, MultiStartFit, fit_dynamics, fit_multistart
-from .inputs import SIGNALS, AbstractSignal, Constant, Sampled, Step, Trapezoid
-from .models import (
-    VEHICLE_MODELS,
-    AbstractVehicleModel,
-    AugmentedOmniRobot,
-    AugmentedWheel,
-    BackhoeLoader,
-    ClosedLoop,
-    IdealOmniRobot,
-    IdealRollingWheel,
-    OmniRobot,
-    SingleWheel,
+from jaxslip.identification.curves import CurveFit, IdentifiabilityWarning, fit_curve
+from jaxslip.identification.diagnosis import Diagnosis, MeasuredRun, diagnose
+from jaxslip.identification.dynamics import DynamicsFit, MultiStartFit, fit_dynamics, fit_multistart
+from jaxslip.identification.tire_fit import TirFitResult, fit_tir
+from jaxslip.identification.tuning import TrackingLoss, TuneResult, tune_gains
+from jaxslip.simulation.integrate import (
+    Solution,
+    SolverConfig,
+    simulate,
+    simulate_batch,
+    solver_names,
+    stack_models,
 )
-from .references import REFERENCES, AbstractReference, Circle, FigureEight, SplinePath, StraightLine
-from .simulation import Solution, SolverConfig, simulate, simulate_batch, solver_names, stack_models
-from .slip import lateral_slip, longitudinal_slip, wheel_slip
-from .sweeps import Grid, MemberList, SweepResult, sweep
-from .tirfit import TirFitResult, fit_tir
-from .traction import (
+from jaxslip.simulation.sweeps import Grid, MemberList, SweepResult, sweep
+from jaxslip.tires.slip import lateral_slip, longitudinal_slip, wheel_slip
+from jaxslip.tires.traction import (
     TRACTION_CURVES,
     AbstractTractionCurve,
     BiParametric,
@@ -59,14 +42,24 @@ from .traction import (
     PiecewiseLinear,
     SmoothPiecewiseLinear,
 )
-from .tuning import TrackingLoss, TuneResult, tune_gains
+from jaxslip.vehicles import (
+    VEHICLE_MODELS,
+    AbstractVehicleModel,
+    AugmentedOmniRobot,
+    AugmentedWheel,
+    BackhoeLoader,
+    IdealOmniRobot,
+    IdealRollingWheel,
+    OmniRobot,
+    SingleWheel,
+)
+from jaxslip.vehicles.effects import EFFECTS, AbstractEffect
+from jaxslip.vehicles.inputs import SIGNALS, AbstractSignal, Constant, Sampled, Step, Trapezoid
 
 __version__ = "0.1.0"
 
 __all__ = [
     "BackhoeLoader",
-    "loader_opt",
-    "roads",
     "CurveFit",
     "IdentifiabilityWarning",
     "fit_curve",
@@ -74,13 +67,8 @@ __all__ = [
     "fit_multistart",
     "MultiStartFit",
     "DynamicsFit",
-    "identify",
-    "fitting",
-    "tir",
-    "tirfit",
     "fit_tir",
     "TirFitResult",
-    "tuning",
     "tune_gains",
     "TuneResult",
     "TrackingLoss",
@@ -89,8 +77,14 @@ __all__ = [
     "AbstractEffect",
     "AugmentedOmniRobot",
     "AugmentedWheel",
-    "effects",
     "diagnose",
+    "Diagnosis",
+    "MeasuredRun",
+    "tires",
+    "vehicles",
+    "simulation",
+    "identification",
+    "sensing",
     "REFERENCES",
     "AbstractController",
     "AbstractReference",
@@ -103,12 +97,7 @@ __all__ = [
     "OmniRobot",
     "SplinePath",
     "StraightLine",
-    "analysis",
     "control",
-    "metrics",
-    "references",
-    "solvers",
-    "synthetic",
     "AbstractSignal",
     "AbstractTractionCurve",
     "AbstractVehicleModel",
@@ -132,16 +121,12 @@ __all__ = [
     "UnknownNameError",
     "VEHICLE_MODELS",
     "float64_mode",
-    "inputs",
     "lateral_slip",
     "longitudinal_slip",
-    "models",
     "simulate",
     "simulate_batch",
-    "slip",
     "solver_names",
     "stack_models",
-    "traction",
     "wheel_slip",
     "Grid",
     "MemberList",

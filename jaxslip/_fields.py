@@ -9,7 +9,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array, ArrayLike, Float
 
-from ._precision import float_array
+from jaxslip._precision import float_array
 
 __all__ = [
     "param",

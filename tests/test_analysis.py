@@ -32,8 +32,8 @@ from jaxslip import (
     PiecewiseLinear,
     StraightLine,
 )
-from jaxslip.analysis import error_dynamics
-from jaxslip.models import STANDARD_GRAVITY
+from jaxslip.control.analysis import error_dynamics
+from jaxslip.vehicles import STANDARD_GRAVITY
 
 L, R_W, MP = 0.5, 0.1, 50.0
 S3 = np.sqrt(3.0) / 2.0

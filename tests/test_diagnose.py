@@ -1,4 +1,5 @@
-"""Screening candidate effects against a run with a hidden effect (jaxslip.diagnose)."""
+"""Screening candidate effects against a run with a hidden effect
+(jaxslip.identification.diagnosis)."""
 
 import dataclasses
 import types
@@ -7,9 +8,9 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip import effects as fx
-from jaxslip.diagnose import candidate_effects, screen_effects
-from jaxslip.synthetic import synthetic_run
+from jaxslip.identification.diagnosis import candidate_effects, screen_effects
+from jaxslip.simulation.synthetic import synthetic_run
+from jaxslip.vehicles import effects as fx
 
 TORQUE = js.Trapezoid(peak=9.0, t_start=0.1, t_rise=1.0, t_hold=0.2, t_fall=0.5)
 TS = np.linspace(0.0, 2.5, 126)
@@ -101,7 +102,7 @@ def test_errors():
 # --------------------------------------------------------------------------------------
 # The workflow: several runs, greedy addition, held-out gap, windows, whiteness
 
-from jaxslip import diagnose as dg  # noqa: E402
+from jaxslip.identification import diagnosis as dg  # noqa: E402
 
 pytestmark = pytest.mark.usefixtures("release_compiled_programs")
 
@@ -474,7 +475,7 @@ def test_partial_verdict_says_what_is_explained_and_that_it_is_not_named():
 
 
 def test_first_round_candidates_start_from_the_calibration_unless_it_ran_to_an_extreme():
-    from jaxslip.diagnose import MeasuredRun, _pushed_away, _setup
+    from jaxslip.identification.diagnosis import MeasuredRun, _pushed_away, _setup
 
     run = measured([])
     m = start()  # mu_peak 1.0, lambda_peak 0.2
@@ -490,7 +491,7 @@ def test_first_round_candidates_start_from_the_calibration_unless_it_ran_to_an_e
 def test_residuals_of_the_noise_size_but_correlated_are_not_a_partial_finding():
     # Quantised encoders: the chi-square test passes, the whiteness test fails. Nothing is
     # left to explain in size, so the verdict names nothing and says why the test failed.
-    from jaxslip.diagnose import CandidateFit, _correlated_at_floor, _verdict
+    from jaxslip.identification.diagnosis import CandidateFit, _correlated_at_floor, _verdict
 
     def fit(z, p):
         return CandidateFit("baseline", {}, {}, 1.0, 1, 1, 1, 1.0, 0.0, z, True, "ok",
@@ -507,7 +508,7 @@ def test_residuals_of_the_noise_size_but_correlated_are_not_a_partial_finding():
 
 def test_finalists_take_a_forced_start_candidate_only_when_its_prediction_ranks(monkeypatch):
     # The rule alone (the fits replaced by given scores; the slow test below fits them).
-    from jaxslip import diagnose as dg
+    from jaxslip.identification import diagnosis as dg
 
     run = measured([])
     cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
@@ -533,7 +534,13 @@ def test_a_lag_or_limit_is_fitted_only_when_its_prediction_from_its_start_ranks(
     # Candidates that start away from absent have no score test; one evaluation at their
     # start predicts their Gauss-Newton optimum, and they join the prescreened only if it
     # ranks among them. Against a hidden rolling resistance neither the lag nor the limit does.
-    from jaxslip.diagnose import MeasuredRun, _calibrate, _finalists, _num_free, _setup
+    from jaxslip.identification.diagnosis import (
+        MeasuredRun,
+        _calibrate,
+        _finalists,
+        _num_free,
+        _setup,
+    )
 
     run = measured([fx.RollingResistance(c_rr=0.03)])
     cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
@@ -549,7 +556,7 @@ def test_a_lag_or_limit_is_fitted_only_when_its_prediction_from_its_start_ranks(
 
 
 def test_a_spent_budget_skips_the_local_change_fits():
-    from jaxslip.diagnose import MeasuredRun, _local_changes, _setup
+    from jaxslip.identification.diagnosis import MeasuredRun, _local_changes, _setup
 
     run = measured([])
     setup = _setup([MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS, [], None, 5)
@@ -571,7 +578,14 @@ def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
     # then a sensor bias: with the bias in, Coulomb friction (the truth) and the moment form
     # of rolling resistance (at one load, the same torque) predict the runs as Stribeck
     # does, and are its alternatives; a swap that fits much better replaces it.
-    from jaxslip.diagnose import MeasuredRun, Screening, _fit_one, _gaps, _num_free, _record
+    from jaxslip.identification.diagnosis import (
+        MeasuredRun,
+        Screening,
+        _fit_one,
+        _gaps,
+        _num_free,
+        _record,
+    )
 
     run = measured([fx.CoulombDrivetrainFriction(T_c=0.3), fx.SensorBias(bias=0.05, channel="v")])
     m = start()

@@ -1,4 +1,4 @@
-"""The physical-effect library (jaxslip.effects) on the single wheel (AugmentedWheel)."""
+"""The physical-effect library (jaxslip.vehicles.effects) on the single wheel (AugmentedWheel)."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip import effects as fx
+from jaxslip.vehicles import effects as fx
 
 G = 9.80665
 TORQUE = js.Trapezoid(peak=2.0, t_start=0.1, t_rise=0.5, t_hold=1.0, t_fall=0.5)
@@ -507,7 +507,7 @@ def test_actuator_rate_limit_bandwidth_floor():
 
 
 def test_new_effects_are_diagnosis_candidates():
-    from jaxslip.diagnose import candidate_effects
+    from jaxslip.identification.diagnosis import candidate_effects
 
     for model, chans in ((wheel(), ["v", "thetadot"]), (robot(), ["V1"])):
         cands = {fx.effect_id(c): c for c in candidate_effects(model, chans)}

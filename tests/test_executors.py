@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip.sweeps import InProcessExecutor, ProcessExecutor
+from jaxslip.simulation.sweeps import InProcessExecutor, ProcessExecutor
 
 
 def build(p):
@@ -19,7 +19,7 @@ def build(p):
 
 
 def metrics(model, sol):
-    return js.metrics.tracking_metrics(model, sol)
+    return js.control.metrics.tracking_metrics(model, sol)
 
 
 def test_process_executor_rejects_bad_worker_count():

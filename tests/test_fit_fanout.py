@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip import identify
-from jaxslip.models import SingleWheel
-from jaxslip.sweeps import ChunkFailed, DaskExecutor, InProcessExecutor, ProcessExecutor
+from jaxslip.identification import dynamics as identify
+from jaxslip.simulation.sweeps import ChunkFailed, DaskExecutor, InProcessExecutor, ProcessExecutor
+from jaxslip.vehicles import SingleWheel
 
 CFG = js.SolverConfig(solver="Rodas4", rtol=1e-8, atol=1e-10, adjoint="forward")
 PARAMS = ["curve.mu_peak", "curve.lambda_peak"]
@@ -125,7 +125,7 @@ def test_map_shared_reports_failed_tasks_and_ships_fn_once():
     assert isinstance(got[2], ChunkFailed) and "three is poisoned" in got[2].message
     # Unpickled twice in one process (two tasks reaching one worker): one shared object,
     # so a jitted function inside it would be compiled once.
-    from jaxslip.sweeps import _SharedTask
+    from jaxslip.simulation.sweeps import _SharedTask
 
     blob = pickle.dumps(_SharedTask(identify._NestedGroup(None, None, 1, "fwd"), [0, 1]))
     assert pickle.loads(blob).fn is pickle.loads(blob).fn
@@ -136,7 +136,8 @@ def test_screening_candidates_through_dask_threads(run, allclose):
     """The candidate fits of a screening round as Dask tasks (an in-process cluster of
     two threads): the same ranking and numbers as the vmapped round here."""
     pytest.importorskip("distributed")
-    from jaxslip import diagnose, effects
+    from jaxslip.identification import diagnosis as diagnose
+    from jaxslip.vehicles import effects
 
     start, ts, data, sigma = run
     cands = [effects.RollingResistance(), effects.ViscousBearingFriction()]

@@ -1,5 +1,5 @@
-"""Traction-curve fitting (``jaxslip.fitting``): recovery of known parameters from synthetic
-samples, bounds, Gauss-Newton standard errors against a Monte-Carlo estimate, the
+"""Traction-curve fitting (``jaxslip.identification.curves``): recovery of known parameters from
+synthetic samples, bounds, Gauss-Newton standard errors against a Monte-Carlo estimate, the
 identifiability warning, input errors and the optax path."""
 
 import re
@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from jaxslip.fitting import (
+from jaxslip.identification.curves import (
     TRACE_COUNTS,
     CurveFit,
     IdentifiabilityWarning,
@@ -16,7 +16,7 @@ from jaxslip.fitting import (
     fit_curve,
     fittable_parameters,
 )
-from jaxslip.traction import (
+from jaxslip.tires.traction import (
     BiParametric,
     Burckhardt,
     MagicFormula,

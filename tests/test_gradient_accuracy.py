@@ -71,11 +71,11 @@ def test_gradient_matches_tight_central_difference(curve_cls, solver):
 
 
 # --------------------------------------------------------------------------------------
-# The solve fit_dynamics differentiates (jaxslip.identify.DEFAULT_CONFIG)
+# The solve fit_dynamics differentiates (jaxslip.identification.dynamics.DEFAULT_CONFIG)
 
 
 def _wheel_loss(theta, curve_cls, config):
-    from jaxslip.models import SingleWheel
+    from jaxslip.vehicles import SingleWheel
 
     torque = js.Trapezoid(peak=9.0, t_start=0.1, t_rise=1.0, t_hold=0.2, t_fall=0.5)
     model = SingleWheel(curve=curve_cls(mu_peak=theta[0], lambda_peak=theta[1]), torque=torque)
@@ -91,7 +91,7 @@ def _wheel_loss(theta, curve_cls, config):
     [pytest.param(js.PiecewiseLinear, marks=pytest.mark.slow), js.SmoothPiecewiseLinear],
 )
 def test_fit_dynamics_solve_gives_gradients_within_one_percent(curve_cls):
-    from jaxslip.identify import DEFAULT_CONFIG
+    from jaxslip.identification.dynamics import DEFAULT_CONFIG
 
     theta = jnp.array([0.8, 0.15])  # the wheel's slip passes the peak in this run
     tight = js.SolverConfig("Rodas4", rtol=1e-12, atol=1e-14, max_steps=200_000)

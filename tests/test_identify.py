@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip import identify
-from jaxslip.identify import fit_dynamics
-from jaxslip.models import OmniRobot, SingleWheel
+from jaxslip.identification import dynamics as identify
+from jaxslip.identification.dynamics import fit_dynamics
+from jaxslip.vehicles import OmniRobot, SingleWheel
 
 # Forward-mode adjoint: two parameters and many residuals, so the Jacobian is cheapest
 # column by column (jac="fwd"); Rodas4 at rtol 1e-8 for accurate sensitivities.
@@ -404,7 +404,7 @@ def test_several_runs_share_the_parameters():
 @SLOW  # 74 s (three fit programs); fit_nested runs by default under the screening test of
 # test_diagnose, and fits that compile once under test_fit_fanout's multistart test
 def test_fit_nested_matches_separate_fits_and_compiles_once():
-    from jaxslip import identify
+    from jaxslip.identification import dynamics as identify
 
     sig, ts, data, sigma = _short_runs()[0]
     start = SingleWheel(curve=js.SmoothPiecewiseLinear(mu_peak=1.0, lambda_peak=0.2), torque=sig)

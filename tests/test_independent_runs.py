@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip import effects as fx
+from jaxslip.vehicles import effects as fx
 
 SOURCE = Path(__file__).resolve().parent.parent / "experiments" / "independent_runs.py"
 

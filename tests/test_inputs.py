@@ -1,4 +1,4 @@
-"""Input signals (``jaxslip.inputs``): values at known times, interpolation against NumPy,
+"""Input signals (``jaxslip.vehicles.inputs``): values at known times, interpolation against NumPy,
 smoothness against the reported breakpoints, and validation."""
 
 import equinox as eqx
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxslip.inputs import SIGNALS, Constant, Sampled, Step, Trapezoid
+from jaxslip.vehicles.inputs import SIGNALS, Constant, Sampled, Step, Trapezoid
 
 TS = np.array([0.0, 0.5, 1.2, 2.0, 3.0])
 VS = np.array([0.0, 1.0, -1.0, 2.0, 0.5])

@@ -1,4 +1,4 @@
-"""The unsprung backhoe loader (jaxslip.models.loader) and its roads (jaxslip.roads).
+"""The unsprung backhoe loader (jaxslip.vehicles.loader) and its roads (jaxslip.vehicles.roads).
 
 References: the analytic static loads (forces and moments balance), the exact energy
 balance of the Lagrangian model (conservative without damping and friction, dissipative
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 import jaxslip
-from jaxslip.models.loader import BackhoeLoader, DieselEngine, gear_ratio_for_speed, rotation
-from jaxslip.roads import ISO8608_GD0, FlatRoad, SumOfSinesRoad, iso8608_road, smooth_road
-from jaxslip.traction import BiParametric, MagicFormula
+from jaxslip.tires.traction import BiParametric, MagicFormula
+from jaxslip.vehicles.loader import BackhoeLoader, DieselEngine, gear_ratio_for_speed, rotation
+from jaxslip.vehicles.roads import ISO8608_GD0, FlatRoad, SumOfSinesRoad, iso8608_road, smooth_road
 
 pytestmark = pytest.mark.usefixtures("release_compiled_programs")
 
@@ -221,9 +221,9 @@ def rides():
     }
     out = {}
     for name, m in models.items():
-        before = jaxslip.simulation.TRACE_COUNTS["simulate"]
+        before = jaxslip.simulation.integrate.TRACE_COUNTS["simulate"]
         sol = jaxslip.simulate(m, ts=TS, t1=float(TS[-1]), config=CFG)
-        out[name] = (m, sol, jaxslip.simulation.TRACE_COUNTS["simulate"] - before)
+        out[name] = (m, sol, jaxslip.simulation.integrate.TRACE_COUNTS["simulate"] - before)
     return out
 
 

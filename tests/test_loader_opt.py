@@ -1,5 +1,5 @@
-"""The loader's parametric optimisation (jaxslip.loader_opt): the objective's gradients
-against central finite differences and between forward and reverse mode, a few optimiser
+"""The loader's parametric optimisation (jaxslip.identification.loader_opt): the objective's
+gradients against central finite differences and between forward and reverse mode, a few optimiser
 steps lowering it without recompiling, and bad input refused by name."""
 
 import dataclasses
@@ -9,9 +9,10 @@ import jax
 import numpy as np
 import pytest
 
-from jaxslip import float64_mode, simulation
-from jaxslip.loader_opt import loader_objective, optimise_loader, ride_too_short
-from jaxslip.simulation import SolverConfig
+from jaxslip import float64_mode
+from jaxslip.identification.loader_opt import loader_objective, optimise_loader, ride_too_short
+from jaxslip.simulation import integrate as simulation
+from jaxslip.simulation.integrate import SolverConfig
 
 pytestmark = pytest.mark.usefixtures("release_compiled_programs")
 

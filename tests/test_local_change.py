@@ -1,14 +1,14 @@
 """A patch of low-adhesion ground, an effect in no library: located in time and fitted as a
-local change of adhesion (jaxslip.diagnose.fit_local_change), on data written here with
-other code than the library's (NumPy dynamics, a hard-edged patch, SciPy's Radau)."""
+local change of adhesion (jaxslip.identification.diagnosis.fit_local_change), on data written here
+with other code than the library's (NumPy dynamics, a hard-edged patch, SciPy's Radau)."""
 
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
 import jaxslip as js
-from jaxslip import diagnose as dg
-from jaxslip import effects as fx
+from jaxslip.identification import diagnosis as dg
+from jaxslip.vehicles import effects as fx
 
 CURVE = js.SmoothPiecewiseLinear(mu_peak=0.8, lambda_peak=0.15)
 PATCH = (1.2, 1.8, 0.4)  # t_on, t_off (s), adhesion factor inside
@@ -122,7 +122,7 @@ def test_diagnosis_reports_a_local_effect_not_a_wrong_name(run):
     """The candidates that took the patch's place before (torque saturation, a shifted
     peak) do not reach the noise floor; the diagnosis reports the patch as a local change
     and names nothing."""
-    from jaxslip.diagnose import candidate_effects
+    from jaxslip.identification.diagnosis import candidate_effects
 
     ids = ("torque_saturation", "peak_slip_shift", "rolling_resistance")
     cands = [c for c in candidate_effects(wheel(), ["v", "thetadot"]) if fx.effect_id(c) in ids]

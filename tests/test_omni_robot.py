@@ -26,7 +26,7 @@ from jaxslip import (
     SolverConfig,
     Trapezoid,
 )
-from jaxslip.models import STANDARD_GRAVITY, omni_jacobian
+from jaxslip.vehicles import STANDARD_GRAVITY, omni_jacobian
 
 L, R_W, MP, IP, IW = 0.5, 0.1, 50.0, 5.0, 2.0
 S3 = np.sqrt(3.0) / 2.0
@@ -379,7 +379,7 @@ def test_table1_cases_match_radau_over_a_full_lap(mu_peak, kp):
 
 # ------------------------------------------------- slip regularisation and Table I
 #
-# jaxslip.slip's module docstring states how far slip_eps = 0.01 rad/s moves the Table I
+# jaxslip.tires.slip's module docstring states how far slip_eps = 0.01 rad/s moves the Table I
 # figures (max radial error) against eps = 0.001; these tests keep those figures honest in
 # both directions. The change is a difference of two maxima over time, so its bands are
 # generous (the measured values are 1.58e-3 m and 2.36e-5 m).
@@ -400,7 +400,8 @@ def table1_defaults_error(mu_peak, kp, eps):
 
 def test_slip_eps_moves_table1_defaults_low_friction_case_by_1p6_mm():
     """mu_peak 0.08, Kp 2 of the defaults setup leaves the circle (5.30 m); there eps = 0.01
-    moves the figure by 1.6e-3 m against eps = 0.001 (jaxslip.slip's docstring), not < 1e-4."""
+    moves the figure by 1.6e-3 m against eps = 0.001 (jaxslip.tires.slip's docstring), not <
+    1e-4."""
     e_small, e_default = (table1_defaults_error(0.08, 2.0, eps) for eps in (1e-3, 1e-2))
     assert 5.2 < e_default < 5.4
     assert 1.2e-3 < e_small - e_default < 2.0e-3, (e_small, e_default)

@@ -118,7 +118,7 @@ def test_diagnose_command_refuses_other_kinds(capsys, tmp_path):
 def test_diagnose_takes_an_executor(tmp_path):
     """The candidate fits can run through an executor (``executor:`` or ``--executor``)."""
     from jaxslip.cli.runner import load_plan
-    from jaxslip.sweeps import ProcessExecutor
+    from jaxslip.simulation.sweeps import ProcessExecutor
 
     cfg = setup_dir(tmp_path)
     plan, _ = load_plan(cfg, executor="processes:2")
@@ -164,7 +164,7 @@ def test_config_diagnoses_both_hidden_effects(tmp_path, capsys):
 def test_a_killed_diagnosis_leaves_a_readable_summary(tmp_path, capsys, monkeypatch):
     """summary.json is written (atomically, status running) after every round, so a
     diagnosis killed in its second round leaves the first one readable."""
-    from jaxslip import diagnose as dg
+    from jaxslip.identification import diagnosis as dg
 
     def row(effect, delta_bic):
         return dg.CandidateFit(effect, {}, {}, 100.0, 90, 100, 2, 0.0, delta_bic, 5.0, True,

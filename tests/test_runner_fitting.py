@@ -508,7 +508,7 @@ def test_fit_dynamics_wheel_torque_sources(tmp_path, capsys):
 def test_fit_tir_runs_and_writes_the_table(tmp_path, capsys):
     stem = "335_65R22_5_G275MSA_60psi"
     (tmp_path / "tires").mkdir()
-    shutil.copy(jaxslip.tir.builtin_tir(stem), tmp_path / "tires" / "copy_60psi.tir")
+    shutil.copy(jaxslip.tires.tir.builtin_tir(stem), tmp_path / "tires" / "copy_60psi.tir")
     config = write(
         tmp_path / "config.yaml",
         f"""\
@@ -561,9 +561,12 @@ def test_fit_tir_defaults(tmp_path, capsys):
     code, out, err = run_cli(capsys, "validate", "--print-resolved", config)
     assert code == 0, err
     r = yaml.load(out, Loader=ConfigLoader)
-    assert r["tir_files"] == list(jaxslip.tir.BUILTIN_TIR_FILES)
+    assert r["tir_files"] == list(jaxslip.tires.tir.BUILTIN_TIR_FILES)
     assert r["loads"] == [0.5, 1.0, 1.5] and r["num_slips"] == 81
-    assert r["curves"] == list(jaxslip.tirfit.DEFAULT_CURVES) and len(r["curves"]) == 5
+    assert (
+        r["curves"] == list(jaxslip.identification.tire_fit.DEFAULT_CURVES)
+        and len(r["curves"]) == 5
+    )
 
 
 def test_fit_tir_config_errors(tmp_path, capsys):

@@ -325,7 +325,7 @@ def test_trajectories_dataset(table1_run):
 
 _KILLABLE = """\
 import sys, time
-import jaxslip.sweeps as sweeps
+import jaxslip.simulation.sweeps as sweeps
 
 _write = sweeps._write_chunk
 

@@ -22,7 +22,7 @@ from jaxslip import (
     solver_names,
     stack_models,
 )
-from jaxslip.simulation import TRACE_COUNTS
+from jaxslip.simulation.integrate import TRACE_COUNTS
 
 TORQUE = Trapezoid(peak=1.5, t_start=0.5, t_rise=1.0, t_hold=2.0, t_fall=1.0)
 ROLLING = jnp.array([0.0, 3.0, 0.0, 10.0])  # v = r thetadot: rolling at 10 rad/s

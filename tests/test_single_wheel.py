@@ -25,7 +25,7 @@ from jaxslip import (
     Trapezoid,
     simulate,
 )
-from jaxslip.models import STANDARD_GRAVITY
+from jaxslip.vehicles import STANDARD_GRAVITY
 
 M, R = 2.0, 0.3
 J = 0.5 * M * R**2

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from jaxslip import _numerics as nm
-from jaxslip.slip import DEFAULT_SLIP_EPS, lateral_slip, longitudinal_slip, wheel_slip
+from jaxslip.tires.slip import DEFAULT_SLIP_EPS, lateral_slip, longitudinal_slip, wheel_slip
 
 EPS = DEFAULT_SLIP_EPS
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip.solvers import Rodas4, Rodas5
+from jaxslip.simulation.solvers import Rodas4, Rodas5
 
 
 def _vdp(t, y, args):

@@ -1,4 +1,4 @@
-"""Sonar ring, crosstalk and EERUF (jaxslip.sonar) against hand geometry and Monte-Carlo
+"""Sonar ring, crosstalk and EERUF (jaxslip.sensing.sonar) against hand geometry and Monte-Carlo
 error bars."""
 
 import jax
@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxslip import sonar as S
+from jaxslip.sensing import sonar as S
 
 C = S.SPEED_OF_SOUND
 POSE0 = jnp.array([0.0, 0.0, 0.0])
@@ -242,7 +242,7 @@ def test_eeruf_fewer_errors_and_conventional_degrades(sweeps):
 
 
 def test_avoidance_law_steers_around_a_pole_ahead():
-    from jaxslip import avoidance as A
+    from jaxslip.sensing import avoidance as A
 
     ring = S.SonarRing()
     law = A.AvoidanceLaw(goal=jnp.array([10.0, 0.0]))
@@ -263,8 +263,8 @@ def test_avoidance_law_steers_around_a_pole_ahead():
 
 @pytest.mark.slow
 def test_course_eeruf_reaches_goal():
-    from jaxslip import avoidance as A
-    from jaxslip.models import OmniRobot
+    from jaxslip.sensing import avoidance as A
+    from jaxslip.vehicles import OmniRobot
 
     ring = S.SonarRing()
     world = A.pole_course(jax.random.key(100))

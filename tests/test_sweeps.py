@@ -2,7 +2,7 @@
 
 A 2 x 4 grid over (mu_peak, kp) of the model-based circle (Table I's closed loop, 2 s),
 in chunks of 3 (so the last chunk holds 2 members and one padding copy), against a Python
-loop of jaxslip.simulate + jaxslip.metrics.tracking_metrics per member.
+loop of jaxslip.simulate + jaxslip.control.metrics.tracking_metrics per member.
 """
 
 import equinox as eqx
@@ -12,9 +12,15 @@ import pytest
 
 import jaxslip as js
 from jaxslip import Circle, ClosedLoop, ModelBased, OmniRobot, PiecewiseLinear
-from jaxslip.metrics import tracking_metrics
-from jaxslip.simulation import TRACE_COUNTS
-from jaxslip.sweeps import AbstractExecutor, Grid, InProcessExecutor, MemberList, open_sweep
+from jaxslip.control.metrics import tracking_metrics
+from jaxslip.simulation.integrate import TRACE_COUNTS
+from jaxslip.simulation.sweeps import (
+    AbstractExecutor,
+    Grid,
+    InProcessExecutor,
+    MemberList,
+    open_sweep,
+)
 
 # Shared with test_omni_robot and test_analysis (one compiled closed-loop solve).
 CONFIG = js.SolverConfig(solver="Rodas4", rtol=1e-9, atol=1e-11, max_steps=4096)

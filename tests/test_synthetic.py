@@ -1,4 +1,4 @@
-"""Synthetic measured runs (jaxslip.synthetic) and the hidden-effect generator."""
+"""Synthetic measured runs (jaxslip.simulation.synthetic) and the hidden-effect generator."""
 
 import json
 import runpy
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip import effects as fx
-from jaxslip.synthetic import noise_sigma, synthetic_run
+from jaxslip.simulation.synthetic import noise_sigma, synthetic_run
+from jaxslip.vehicles import effects as fx
 
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 TORQUE = js.Trapezoid(peak=2.0, t_start=0.1, t_rise=0.5, t_hold=0.5, t_fall=0.5)

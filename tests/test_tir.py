@@ -1,4 +1,4 @@
-"""The .tir reader and the MF 5.2 / PAC2002 forces of :mod:`jaxslip.tir`.
+"""The .tir reader and the MF 5.2 / PAC2002 forces of :mod:`jaxslip.tires.tir`.
 
 The reference values are computed here, step by step with :mod:`math`, from the published
 equations (Pacejka, Tire and Vehicle Dynamics, 2nd ed. 2006, Sec. 4.3.2, MF 5.2 form), with
@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxslip.tir import (
+from jaxslip.tires.tir import (
     BUILTIN_TIR_FILES,
     MagicFormula52,
     TirFormatError,
@@ -62,7 +62,7 @@ ACTIVE = dict(
     RBY1=7.0, RBY2=2.5, RBY3=0.02, RBY4=3.0, RCY1=1.05, REY1=-0.2, REY2=0.1, RHY1=0.01,
     RHY2=0.005, RVY1=0.05, RVY2=0.01, RVY3=0.2, RVY4=10.0, RVY5=1.9, RVY6=8.0,
 )  # fmt: skip
-EPS = 1e-6  # the MF codes' epsilon in B = K / (C D + eps), N (jaxslip.tir._EPS)
+EPS = 1e-6  # the MF codes' epsilon in B = K / (C D + eps), N (jaxslip.tires.tir._EPS)
 
 
 def sgn(x):
@@ -500,7 +500,7 @@ def test_no_global_x64_needed():
 # --------------------------------------------------------------------------- low loads
 #
 # Below FZMIN the forces are those at FZMIN scaled by Fz / FZMIN (zero at Fz = 0), above
-# FZMAX those at FZMAX (jaxslip.tir module docstring). The reference here is a NumPy
+# FZMAX those at FZMAX (jaxslip.tires.tir module docstring). The reference here is a NumPy
 # evaluation of the published pure-slip equations, with the coefficients read from the file
 # and the scale factors applied as in Pacejka (2006), (4.E1)-(4.E28), at gamma = 0.
 

@@ -1,4 +1,4 @@
-"""Traction curves (``jaxslip.traction``) against the papers' formulas written out here,
+"""Traction curves (``jaxslip.tires.traction``) against the papers' formulas written out here,
 closed-form peaks, an independent scalar optimiser and finite differences."""
 
 import math
@@ -12,7 +12,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 import jaxslip
 from jaxslip import UnknownNameError
-from jaxslip.traction import (
+from jaxslip.tires.traction import (
     BURCKHARDT_SURFACES,
     TRACTION_CURVES,
     AbstractTractionCurve,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip import tuning
+from jaxslip.identification import tuning
 
 MU = "plant.curve.mu_peak"
 

@@ -5,7 +5,7 @@ for how configs become library modules, :mod:`jaxslip.cli.experiments` for the
 experiment kinds and :mod:`jaxslip.cli.runner` for what a run writes.
 """
 
-from .errors import CliError, ConfigError, Problem, RunError, UsageError
-from .main import main
+from jaxslip.cli.errors import CliError, ConfigError, Problem, RunError, UsageError
+from jaxslip.cli.main import main
 
 __all__ = ["CliError", "ConfigError", "Problem", "RunError", "UsageError", "main"]

@@ -54,12 +54,11 @@ from pydantic import (
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 import jaxslip
-
-from .errors import ConfigError, Loc, Problem, UsageError
-from .limits import MEMBER_OVERHEAD_BYTES, limit
+from jaxslip.cli.errors import ConfigError, Loc, Problem, UsageError
+from jaxslip.cli.limits import MEMBER_OVERHEAD_BYTES, limit
 
 if TYPE_CHECKING:
-    from .experiments.base import Experiment
+    from jaxslip.cli.experiments.base import Experiment
 
 __all__ = [
     "Allowed",
@@ -567,7 +566,7 @@ def read_csv_columns(
     does not increase strictly, or fewer than 2 rows. The error's ``key`` attribute names
     the config key at fault (``file``, ``time_column`` or ``value_column``).
     """
-    from .data import read_table  # data.py builds on this module's field types
+    from jaxslip.cli.data import read_table  # data.py builds on this module's field types
 
     keys = {value_column: "value_column", time_column: "time_column"}
     table = read_table(
@@ -1151,7 +1150,7 @@ def _member_problems(
 
 def _reads_data(root: type[BaseModel]) -> bool:
     """Whether a kind's config has a ``data:`` section that ``--data`` can replace."""
-    from .data import DataFile
+    from jaxslip.cli.data import DataFile
 
     field = root.model_fields.get("data")
     ann = field.annotation if field is not None else None
@@ -1252,7 +1251,7 @@ def validate_config(
         ConfigError: listing every problem found, each with its dotted path.
         UsageError: ``data_override`` for a kind that reads no data file.
     """
-    from .experiments import EXPERIMENTS
+    from jaxslip.cli.experiments import EXPERIMENTS
 
     source = Path(source) if source is not None else None
     base = Path(base_dir) if base_dir is not None else (source.parent if source else Path("."))
@@ -1287,7 +1286,7 @@ def validate_config(
     root = experiment.Config
     context: dict[str, Any] = {"base_dir": base}
     if data_override is not None:
-        from .data import DATA_OVERRIDE
+        from jaxslip.cli.data import DATA_OVERRIDE
 
         if not _reads_data(root):
             readers = ", ".join(n for n, e in EXPERIMENTS.items() if _reads_data(e.Config))
@@ -1413,10 +1412,10 @@ class ExecutorConfig(StrictModel):
 
     Attributes:
         kind: ``in_process`` (one chunk after another in this process), ``processes``
-            (``workers`` local processes, :class:`jaxslip.sweeps.ProcessExecutor`) or
+            (``workers`` local processes, :class:`jaxslip.simulation.sweeps.ProcessExecutor`) or
             ``dask`` (tasks of a ``dask.distributed`` cluster, whose workers write a
             sweep's chunks into the store themselves,
-            :class:`jaxslip.sweeps.DaskExecutor`; needs ``pip install "jaxslip[dask]"``).
+            :class:`jaxslip.simulation.sweeps.DaskExecutor`; needs ``pip install "jaxslip[dask]"``).
         address: ``dask`` only: ``local`` (start a local cluster of ``workers`` worker
             processes; the default) or a scheduler address such as ``tcp://10.0.0.5:8786``
             (its workers must see the output directory).
@@ -1440,10 +1439,12 @@ class ExecutorConfig(StrictModel):
             return self
         raise _fail_at("executor", [(("address",), why, a)])
 
-    def make(self) -> jaxslip.sweeps.AbstractExecutor | None:
+    def make(self) -> jaxslip.simulation.sweeps.AbstractExecutor | None:
         """The executor (``None``: the sweep's in-process default)."""
         if self.kind == "processes":
-            return jaxslip.sweeps.ProcessExecutor(self.workers)
+            return jaxslip.simulation.sweeps.ProcessExecutor(self.workers)
         if self.kind == "dask":
-            return jaxslip.sweeps.DaskExecutor(self.address or "local", n_workers=self.workers)
+            return jaxslip.simulation.sweeps.DaskExecutor(
+                self.address or "local", n_workers=self.workers
+            )
         return None

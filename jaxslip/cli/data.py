@@ -42,8 +42,8 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import PrivateAttr, ValidationInfo, model_serializer, model_validator
 
-from .config import StrictModel, Text, _fail_at
-from .limits import FileReadError, check_regular, limit, read_bounded
+from jaxslip.cli.config import StrictModel, Text, _fail_at
+from jaxslip.cli.limits import FileReadError, check_regular, limit, read_bounded
 
 __all__ = [
     "CsvText",

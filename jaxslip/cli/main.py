@@ -9,8 +9,8 @@ import textwrap
 import traceback
 from collections.abc import Sequence
 
-from .errors import EXIT_FAULT, EXIT_USAGE, CliError
-from .limits import limits_help
+from jaxslip.cli.errors import EXIT_FAULT, EXIT_USAGE, CliError
+from jaxslip.cli.limits import limits_help
 
 __all__ = ["main", "build_parser"]
 
@@ -58,9 +58,8 @@ config (YAML; unknown keys are errors; `1e-6` is a float):
 def _catalogue() -> str:
     """The experiment kinds, traction curves and signals with their keys and defaults."""
     import jaxslip
-
-    from .config import module_spec
-    from .experiments import EXPERIMENTS
+    from jaxslip.cli.config import module_spec
+    from jaxslip.cli.experiments import EXPERIMENTS
 
     def keys(cls, key: str, name: str) -> str:
         spec = module_spec(cls, key, name)
@@ -272,7 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="list the physical effects that can augment a model",
         description=(
             "List jaxslip's library of named, parameterised physical effects\n"
-            "(jaxslip.effects): id, one-line physics, parameters with units."
+            "(jaxslip.vehicles.effects): id, one-line physics, parameters with units."
         ),
         formatter_class=fmt,
     )
@@ -283,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _effects(args: argparse.Namespace) -> int:
-    from jaxslip.effects import list_effects
+    from jaxslip.vehicles.effects import list_effects
 
     infos = list_effects()
     if args.json:
@@ -308,10 +307,10 @@ def _run(args: argparse.Namespace) -> int:
 
 def _run_command(args: argparse.Namespace, **options) -> int:
     """``run_config`` with the options that ``run`` and ``diagnose`` share."""
-    from .cache import enable
+    from jaxslip.cli.cache import enable
 
     enable(args.cache_dir, args.no_cache)
-    from .runner import Reporter, run_config
+    from jaxslip.cli.runner import Reporter, run_config
 
     return run_config(
         args.config,
@@ -325,8 +324,8 @@ def _run_command(args: argparse.Namespace, **options) -> int:
 
 
 def _diagnose(args: argparse.Namespace) -> int:
-    from .errors import UsageError
-    from .yaml_loader import load_yaml
+    from jaxslip.cli.errors import UsageError
+    from jaxslip.cli.yaml_loader import load_yaml
 
     data = load_yaml(args.config)[0]
     kind = data.get("experiment") if isinstance(data, dict) else None
@@ -340,8 +339,8 @@ def _diagnose(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from .output import dump_yaml
-    from .runner import Reporter, load_plan
+    from jaxslip.cli.output import dump_yaml
+    from jaxslip.cli.runner import Reporter, load_plan
 
     plan, _ = load_plan(args.config, Reporter(quiet=True), data=args.data)
     if args.print_resolved:

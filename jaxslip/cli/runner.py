@@ -42,10 +42,10 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any, TypeVar
 
-from .config import Plan, config_differences, validate_config
-from .errors import CliError, RunError, UsageError
-from .limits import read_bounded
-from .output import (
+from jaxslip.cli.config import Plan, config_differences, validate_config
+from jaxslip.cli.errors import CliError, RunError, UsageError
+from jaxslip.cli.limits import read_bounded
+from jaxslip.cli.output import (
     SUMMARY,
     atomic_path,
     atomic_write_json,
@@ -54,7 +54,7 @@ from .output import (
     versions,
     write_zarr,
 )
-from .yaml_loader import load_yaml
+from jaxslip.cli.yaml_loader import load_yaml
 
 __all__ = [
     "Reporter",
@@ -285,7 +285,7 @@ def _old_summary(out: Path) -> dict[str, Any] | None:
 def _output_names(plan: Plan, *, every_kind: bool) -> dict[str, bool]:
     """The names this run writes in its folder (``every_kind``: that a run of any kind
     writes) -> whether it is a folder."""
-    from .experiments import EXPERIMENTS
+    from jaxslip.cli.experiments import EXPERIMENTS
 
     names = {RESOLVED: False, SUMMARY: False, TRAJECTORIES: True}
     kinds = [e for _, e in EXPERIMENTS.items()] if every_kind else [type(plan.experiment)]
@@ -343,7 +343,7 @@ def check_out_dir(
     diff = None
     why = f"{RESOLVED} is missing there"
     if (out / RESOLVED).is_file():
-        from .yaml_loader import load_yaml
+        from jaxslip.cli.yaml_loader import load_yaml
 
         try:
             old = load_yaml(out / RESOLVED)[0]
@@ -385,8 +385,8 @@ def _old_plots(summary: Mapping[str, Any] | None) -> list[str]:
 
 
 def _identity_of(old: Mapping[str, Any]) -> Any:
-    from .experiments import EXPERIMENTS
-    from .experiments.base import default_identity
+    from jaxslip.cli.experiments import EXPERIMENTS
+    from jaxslip.cli.experiments.base import default_identity
 
     kind = old.get("experiment")
     if isinstance(kind, str) and kind in EXPERIMENTS:
@@ -440,7 +440,7 @@ def parse_executor(spec: str) -> dict[str, Any]:
 
 
 def _with_executor(raw: Any, spec: str, path: Path) -> Any:
-    from .experiments import EXPERIMENTS
+    from jaxslip.cli.experiments import EXPERIMENTS
 
     kind = raw.get("experiment") if isinstance(raw, dict) else None
     if kind in EXPERIMENTS and "executor" not in EXPERIMENTS[kind].Config.model_fields:

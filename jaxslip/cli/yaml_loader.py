@@ -24,8 +24,8 @@ from typing import Any
 
 import yaml
 
-from .errors import ConfigError, Problem, UsageError
-from .limits import FileReadError, limit, read_bounded
+from jaxslip.cli.errors import ConfigError, Problem, UsageError
+from jaxslip.cli.limits import FileReadError, limit, read_bounded
 
 __all__ = ["ConfigLoader", "FLOAT_PATTERN", "YAMLLimitError", "load_yaml", "load_yaml_text"]
 

@@ -8,14 +8,20 @@ To add a kind, subclass :class:`Experiment` with its own config model and regist
 and import its module here.
 """
 
-from . import loader as loader  # kinds loader_ride, loader_speed_sweep, loader_optimise
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from .diagnose import DiagnoseExperiment
-from .fitting import FitCurveExperiment, FitDynamicsExperiment, FitTirExperiment
-from .robot import RobotExperiment
-from .single_wheel import SingleWheelExperiment
-from .sonar import SonarCourseExperiment, SonarRatesExperiment
-from .tuning import TuneGainsExperiment
+from jaxslip.cli.experiments import (
+    loader as loader,  # kinds loader_ride, loader_speed_sweep, loader_optimise
+)
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.diagnose import DiagnoseExperiment
+from jaxslip.cli.experiments.fitting import (
+    FitCurveExperiment,
+    FitDynamicsExperiment,
+    FitTirExperiment,
+)
+from jaxslip.cli.experiments.robot import RobotExperiment
+from jaxslip.cli.experiments.single_wheel import SingleWheelExperiment
+from jaxslip.cli.experiments.sonar import SonarCourseExperiment, SonarRatesExperiment
+from jaxslip.cli.experiments.tuning import TuneGainsExperiment
 
 __all__ = [
     "DiagnoseExperiment",

@@ -80,7 +80,7 @@ def plot_residuals(d, runs, path: Path, dpi: int) -> None:
 
 def plot_ranking(d, runs, path: Path, dpi: int) -> None:
     """Delta BIC of each candidate per round (symlog; the evidence threshold dashed)."""
-    from jaxslip.diagnose import BIC_EVIDENCE
+    from jaxslip.identification.diagnosis import BIC_EVIDENCE
 
     plt = _plt()
     n = max(len(d.rounds), 1)
@@ -117,7 +117,7 @@ def plot_conditions(d, runs, path: Path, dpi: int) -> None:
     fig, axes = plt.subplots(
         1, len(conds), figsize=(4 * len(conds), 3.4), layout="constrained", squeeze=False
     )
-    from jaxslip.diagnose import _conditions
+    from jaxslip.identification.diagnosis import _conditions
 
     for j, cname in enumerate(conds):
         ax = axes[0, j]

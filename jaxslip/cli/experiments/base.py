@@ -25,13 +25,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
-from ..._registry import Registry
+from jaxslip._registry import Registry
 
 if TYPE_CHECKING:
     import xarray as xr
 
-    from ..config import ExperimentConfig, Plan
-    from ..runner import Reporter
+    from jaxslip.cli.config import ExperimentConfig, Plan
+    from jaxslip.cli.runner import Reporter
 
 __all__ = ["EXPERIMENTS", "Experiment", "MemberStatus", "RunResult", "default_identity"]
 
@@ -83,7 +83,7 @@ def default_identity(resolved: Mapping[str, Any]) -> dict[str, Any]:
     (plots, dpi), as plain YAML data (as read back from a file)."""
     import yaml
 
-    from ..output import dump_yaml
+    from jaxslip.cli.output import dump_yaml
 
     skip = ("name", "description", "executor", "output")
     data = {k: v for k, v in resolved.items() if k not in skip}

@@ -3,10 +3,11 @@
 A config names the vehicle (the ``fit_dynamics`` model keys), its free parameters, the
 column layout shared by every run (``data``: time column, input columns, measured channels,
 noise columns), and the runs: CSV files, each for training (``role: train``, calibrates the
-models) or held out (``role: validate``, scores them). :func:`jaxslip.diagnose.diagnose`
-then calibrates the baseline, locates the disagreement, screens the effect library, adds the
-effects that explain it (greedy, BIC + held-out gap, stopping at the noise floor) and, when
-no named effect does, regresses the residual dynamics on a library of terms.
+models) or held out (``role: validate``, scores them).
+:func:`jaxslip.identification.diagnosis.diagnose` then calibrates the baseline, locates the
+disagreement, screens the effect library, adds the effects that explain it (greedy, BIC + held-out
+gap, stopping at the noise floor) and, when no named effect does, regresses the residual dynamics
+on a library of terms.
 
 Outputs besides the runner's: ``report.md`` (verdict, gaps, rounds, windows,
 identifiability), ``rounds.jsonl`` (one line per finished screening round: a crash keeps
@@ -33,10 +34,7 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, model_validator
 
-from jaxslip import diagnose as dg
-from jaxslip import effects as fx
-
-from ..config import (
+from jaxslip.cli.config import (
     ExecutorConfig,
     Flag,
     Integer,
@@ -47,10 +45,9 @@ from ..config import (
     TimeConfig,
     _fail_at,
 )
-from ..data import DATA_OVERRIDE
-from ..output import SUMMARY, append_jsonl, atomic_write_json, atomic_write_text
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from .fitting import (
+from jaxslip.cli.data import DATA_OVERRIDE
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.fitting import (
     FitDynamicsConfig,
     FitInitialState,
     FitModel,
@@ -59,6 +56,9 @@ from .fitting import (
     _FitConfig,
     _plain,
 )
+from jaxslip.cli.output import SUMMARY, append_jsonl, atomic_write_json, atomic_write_text
+from jaxslip.identification import diagnosis as dg
+from jaxslip.vehicles import effects as fx
 
 __all__ = ["DiagnoseConfig", "DiagnoseExperiment", "DiagnoseRun"]
 
@@ -85,8 +85,8 @@ class DiagnoseRun(StrictModel):
 
 class DiagnoseSolverSection(SolverSection):
     """The diagnosis' ODE solve, defaulting to the library's
-    ``jaxslip.diagnose.DEFAULT_CONFIG`` (Rodas4, rtol 1e-6, atol 1e-8, forward mode, each
-    step's Jacobian held constant under differentiation). Any key may be overridden."""
+    ``jaxslip.identification.diagnosis.DEFAULT_CONFIG`` (Rodas4, rtol 1e-6, atol 1e-8, forward
+    mode, each step's Jacobian held constant under differentiation). Any key may be overridden."""
 
     @model_validator(mode="before")
     @classmethod
@@ -121,7 +121,8 @@ class DiagnoseConfig(_FitConfig):
             start); null fits every candidate.
         sparse_fallback: regress an unexplained structured residual on library terms.
         max_steps: Levenberg-Marquardt steps per candidate fit.
-        solver: the ODE solve (default the library's ``jaxslip.diagnose.DEFAULT_CONFIG``:
+        solver: the ODE solve (default the library's
+        ``jaxslip.identification.diagnosis.DEFAULT_CONFIG``:
             Rodas4, rtol 1e-6, atol 1e-8, forward mode, each step's Jacobian held constant
             under differentiation).
         executor: where each round's candidate fits run (:class:`ExecutorConfig`:
@@ -308,7 +309,7 @@ class _Prepared:
 
 @EXPERIMENTS.register("diagnose")
 class DiagnoseExperiment(Experiment):
-    """The discrepancy workflow on measured runs (jaxslip.diagnose.diagnose)."""
+    """The discrepancy workflow on measured runs (jaxslip.identification.diagnosis.diagnose)."""
 
     output_files: ClassVar[tuple[str, ...]] = (REPORT, ROUNDS, CHECKPOINT)
 
@@ -427,7 +428,7 @@ class DiagnoseExperiment(Experiment):
         )
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
-        from . import _diagnose_plots as P
+        from jaxslip.cli.experiments import _diagnose_plots as P
 
         d = result.context["diagnosis"]
         runs = result.context["runs"]

@@ -43,8 +43,8 @@ run's time span is the data's time column::
     n_segments: 8               # multiple shooting
     solver: {name: Rodas4, rtol: 1e-8, atol: 1e-10, adjoint: forward}
 
-``fit_tir`` (:func:`jaxslip.tirfit.fit_tir`): jaxslip's curves fitted to ``.tir`` files'
-Magic Formula ``Fx0`` (braking, mirrored) at several loads::
+``fit_tir`` (:func:`jaxslip.identification.tire_fit.fit_tir`): jaxslip's curves fitted to ``.tir``
+files' Magic Formula ``Fx0`` (braking, mirrored) at several loads::
 
     tir_files: [335_65R22_5_G275MSA_40psi, my_tire.tir]   # built-in names or paths
     loads: [0.5, 1.0, 1.5]      # fractions of FNOMIN, clipped to [FZMIN, FZMAX]
@@ -83,9 +83,7 @@ from pydantic import (
 )
 
 import jaxslip
-from jaxslip import tirfit
-
-from ..config import (
+from jaxslip.cli.config import (
     Allowed,
     ExperimentConfig,
     Finite,
@@ -105,14 +103,15 @@ from ..config import (
     _got,
     registry_field,
 )
-from ..data import CsvText, DataFile, DataFileError, Table, sha256_of
-from ..errors import Loc, Problem
-from ..limits import FileReadError, check_regular
-from ..output import atomic_write_text
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from .robot import _OUTPUT_UNITS as _ROBOT_OUTPUT_UNITS
-from .robot import RobotModelConfig
-from .single_wheel import VEHICLE, SingleWheelModelConfig
+from jaxslip.cli.data import CsvText, DataFile, DataFileError, Table, sha256_of
+from jaxslip.cli.errors import Loc, Problem
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.robot import _OUTPUT_UNITS as _ROBOT_OUTPUT_UNITS
+from jaxslip.cli.experiments.robot import RobotModelConfig
+from jaxslip.cli.experiments.single_wheel import VEHICLE, SingleWheelModelConfig
+from jaxslip.cli.limits import FileReadError, check_regular
+from jaxslip.cli.output import atomic_write_text
+from jaxslip.identification import tire_fit as tirfit
 
 __all__ = [
     "FitCurveConfig",
@@ -206,7 +205,7 @@ NameMap = Annotated[dict[str, str], PlainValidator(_name_map), Allowed("a mappin
 
 
 def _solver_names() -> list[str]:
-    return list(jaxslip.fitting.LEAST_SQUARES_SOLVERS)
+    return list(jaxslip.identification.curves.LEAST_SQUARES_SOLVERS)
 
 
 def _check_method(v: Any) -> str:
@@ -217,7 +216,7 @@ def _check_method(v: Any) -> str:
     msg = f"must be one of {allowed}, or an optax optimiser name (adam, sgd, ...)"
     if not isinstance(v, str):
         raise _fail(f"{msg}, got {_got(v)}")
-    if v in jaxslip.fitting.LEAST_SQUARES_SOLVERS:
+    if v in jaxslip.identification.curves.LEAST_SQUARES_SOLVERS:
         return v
     factory = getattr(optax, v, None) if not v.startswith("_") else None
     if callable(factory):
@@ -484,7 +483,7 @@ class FitCurveConfig(_FitConfig):
     def _check_fit(self) -> FitCurveConfig:
         curve = self.curve.module
         cname = type(curve).__name__
-        fittable = jaxslip.fitting.fittable_parameters(curve)
+        fittable = jaxslip.identification.curves.fittable_parameters(curve)
         problems = []
         names = list(self.params) if self.params is not None else list(fittable)
         for i, n in enumerate(names):
@@ -1823,11 +1822,11 @@ def _tir_files(v: Any, info: ValidationInfo) -> list[str]:
             continue
         stem = x[:-4] if x.endswith(".tir") else x
         p = Path(x) if Path(x).is_absolute() else base / x
-        if stem in jaxslip.tir.BUILTIN_TIR_FILES and not p.exists():
+        if stem in jaxslip.tires.tir.BUILTIN_TIR_FILES and not p.exists():
             out.append(stem)
             continue
         if not p.is_file():
-            builtin = ", ".join(jaxslip.tir.BUILTIN_TIR_FILES)
+            builtin = ", ".join(jaxslip.tires.tir.BUILTIN_TIR_FILES)
             why = "is not a file" if p.exists() else "file not found"
             bad.append(((i,), f"{p.resolve()}: {why} (nor a built-in name: {builtin})", x))
             continue
@@ -1848,10 +1847,10 @@ class FitTirConfig(_FitConfig):
     """Config of the ``fit_tir`` experiment kind (see the module docstring).
 
     Attributes:
-        tir_files: ``.tir`` files: built-in names (``jaxslip.tir.BUILTIN_TIR_FILES``) or
+        tir_files: ``.tir`` files: built-in names (``jaxslip.tires.tir.BUILTIN_TIR_FILES``) or
             paths relative to the config's folder (the resolved config has them absolute).
         loads: loads as fractions of each file's ``FNOMIN``, clipped to ``[FZMIN, FZMAX]``.
-        curves: the curves to fit (``jaxslip.tirfit.FIT_RECIPES``).
+        curves: the curves to fit (``jaxslip.identification.tire_fit.FIT_RECIPES``).
         num_slips: samples on ``[0, s_max]``.
         slip_max: ``s_max``, dimensionless; null: ``min(-KPUMIN, 1)`` of each file.
     """
@@ -1867,7 +1866,7 @@ class FitTirConfig(_FitConfig):
     experiment: Literal["fit_tir"]
     solver: SolverSection = Field(default_factory=SolverSection, exclude=True)
     sweep: SweepConfig | None = Field(None, exclude=True)
-    tir_files: TirFiles = Field(default_factory=lambda: list(jaxslip.tir.BUILTIN_TIR_FILES))
+    tir_files: TirFiles = Field(default_factory=lambda: list(jaxslip.tires.tir.BUILTIN_TIR_FILES))
     loads: PositiveList = Field(default_factory=lambda: list(tirfit.DEFAULT_LOAD_FACTORS))
     curves: Names = Field(default_factory=lambda: list(tirfit.DEFAULT_CURVES))
     num_slips: Integer(ge=10, le=100_000) = tirfit.DEFAULT_NUM_SLIPS
@@ -1892,7 +1891,7 @@ class FitTirConfig(_FitConfig):
         for i, f in enumerate(self.tir_files):
             try:
                 tir = _read_tir_file(f)
-                jaxslip.tir.MagicFormula52.from_tir(tir)
+                jaxslip.tires.tir.MagicFormula52.from_tir(tir)
                 kpumin = tir.number("KPUMIN")
             except (OSError, ValueError) as e:
                 problems.append((("tir_files", i), f"{_tir_path(f)}: {e}", f))
@@ -1919,23 +1918,23 @@ class FitTirConfig(_FitConfig):
 
 
 def _tir_path(f: str) -> str:
-    return jaxslip.tir.builtin_tir(f) if f in jaxslip.tir.BUILTIN_TIR_FILES else f
+    return jaxslip.tires.tir.builtin_tir(f) if f in jaxslip.tires.tir.BUILTIN_TIR_FILES else f
 
 
-def _read_tir_file(f: str) -> jaxslip.tir.TirFile:
-    """``jaxslip.tir.read_tir`` of a built-in name or a path, within the limits of
+def _read_tir_file(f: str) -> jaxslip.tires.tir.TirFile:
+    """``jaxslip.tires.tir.read_tir`` of a built-in name or a path, within the limits of
     :mod:`jaxslip.cli.limits` (a regular file of at most ``JAXSLIP_MAX_DATA_MB``). A file
     that does not parse as ``.tir`` is reported by line, never by what the line holds
     (the path may name any file)."""
     path = _tir_path(f)
-    if f not in jaxslip.tir.BUILTIN_TIR_FILES:
+    if f not in jaxslip.tires.tir.BUILTIN_TIR_FILES:
         try:
             check_regular(Path(path), "data_bytes")
         except FileReadError as e:
             raise ValueError(f"cannot read it: {str(e).removeprefix(path).strip()}") from None
     try:
-        return jaxslip.tir.read_tir(path)
-    except jaxslip.tir.TirFormatError as e:
+        return jaxslip.tires.tir.read_tir(path)
+    except jaxslip.tires.tir.TirFormatError as e:
         rest = str(e).removeprefix(str(path))
         rest = re.sub(r"""(: )?['"].*$""", "", rest, flags=re.S)  # drop the line's text
         m = re.match(r"^:(\d+): (.*)$", rest, flags=re.S)

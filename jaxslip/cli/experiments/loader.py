@@ -1,4 +1,4 @@
-"""Experiment kinds of the unsprung backhoe loader (:mod:`jaxslip.models.loader`).
+"""Experiment kinds of the unsprung backhoe loader (:mod:`jaxslip.vehicles.loader`).
 
 * ``loader_ride``: a ride at one speed with the bucket loads of ``ride.payloads_kg`` over
   the ISO 8608 road realisations of ``road.seeds``, each beside its smooth-road twin; plots
@@ -7,7 +7,8 @@
 * ``loader_speed_sweep``: the same for every speed of ``ride.speeds_kmh``, all rides in one
   vmapped solve; per speed and load: the time fraction with a wheel off the ground per
   axle and the mean speed loss; plots ``liftoff`` and ``speed_loss``.
-* ``loader_optimise``: :func:`jaxslip.loader_opt.optimise_loader` over the parameters of
+* ``loader_optimise``: :func:`jaxslip.identification.loader_opt.optimise_loader` over the
+parameters of
   ``optimise.parameters`` (with bounds); plots ``history`` and ``before_after``.
 
 Common sections (besides ``name``, ``time``, ``solver``, ``output``)::
@@ -31,16 +32,7 @@ import numpy as np
 from pydantic import Field
 
 import jaxslip
-
-from ...loader_opt import (
-    OPT_PARAMETERS,
-    optimise_loader,
-    ride_metrics,
-    ride_models,
-    ride_too_short,
-)
-from ...roads import ISO8608_GD0
-from ..config import (
+from jaxslip.cli.config import (
     ExperimentConfig,
     Finite,
     Integer,
@@ -49,8 +41,16 @@ from ..config import (
     StrictModel,
     Text,
 )
-from ..output import append_jsonl
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.output import append_jsonl
+from jaxslip.identification.loader_opt import (
+    OPT_PARAMETERS,
+    optimise_loader,
+    ride_metrics,
+    ride_models,
+    ride_too_short,
+)
+from jaxslip.vehicles.roads import ISO8608_GD0
 
 __all__ = [
     "LoaderMachineConfig",
@@ -93,7 +93,7 @@ class LoaderMachineConfig(StrictModel):
 
     def params(self) -> dict[str, Any]:
         """Keyword arguments of ``jaxslip.BackhoeLoader``."""
-        from ...traction import BiParametric
+        from jaxslip.tires.traction import BiParametric
 
         return {
             "c1": self.c1,
@@ -111,7 +111,7 @@ class LoaderMachineConfig(StrictModel):
 
 
 class LoaderRoadConfig(StrictModel):
-    """The road: ISO 8608 realisations (``jaxslip.roads.iso8608_road``).
+    """The road: ISO 8608 realisations (``jaxslip.vehicles.roads.iso8608_road``).
 
     Attributes:
         road_class: ISO 8608 class A..H.
@@ -198,7 +198,7 @@ class Bound(StrictModel):
 
 
 class OptimiseSection(StrictModel):
-    """The optimisation (see ``jaxslip.loader_opt.optimise_loader``).
+    """The optimisation (see ``jaxslip.identification.loader_opt.optimise_loader``).
 
     Attributes:
         parameters: name -> ``{lower, upper, initial}``; names: c1, c2, delta,
@@ -310,7 +310,7 @@ class _RideKind(Experiment):
         """The target speeds of the rides, km/h (each ride kind says where they come from)."""
 
     def prepare(self, plan: Plan) -> _Prepared:
-        from ..errors import Problem
+        from jaxslip.cli.errors import Problem
 
         cfg = plan.config
         # Lift-off, speed loss and vibration are reduced over the rough part of each ride;
@@ -530,7 +530,7 @@ class LoaderOptimiseExperiment(Experiment):
     }
 
     def prepare(self, plan: Plan) -> Any:
-        from ..errors import Problem
+        from jaxslip.cli.errors import Problem
 
         opt = plan.config.optimise
         bad = [

@@ -22,7 +22,7 @@ model-based law (eq. (16)), tracking a reference path; all three in one
       kp: 2.0                # scalar or per-axis [x, y, psi]
       kv: null               # null -> 2 sqrt(kp) (per member, also when kp is swept)
       ki: null               # pid only; null -> 0
-      frame: body            # body | paper (see jaxslip.control)
+      frame: body            # body | paper (see jaxslip.control.laws)
     reference: {path: circle, radius: 2.0, period: 20.0}    # any jaxslip.REFERENCES
     initial_state:
       start: rest            # rest | on_reference
@@ -46,11 +46,11 @@ values follow the swept ones (``kv = 2 sqrt(kp)``, the default wheel loads from 
 Only numeric scalar keys of ``model``, ``controller`` and ``reference`` (and
 ``initial_state.speed_fraction``) can be swept.
 
-Each member is reduced to ``jaxslip.metrics.tracking_metrics`` inside its chunk;
+Each member is reduced to ``jaxslip.control.metrics.tracking_metrics`` inside its chunk;
 trajectories are kept (in the store, and named in ``trajectories.zarr``) when there are
 at most 64 members or ``output.keep_trajectories: true``. With trajectories and the
 model-based law on the slipping robot, the error dynamics of eq. (17)-(22) are evaluated
-(``jaxslip.analysis.error_dynamics``) and summarised per member.
+(``jaxslip.control.analysis.error_dynamics``) and summarised per member.
 
 Plots: ``xy_time`` (x(t), y(t) and the tracking error beside the reference, like Fig. 5 and
 6 of the paper), ``paths``, ``error_dynamics`` (the Lyapunov bound ``||A^-1 D||`` against
@@ -74,8 +74,7 @@ import numpy as np
 from pydantic import Field, PlainValidator, field_validator
 
 import jaxslip
-
-from ..config import (
+from jaxslip.cli.config import (
     SPEC_BASES,
     Allowed,
     ExecutorConfig,
@@ -97,8 +96,8 @@ from ..config import (
     _got,
     registry_field,
 )
-from ..errors import Problem, UsageError
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.errors import Problem, UsageError
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 
 __all__ = [
     "METRIC_DEFINITIONS",
@@ -133,7 +132,7 @@ METRIC_DEFINITIONS = {
         "rule on the save grid, so resolved to about one save interval; slip plant only)"
     ),
 }
-"""Key figures per member (``jaxslip.metrics.tracking_metrics``), as in ``summary.json``."""
+"""Key figures per member (``jaxslip.control.metrics.tracking_metrics``), as in ``summary.json``."""
 
 ERROR_DYNAMICS_DEFINITIONS = {
     "max_lyapunov_bound": (
@@ -337,10 +336,10 @@ class RobotModelConfig(ModuleSpec):
         None, description="[N_1, N_2, N_3], N; null -> M_p g / 3 each"
     )
     slip_eps: Finite(gt=0, unit="rad/s") = Field(
-        jaxslip.slip.DEFAULT_SLIP_EPS, description="slip regularisation, rad/s"
+        jaxslip.tires.slip.DEFAULT_SLIP_EPS, description="slip regularisation, rad/s"
     )
     gravity: Finite(gt=0, unit="m/s^2") = Field(
-        jaxslip.models.STANDARD_GRAVITY, description="g, m/s^2 (for the default wheel_loads)"
+        jaxslip.vehicles.STANDARD_GRAVITY, description="g, m/s^2 (for the default wheel_loads)"
     )
     traction: registry_field(jaxslip.TRACTION_CURVES, "model") = Field(
         description="traction curve: {model: NAME, PARAM: VALUE, ...} (unused by plant: ideal)"
@@ -633,7 +632,7 @@ def _outputs_batch(builder: RobotBuilder, params, ts, ys):
 def _error_dynamics_batch(builder: RobotBuilder, params, ts, ys):
     import jax
 
-    return jax.vmap(lambda p, y: jaxslip.analysis.error_dynamics(builder.model(p), ts, y))(
+    return jax.vmap(lambda p, y: jaxslip.control.analysis.error_dynamics(builder.model(p), ts, y))(
         params, ys
     )
 
@@ -661,7 +660,7 @@ def _identity(resolved: Mapping[str, Any]) -> dict[str, Any]:
     all but ``name``, ``description``, ``compare``, ``executor`` and the plot options."""
     import yaml
 
-    from ..output import dump_yaml
+    from jaxslip.cli.output import dump_yaml
 
     skip = ("name", "description", "compare", "executor")
     data = {k: v for k, v in resolved.items() if k not in skip}
@@ -930,7 +929,7 @@ class RobotExperiment(Experiment):
                 res = jaxslip.sweep(
                     prepared.builder,
                     prepared.grid,
-                    metrics=jaxslip.metrics.tracking_metrics,
+                    metrics=jaxslip.control.metrics.tracking_metrics,
                     t0=cfg.time.t0,
                     t1=cfg.time.t1,
                     n_save=cfg.time.n_save,

@@ -30,8 +30,7 @@ from jaxtyping import Float
 from pydantic import Field
 
 import jaxslip
-
-from ..config import (
+from jaxslip.cli.config import (
     ExperimentConfig,
     Finite,
     ModuleSpec,
@@ -39,8 +38,8 @@ from ..config import (
     registry_field,
     state_spec,
 )
-from ..errors import Problem
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.errors import Problem
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 
 __all__ = [
     "METRIC_DEFINITIONS",
@@ -83,10 +82,10 @@ class SingleWheelModelConfig(ModuleSpec):
         None, description="N, N; null -> M_w g"
     )
     slip_eps: Finite(gt=0, unit="rad/s") = Field(
-        jaxslip.slip.DEFAULT_SLIP_EPS, description="slip regularisation, rad/s"
+        jaxslip.tires.slip.DEFAULT_SLIP_EPS, description="slip regularisation, rad/s"
     )
     gravity: Finite(gt=0, unit="m/s^2") = Field(
-        jaxslip.models.STANDARD_GRAVITY, description="g, m/s^2 (for the default normal_load)"
+        jaxslip.vehicles.STANDARD_GRAVITY, description="g, m/s^2 (for the default normal_load)"
     )
     traction: registry_field(jaxslip.TRACTION_CURVES, "model") = Field(
         description="traction curve: {model: NAME, PARAM: VALUE, ...}"

@@ -1,14 +1,15 @@
-"""Experiment kinds of the ultrasonic sonar ring (:mod:`jaxslip.sonar`, Borenstein & Koren's EERUF).
+"""Experiment kinds of the ultrasonic sonar ring (:mod:`jaxslip.sensing.sonar`, Borenstein &
+Koren's EERUF).
 
 * ``sonar_rates``: Monte-Carlo error rates of conventional firing and EERUF against the
-  firing rate (:func:`jaxslip.sonar.monte_carlo` in random rooms, both schedules on the same
-  scenes and noise draws, as :func:`jaxslip.sonar.rate_sweep` does, with configurable EERUF
+  firing rate (:func:`jaxslip.sensing.sonar.monte_carlo` in random rooms, both schedules on the same
+  scenes and noise draws, as :func:`jaxslip.sensing.sonar.rate_sweep` does, with configurable EERUF
   delays). Writes the table ``rates.md`` (every rate with its standard error) and the plot
   ``rates`` (erroneous readings passed on and true obstacles missed, against ``1 / T_p``).
 * ``sonar_course``: the slipping omni robot driven through a corridor of thin poles by a
-  reactive law fed by the ring (:func:`jaxslip.avoidance.run_course`), for every firing set-up
-  of ``setups`` x every member (a sweep of ``model``, e.g. ``model.traction.mu_peak``) x every
-  course seed; collisions, path deviation and time to goal; plot ``paths``.
+  reactive law fed by the ring (:func:`jaxslip.sensing.avoidance.run_course`), for every firing
+  set-up of ``setups`` x every member (a sweep of ``model``, e.g. ``model.traction.mu_peak``) x
+  every course seed; collisions, path deviation and time to goal; plot ``paths``.
 
 Sections shared by both kinds (timing quantities carry the paper's names)::
 
@@ -23,7 +24,7 @@ Sections shared by both kinds (timing quantities carry the paper's names)::
 ``sonar_rates`` adds ``room`` (the random scenes) and ``monte_carlo`` (``seeds``, ``trials``,
 ``periods``); it solves no ODE, so it takes no ``time``, ``solver`` or ``sweep``.
 ``sonar_course`` adds ``model`` (the robot, the keys of the ``robot`` kind's model; the slip
-plant only), ``avoidance`` (:class:`jaxslip.avoidance.AvoidanceLaw`), ``course``, ``setups``
+plant only), ``avoidance`` (:class:`jaxslip.sensing.avoidance.AvoidanceLaw`), ``course``, ``setups``
 (``[{label, schedule: eeruf | conventional, T_p}]``), ``time: {t1, dt}`` (duration and control
 step, s) and ``solver`` (each control step's solve).
 
@@ -43,10 +44,8 @@ import equinox as eqx
 import numpy as np
 from pydantic import Field, model_validator
 
-from ... import sonar
-from ..._precision import float64_entry, float64_mode
-from ...avoidance import AvoidanceLaw
-from ..config import (
+from jaxslip._precision import float64_entry, float64_mode
+from jaxslip.cli.config import (
     ExperimentConfig,
     Finite,
     FiniteList,
@@ -61,11 +60,13 @@ from ..config import (
     TimeConfig,
     _fail_at,
 )
-from ..errors import Problem
-from ..output import atomic_write_text
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from .fitting import _figure, _title
-from .robot import RobotModelConfig
+from jaxslip.cli.errors import Problem
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.fitting import _figure, _title
+from jaxslip.cli.experiments.robot import RobotModelConfig
+from jaxslip.cli.output import atomic_write_text
+from jaxslip.sensing import sonar
+from jaxslip.sensing.avoidance import AvoidanceLaw
 
 __all__ = [
     "SonarRingConfig",
@@ -94,7 +95,8 @@ def _make_ring(
     n_sensors, ring_radius, beam_width_deg, max_range, T_wind, speed_of_sound, echo_threshold,
     reference_diameter, heading_offset_deg, walls,
 ):  # fmt: skip
-    """The :class:`jaxslip.sonar.SonarRing` of ``ring`` (degrees -> rad; ``T_wind`` -> range)."""
+    """The :class:`jaxslip.sensing.sonar.SonarRing` of ``ring`` (degrees -> rad; ``T_wind`` ->
+    range)."""
     if max_range is None and T_wind is None:
         raise ValueError("max_range must be given (m), or T_wind (s)")
     if max_range is None:
@@ -113,7 +115,7 @@ def _make_ring(
 
 
 class SonarRingConfig(ModuleSpec):
-    """The sonar ring: builds :class:`jaxslip.sonar.SonarRing`.
+    """The sonar ring: builds :class:`jaxslip.sensing.sonar.SonarRing`.
 
     Attributes:
         n_sensors: ``N``, sensors equally spaced around the robot (paper's ring: 24 at 15 deg).
@@ -173,7 +175,7 @@ class SonarRingConfig(ModuleSpec):
 
 
 class SonarNoiseConfig(ModuleSpec):
-    """External noise and timing jitter: builds :class:`jaxslip.sonar.NoiseModel`.
+    """External noise and timing jitter: builds :class:`jaxslip.sensing.sonar.NoiseModel`.
 
     Attributes:
         noise_rate: Poisson rate of noise pulses at every sensor, 1/s.
@@ -210,7 +212,7 @@ class EerufTiming(StrictModel):
             (a list of ``n_sensors``); null: 0 for every sensor.
         T_wait_b: the delay in odd periods, s, one per sensor; null:
             ``wait_step_factor T_delta (5 i mod wait_levels)`` for sensor ``i``
-            (:func:`jaxslip.sonar.default_waits`).
+            (:func:`jaxslip.sensing.sonar.default_waits`).
         wait_step_factor: step of the default ``T_wait_b`` in units of ``T_delta``
             (dimensionless, > 1 so that alternations differ by more than ``T_delta``).
         wait_levels: number of distinct default ``T_wait_b`` levels.
@@ -272,7 +274,7 @@ class EerufTiming(StrictModel):
 
 
 def _conventional_period(ring: sonar.SonarRing) -> float:
-    """:func:`jaxslip.sonar.conventional_period` in NumPy (no JAX op outside float64 mode):
+    """:func:`jaxslip.sensing.sonar.conventional_period` in NumPy (no JAX op outside float64 mode):
     ``N (T_wind + T_idle)``, s, ``T_idle`` the time the longest detectable path outlasts
     the window."""
     c = float(ring.speed_of_sound)
@@ -326,7 +328,7 @@ class RatesTiming(EerufTiming):
 
 
 class RoomConfig(StrictModel):
-    """The random scenes (:class:`jaxslip.sonar.RoomSpec`; a static robot at a random pose).
+    """The random scenes (:class:`jaxslip.sensing.sonar.RoomSpec`; a static robot at a random pose).
 
     Attributes:
         size: side of the square room, m.
@@ -464,7 +466,7 @@ class _RatesPrepared:
 class SonarRatesExperiment(Experiment):
     """Error rates of conventional firing and EERUF against the firing rate (Monte-Carlo).
 
-    One member (the whole sweep over ``timing.T_p``). :func:`jaxslip.sonar.monte_carlo`
+    One member (the whole sweep over ``timing.T_p``). :func:`jaxslip.sensing.sonar.monte_carlo`
     reports counts, no status, and solves no ODE: the member's ``ok`` is derived from
     them, true when every trial fired (``firings > 0`` in total) and every count is finite.
     """
@@ -746,7 +748,7 @@ def _rates_markdown(plan: Plan, table: Sequence[Mapping[str, float]], eff: Mappi
 
 
 class AvoidanceConfig(ModuleSpec):
-    """The reactive law and velocity loop: builds :class:`jaxslip.avoidance.AvoidanceLaw`.
+    """The reactive law and velocity loop: builds :class:`jaxslip.sensing.avoidance.AvoidanceLaw`.
 
     Attributes:
         goal: world position to reach ``[X, Y]``, m.
@@ -780,7 +782,7 @@ class AvoidanceConfig(ModuleSpec):
 
 
 class CourseConfig(StrictModel):
-    """The pole course (:func:`jaxslip.avoidance.pole_course`) and the start.
+    """The pole course (:func:`jaxslip.sensing.avoidance.pole_course`) and the start.
 
     Attributes:
         seeds: course seeds; seed ``s`` lays out the poles with ``jax.random.key(100 + s)``
@@ -815,7 +817,7 @@ class CourseConfig(StrictModel):
     def world(self, seed: int) -> sonar.World:
         import jax
 
-        from ...avoidance import pole_course
+        from jaxslip.sensing.avoidance import pole_course
 
         return pole_course(
             jax.random.key(100 + seed), rows=self.rows, spacing=self.spacing, gap=self.gap,
@@ -831,7 +833,7 @@ class CourseSetup(StrictModel):
         schedule: ``eeruf`` or ``conventional``.
         T_p: period, s (a whole number of control steps ``time.dt``); null: conventional
             firing's crosstalk-free period ``N (T_wind + T_idle)``
-            (:func:`jaxslip.sonar.conventional_period`) rounded up to whole steps.
+            (:func:`jaxslip.sensing.sonar.conventional_period`) rounded up to whole steps.
     """
 
     label: Text()
@@ -1013,7 +1015,7 @@ class SonarCourseExperiment(Experiment):
 
     Members: the sweep points of ``model`` (e.g. ``model.traction.mu_peak``); each runs every
     set-up of ``setups`` on every course seed (vmapped over members and seeds, one compile
-    per set-up). :class:`jaxslip.avoidance.CourseResult` has no status field: a member's
+    per set-up). :class:`jaxslip.sensing.avoidance.CourseResult` has no status field: a member's
     ``ok`` is derived from its per-step diffrax result codes (``CourseResult.result``), true
     when every control step's solve of every set-up and seed returned 0 (successful);
     otherwise its ``result`` names the first failing code and ``stats.failed_steps`` counts
@@ -1065,7 +1067,7 @@ class SonarCourseExperiment(Experiment):
         import jax
         import xarray as xr
 
-        from ...avoidance import run_course
+        from jaxslip.sensing.avoidance import run_course
 
         cfg = plan.config
         ring, noise, law = cfg.ring.module, cfg.noise.module, cfg.avoidance.module

@@ -3,7 +3,7 @@
 The ``model``, ``controller``, ``reference`` and ``initial_state`` sections are those of the
 ``robot`` kind (the controller's gains are the start); ``tune`` says what to tune and how
 (:func:`jaxslip.tune_gains`), and the optional ``grid`` section runs a grid search over the
-same gains with the same loss (:func:`jaxslip.tuning.grid_losses`) for comparison::
+same gains with the same loss (:func:`jaxslip.identification.tuning.grid_losses`) for comparison::
 
     tune:
       gains: [kp, kv]            # controller gains tuned (kp, kv; ki for pid)
@@ -39,9 +39,7 @@ import numpy as np
 from pydantic import Field, PlainValidator, model_validator
 
 import jaxslip
-from jaxslip import tuning
-
-from ..config import (
+from jaxslip.cli.config import (
     Allowed,
     ExperimentConfig,
     Finite,
@@ -56,9 +54,10 @@ from ..config import (
     _got,
     unequal_lengths,
 )
-from ..errors import Problem
-from .base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from .robot import ClosedLoopConfig, RobotBuilder
+from jaxslip.cli.errors import Problem
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.robot import ClosedLoopConfig, RobotBuilder
+from jaxslip.identification import tuning
 
 __all__ = ["TuneGainsConfig", "TuneGainsExperiment", "HISTORY_CSV"]
 

@@ -784,7 +784,7 @@ def _restarted(setup: _Setup, trial: list[int], p: CandidateFit, ref_bic: float,
                out_of_time=lambda: False, cut=None) -> CandidateFit:  # fmt: skip
     """``p``, the refit of the model ``trial`` whose last effect is the candidate, or, if
     that effect's fitted size is not physical, its best plausible refit from the effect's
-    :attr:`~jaxslip.effects.AbstractEffect.restarts` (each from ``p``'s values projected
+    :attr:`~jaxslip.vehicles.effects.AbstractEffect.restarts` (each from ``p``'s values projected
     into the plausible ranges, with the restart's values), even at a higher BIC: a
     nonlinear parameter can take the fit to an unphysical optimum (measured: a Stribeck
     friction with w_s = 1 rad/s fitted from w_s = 0.1 to w_s = 0.019, T_s = -0.58 N m and a

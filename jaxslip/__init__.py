@@ -4,7 +4,7 @@ jaxslip computes in float64 inside its entry points without changing JAX's globa
 default (see :mod:`jaxslip._precision`).
 """
 
-from jaxslip import control, identification, sensing, simulation, tires, vehicles
+from jaxslip import control, identification, io, sensing, simulation, tires, vehicles
 from jaxslip._precision import float64_mode
 from jaxslip._registry import Registry, UnknownNameError
 from jaxslip.control import ClosedLoop
@@ -84,6 +84,7 @@ __all__ = [
     "vehicles",
     "simulation",
     "identification",
+    "io",
     "sensing",
     "REFERENCES",
     "AbstractController",

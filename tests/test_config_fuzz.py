@@ -25,7 +25,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import jaxslip.cli.data
+import jaxslip.io.tables
 from jaxslip.cli import main
 from jaxslip.cli.output import dump_yaml
 from jaxslip.cli.yaml_loader import load_yaml_text
@@ -102,7 +102,7 @@ def at_most(seconds: float):
 
 
 def validate(path: Path) -> tuple[int, str]:
-    jaxslip.cli.data._load_cached.cache_clear()  # a mutated file may keep size and mtime
+    jaxslip.io.tables._load_cached.cache_clear()  # a mutated file may keep size and mtime
     err = io.StringIO()
     start = time.monotonic()
     with (

@@ -434,9 +434,9 @@ def test_max_time_ends_the_diagnosis_after_the_calibration(tmp_path):
     assert d.status == "stopped" and d.rounds == [] and d.named_effects == []
     assert "time budget ran out after 0 round(s)" in d.verdict
     assert not d.final.at_noise_floor and "round_1" not in d.timings
-    # The command line's report and ranking figure of a diagnosis without a round.
-    from jaxslip.cli.experiments import _diagnose_plots
+    # The command line's report and the figures of a diagnosis without a round.
     from jaxslip.cli.experiments import diagnose as cli_diagnose
+    from jaxslip.plot import diagnosis as plots
 
     report = cli_diagnose.render_report("stopped", d, runs)
     assert "## Round" not in report and "Wall time" in report
@@ -445,8 +445,18 @@ def test_max_time_ends_the_diagnosis_after_the_calibration(tmp_path):
             "gap": 1.0, "current_gap": 2.0}  # fmt: skip
     report = cli_diagnose.render_report("stopped", dataclasses.replace(d, vetoed=[veto]), runs)
     assert "- round 1: **stribeck_friction**: implausible: T_s < 0 (held-out gap 2 -> 1)" in report
-    _diagnose_plots.plot_ranking(d, runs, tmp_path / "ranking.png", 40)
+    plots.ranking(d, runs).savefig(tmp_path / "ranking.png", dpi=40)
     assert (tmp_path / "ranking.png").stat().st_size > 0
+    fig = plots.fit(d, runs)
+    assert [ax.get_ylabel() for ax in fig.axes] == ["v (m/s)", "thetadot (rad/s)"]
+    assert {ax.get_xlabel() for ax in fig.axes} == {"t (s)"}
+    for fig in (plots.residuals(d, runs), plots.conditions(d, runs)):
+        assert all(ax.get_xlabel().endswith(")") for ax in fig.axes)
+        assert all(ax.get_ylabel().endswith("(1)") for ax in fig.axes)
+    ds = d.to_xarray(runs)
+    assert ds["train_v_data"].attrs["units"] == "m/s"
+    np.testing.assert_array_equal(ds["train_v_data"].values, run.data["v"])
+    assert ds["train_thetadot_final"].dims == ("time_train",) and ds.attrs["status"] == "stopped"
     with pytest.raises(ValueError, match="max_time"):
         dg.diagnose(runs, params=PARAMS, candidates=cands, max_time=-1.0)
 

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-LAYERS = ["tires", "vehicles", "control", "simulation", "identification", "sensing"]
+LAYERS = ["tires", "vehicles", "control", "simulation", "identification", "sensing", "io", "plot"]
 
 
 def test_the_import_contracts_hold():

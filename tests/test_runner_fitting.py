@@ -1,5 +1,5 @@
 """``jaxslip run`` of the fitting kinds (fit_curve, fit_dynamics, fit_tir), ``--data``, and
-the located errors of bad data files (jaxslip.cli.data)."""
+the located errors of bad data files (jaxslip.io.tables)."""
 
 import json
 import shutil
@@ -13,9 +13,9 @@ import yaml
 
 import jaxslip
 from jaxslip.cli import main
-from jaxslip.cli.data import DataFileError, read_table
 from jaxslip.cli.runner import RESOLVED, SUMMARY, TRAJECTORIES
 from jaxslip.cli.yaml_loader import ConfigLoader
+from jaxslip.io.tables import DataFileError, read_table
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -112,7 +112,7 @@ def test_fit_curve_resolved_config_records_data_and_runs_again(curve_run, capsys
     assert "time" not in r and "solver" not in r  # fit_curve takes neither
     assert r["data"]["file"] == str((tmp / "samples.csv").resolve())
     data = (tmp / "samples.csv").read_bytes()
-    assert r["data"]["sha256"] == jaxslip.cli.data.sha256_of(data)
+    assert r["data"]["sha256"] == jaxslip.io.tables.sha256_of(data)
     assert r["data"]["mu_column"] == "mu" and r["params"] == ["c1", "c2", "c3"]
     # The resolved config validates as it is; once the data change, its sha256 refuses them.
     code, _, err = run_cli(capsys, "validate", out / RESOLVED)
@@ -233,7 +233,7 @@ def test_fit_dynamics_data_override_is_recorded(dynamics_run):
     reduced, out, _ = dynamics_run
     r = resolved(out)
     assert r["data"]["file"] == str(reduced.resolve())
-    assert r["data"]["sha256"] == jaxslip.cli.data.sha256_of(reduced.read_bytes())
+    assert r["data"]["sha256"] == jaxslip.io.tables.sha256_of(reduced.read_bytes())
     assert r["data"]["time_column"] == "t" and "time" not in r
     assert summary(out)["data"]["from_command_line"] is True
 

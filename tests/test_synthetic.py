@@ -72,7 +72,7 @@ def test_hidden_effect_generator_writes_runs_and_truth(tmp_path, monkeypatch):
     runpy.run_path(str(EXPERIMENTS / "hidden_effects.py"), run_name="__main__")
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert truth["effects"] == [{"id": "rolling_resistance", "c_rr": 0.03}]
-    from jaxslip.cli.data import read_table
+    from jaxslip.io.tables import read_table
 
     for name in truth["runs"]:
         table = read_table(

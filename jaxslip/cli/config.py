@@ -55,7 +55,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 
 import jaxslip
 from jaxslip.cli.errors import ConfigError, Loc, Problem, UsageError
-from jaxslip.cli.limits import MEMBER_OVERHEAD_BYTES, limit
+from jaxslip.io.limits import MEMBER_OVERHEAD_BYTES, limit
 
 if TYPE_CHECKING:
     from jaxslip.cli.experiments.base import Experiment
@@ -561,12 +561,12 @@ def read_csv_columns(
     """Read two numeric columns of a CSV file with a header row.
 
     Blank lines and lines starting with ``#`` are skipped. Raises ``ValueError`` (a
-    :class:`~jaxslip.cli.data.DataFileError`) with the file, line, data row and column of
+    :class:`~jaxslip.io.DataFileError`) with the file, line, data row and column of
     the first problem: a missing column, a value that is not a finite number, a time that
     does not increase strictly, or fewer than 2 rows. The error's ``key`` attribute names
     the config key at fault (``file``, ``time_column`` or ``value_column``).
     """
-    from jaxslip.cli.data import read_table  # data.py builds on this module's field types
+    from jaxslip.io.tables import read_table
 
     keys = {value_column: "value_column", time_column: "time_column"}
     table = read_table(

@@ -10,7 +10,7 @@ import traceback
 from collections.abc import Sequence
 
 from jaxslip.cli.errors import EXIT_FAULT, EXIT_USAGE, CliError
-from jaxslip.cli.limits import limits_help
+from jaxslip.io.limits import limits_help
 
 __all__ = ["main", "build_parser"]
 

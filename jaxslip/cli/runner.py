@@ -44,7 +44,6 @@ from typing import IO, Any, TypeVar
 
 from jaxslip.cli.config import Plan, config_differences, validate_config
 from jaxslip.cli.errors import CliError, RunError, UsageError
-from jaxslip.cli.limits import read_bounded
 from jaxslip.cli.output import (
     SUMMARY,
     atomic_path,
@@ -55,6 +54,7 @@ from jaxslip.cli.output import (
     write_zarr,
 )
 from jaxslip.cli.yaml_loader import load_yaml
+from jaxslip.io.limits import read_bounded
 
 __all__ = [
     "Reporter",

@@ -7,7 +7,7 @@ while keeping YAML 1.1's ``.inf``, ``.nan``, ``1_000.5`` and sexagesimal forms. 
 refuses duplicate keys (PyYAML silently keeps the last one), and :func:`load_yaml`
 records the line of every key so that config errors can point into the file.
 
-A config is bounded (see :mod:`jaxslip.cli.limits`): :func:`load_yaml` reads only a regular
+A config is bounded (see :mod:`jaxslip.io.limits`): :func:`load_yaml` reads only a regular
 file of at most ``JAXSLIP_MAX_CONFIG_MB``; the loader refuses nesting deeper than
 ``JAXSLIP_MAX_YAML_DEPTH`` levels (checked while the document is composed, so a deep
 document never reaches Python's recursion limit), more than ``JAXSLIP_MAX_YAML_ALIASES``
@@ -25,7 +25,7 @@ from typing import Any
 import yaml
 
 from jaxslip.cli.errors import ConfigError, Problem, UsageError
-from jaxslip.cli.limits import FileReadError, limit, read_bounded
+from jaxslip.io.limits import FileReadError, limit, read_bounded
 
 __all__ = ["ConfigLoader", "FLOAT_PATTERN", "YAMLLimitError", "load_yaml", "load_yaml_text"]
 
@@ -52,7 +52,7 @@ class YAMLLimitError(yaml.composer.ComposerError):
 
 class ConfigLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` with YAML 1.2 floats, an error on duplicate keys, and the limits
-    of :mod:`jaxslip.cli.limits` on nesting depth and aliases (checked as the document is
+    of :mod:`jaxslip.io.limits` on nesting depth and aliases (checked as the document is
     composed)."""
 
     def __init__(self, stream: Any):
@@ -245,7 +245,7 @@ def load_yaml(path: str | Path) -> tuple[Any, dict[tuple, int]]:
 
     Raises:
         UsageError: if the file is missing, unreadable, not a regular file or over
-            ``JAXSLIP_MAX_CONFIG_MB`` (see :mod:`jaxslip.cli.limits`).
+            ``JAXSLIP_MAX_CONFIG_MB`` (see :mod:`jaxslip.io.limits`).
         ConfigError: on a YAML syntax error or a YAML limit.
     """
     path = Path(path)

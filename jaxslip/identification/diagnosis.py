@@ -374,6 +374,46 @@ class Diagnosis:
     above the floor there (none once the first falls short). If every one reaches the
     noise floor, the status is ``"local_effect"`` and no effect is named."""
 
+    def to_xarray(self, runs: Sequence[MeasuredRun]):
+        """The measured channels beside the baseline's and final model's predictions.
+
+        Arguments:
+            runs: the runs diagnosed (their data and times).
+
+        Returns:
+            An ``xarray.Dataset`` with, per run ``R`` and channel ``C``, the variables
+            ``R_C_data``, ``R_C_baseline`` and ``R_C_final`` on the run's own time axis
+            ``time_R`` (s), units as attributes (``units``: the channel's; ``run``,
+            ``channel``, ``what``), and the attributes ``status`` and ``verdict``.
+        """
+        import xarray as xr
+
+        data: dict[str, Any] = {}
+        coords: dict[str, Any] = {}
+        for run in runs:
+            tdim = f"time_{run.name}"
+            coords[tdim] = (tdim, np.asarray(run.ts), {"units": "s"})
+            units = channel_units(run.model)
+            for c, x in run.data.items():
+                series = {"data": x}
+                for which, tr in (("baseline", self.baseline_models), ("final", self.final_models)):
+                    series[which] = tr[run.name]["measured"][c]
+                for which, y in series.items():
+                    attrs = {"run": run.name, "channel": c, "what": which}
+                    if units.get(c):
+                        attrs["units"] = units[c]
+                    data[f"{run.name}_{c}_{which}"] = ((tdim,), np.asarray(y), attrs)
+        ds = xr.Dataset(data, coords=coords)
+        ds.attrs.update(status=self.status, verdict=self.verdict)
+        return ds
+
+
+def channel_units(model: Any) -> dict[str, str]:
+    """Unit of every state and output of ``model`` that declares one, by name."""
+    units = dict(zip(model.state_names, model.state_units, strict=True))
+    units.update(model.output_units())
+    return units
+
 
 def _short(path: str) -> str:
     return path.split(".")[-1]
@@ -748,13 +788,17 @@ def _polish(
     stall: float = DECIDE_STALL,
     out_of_time=lambda: False,
     cut: list[str] | None = None,
+    give_up=lambda fit: False,
 ) -> CandidateFit:
     """The chosen candidate refitted alone from its batch optimum with a generous budget
     (the batch's fits stop at ``max_steps``); the better of the two is kept.
 
     The budget is spent in chunks of :data:`POLISH_CHUNK` steps, each from the last one's
     optimum (the step budget is traced: one program), and no further chunk starts once
-    ``out_of_time()``; a refit cut short that way is named in ``cut``. An effect the runs
+    ``out_of_time()``; a refit cut short that way is named in ``cut``. Nor does one start
+    once ``give_up(fit)`` says that the refit so far (a :class:`DynamicsFit`) is not worth
+    finishing (a restart that is worse than another contender or unphysical again:
+    :func:`_restarted`). An effect the runs
     hold converges in a few steps (0.7-1.6 s on the wheel, measured), one standing in for
     physics it does not have may not converge in 200 (131 s on the robot with uneven
     wheel loads, measured, past a 170 s budget)."""
@@ -769,6 +813,8 @@ def _polish(
         f, left = g, left - n
         if g.num_steps < n:  # converged or stalled
             break
+        if give_up(g):
+            break
         if out_of_time():
             if cut is not None:
                 cut.append(f"the refit of {best.effect} to convergence (cut short)")
@@ -781,14 +827,20 @@ def _polish(
 
 
 def _restarted(setup: _Setup, trial: list[int], p: CandidateFit, ref_bic: float,
-               out_of_time=lambda: False, cut=None) -> CandidateFit:  # fmt: skip
+               out_of_time=lambda: False, cut=None, beat=math.inf) -> CandidateFit:  # fmt: skip
     """``p``, the refit of the model ``trial`` whose last effect is the candidate, or, if
     that effect's fitted size is not physical, its best plausible refit from the effect's
     :attr:`~jaxslip.vehicles.effects.AbstractEffect.restarts` (each from ``p``'s values projected
     into the plausible ranges, with the restart's values), even at a higher BIC: a
     nonlinear parameter can take the fit to an unphysical optimum (measured: a Stribeck
     friction with w_s = 1 rad/s fitted from w_s = 0.1 to w_s = 0.019, T_s = -0.58 N m and a
-    negative viscous part standing in for the decay). ``p`` if none is plausible."""
+    negative viscous part standing in for the decay). ``p`` if none is plausible.
+
+    A restart is given up after a chunk whose refit is unphysical again or still above
+    ``beat`` (the BIC of the round's next contender): the effect is then a stand-in, and
+    crawling on to its unphysical optimum costs minutes (measured: a Stribeck friction
+    standing in for quadratic drag and a speed-sensor bias, refitted from its restarts
+    back to T_c < 0 in 46 s)."""
     i = trial[-1]
     cls = type(setup.effects[i])
     if not cls.restarts or not _implausible(setup, p, [i]):
@@ -800,6 +852,11 @@ def _restarted(setup: _Setup, trial: list[int], p: CandidateFit, ref_bic: float,
             cls.plausible.get(k[len(pre) :], (None, None)) if k.startswith(pre) else (None, None)
         )
         projected[k] = np.clip(v, -np.inf if lo is None else lo, np.inf if hi is None else hi)
+
+    def give_up(g: DynamicsFit) -> bool:
+        bic = 2.0 * g.cost + len(g.element_names) * math.log(g.num_samples)
+        return bic > beat or bool(_implausible(setup, g, [i]))
+
     best = None
     for r in cls.restarts:
         if out_of_time():
@@ -808,8 +865,8 @@ def _restarted(setup: _Setup, trial: list[int], p: CandidateFit, ref_bic: float,
             p, values=projected | {pre + q: v for q, v in r.items()}, bic=math.inf
         )
         q = _polish(setup, trial, start, ref_bic, _num_free(setup, len(trial)),
-                    out_of_time=out_of_time, cut=cut)  # fmt: skip
-        if q is start or not q.usable or _implausible(setup, q, [i]):
+                    out_of_time=out_of_time, cut=cut, give_up=give_up)  # fmt: skip
+        if q is start or not q.usable or _implausible(setup, q, [i]) or q.bic > beat:
             continue
         if best is None or q.bic < best.bic:
             best = q
@@ -828,6 +885,7 @@ def _pair_with(
     num_free: int,
     s: Screening,
     out_of_time=lambda: False,
+    cut: list[str] | None = None,
 ) -> tuple[CandidateFit, list[int]] | None:
     """The round's strongest contender ``first`` was vetoed (it worsens the held-out runs):
     it may still be right, distorted by a second missing effect that the calibration
@@ -841,7 +899,8 @@ def _pair_with(
     The partners tried are the :data:`MAX_PAIRS` best of the round: its fitted candidates by
     BIC, then the others by their score test. Every candidate of the library beside it was
     most of a diagnosis (measured on an adhesion patch, no pair kept: 183 s of 233 s; with
-    four partners, 24 s); none are tried once ``out_of_time()``."""
+    four partners, 24 s); none are tried once ``out_of_time()``, and each pair's refit
+    looks at the clock between chunks (:func:`_polish`)."""
     i1 = setup.labels.index(first.effect)
     fitted = {c.effect: c for c in s.candidates if c.usable}
     order = sorted(fitted.values(), key=lambda c: c.bic)
@@ -867,7 +926,6 @@ def _pair_with(
         if out_of_time():
             break
         trial = [*current, i1, i2]
-        free = setup.base_paths + [p for i in trial for p in setup.cand_paths(i)]
         other = fitted.get(setup.labels[i2])
         start = (
             {k: v for k, v in other.values.items() if k.startswith(f"effects.{i2}.")}
@@ -875,11 +933,11 @@ def _pair_with(
             else {f"effects.{i2}.{p}": v for p, v in setup.start[i2].items()}
         )
         vals = setup.absent_values() | dict(first.values) | start
-        f = _fit_one(setup, free, vals, num_free, max(200, 4 * setup.max_steps), DECIDE_STALL)
-        if f is None:
-            continue
         label = f"{first.effect}+{setup.labels[i2]}"
-        rec = _record(label, f, _gaps(setup, [f])[0], ref_bic, setup)
+        seed = dataclasses.replace(first, effect=label, values=vals, bic=math.inf)
+        rec = _polish(setup, trial, seed, ref_bic, num_free, DECIDE_STALL, out_of_time, cut)
+        if rec is seed:  # the start does not solve
+            continue
         if not rec.usable or rec.delta_bic >= -BIC_EVIDENCE or _worsens_heldout(s.baseline, rec):
             continue
         if _implausible(setup, rec, [i1, i2]):
@@ -1534,8 +1592,21 @@ def residual_windows(
     }
 
 
-def _conditions(model, ts, ys, outs=None) -> dict[str, np.ndarray]:
-    """Speed, slip, acceleration, torque, load and direction along a trajectory."""
+CONDITION_UNITS = {
+    "speed": "m/s",
+    "slip": "1",
+    "acceleration": "m/s^2",
+    "torque": "N m",
+    "load": "N",
+    "direction": "1",
+}
+"""Units of the conditions of :func:`conditions_along`."""
+
+
+def conditions_along(model, ts, ys, outs=None) -> dict[str, np.ndarray]:
+    """Speed (m/s), slip (1), acceleration (m/s^2), torque (N m), load (N) and direction
+    (sign of the speed) along a trajectory, each shape ``(n,)``; for the robot the body
+    speed, the largest wheel slip and torque and the total load."""
     ts = np.asarray(ts)
     ys = np.asarray(ys)
     if outs is None:
@@ -1591,7 +1662,9 @@ def _trajectories(setup: _Setup, fit: DynamicsFit, runs: list[MeasuredRun]):
 
 def _windows_of(setup: _Setup, fit: DynamicsFit, tr: dict[str, Any]) -> dict[str, Any]:
     conds = [
-        _conditions(tr[r.name]["model"], tr[r.name]["ts"], tr[r.name]["ys"], tr[r.name]["outputs"])
+        conditions_along(
+            tr[r.name]["model"], tr[r.name]["ts"], tr[r.name]["ys"], tr[r.name]["outputs"]
+        )
         for r in setup.train
     ]
     return residual_windows(
@@ -1776,7 +1849,9 @@ def diagnose(
             trial = [*current, setup.labels.index(c.effect)]
             p = _polish(setup, trial, c, s.baseline.bic, _num_free(setup, len(trial)),
                         out_of_time=out_of_time, cut=cut)  # fmt: skip
-            p = _restarted(setup, trial, p, s.baseline.bic, out_of_time, cut)
+            others = [o.bic for o in s.contenders[:MAX_CONTENDERS] if o.effect != c.effect]
+            p = _restarted(setup, trial, p, s.baseline.bic, out_of_time, cut,
+                           min(others, default=math.inf))  # fmt: skip
             if len(trial) > 1:
                 p = _prune(setup, trial, p, _num_free(setup, len(trial)))  # may drop an earlier one
             return p, trial
@@ -1790,7 +1865,16 @@ def diagnose(
             out_of_time,
         )
         first = s.contenders[0]
-        if rejected and rejected[0][0].effect == first.effect and len(current) + 2 <= max_effects:
+        # Only a first contender that worsens the held-out runs may be right beside a second
+        # effect; an implausible one is a stand-in, and its pairs start from its unphysical
+        # values (measured: Stribeck friction with T_c < 0 for quadratic drag and a sensor
+        # bias, its pair with the drag 79 s for nothing).
+        if (
+            rejected
+            and rejected[0][0].effect == first.effect
+            and rejected[0][1] == "worsens the held-out gap"
+            and len(current) + 2 <= max_effects
+        ):
             pair = _pair_with(
                 setup,
                 current,
@@ -1799,6 +1883,7 @@ def diagnose(
                 _num_free(setup, len(current) + 2),
                 s,
                 out_of_time,
+                cut,
             )
             if pair is not None and (kept is None or pair[0].bic < kept[0].bic):
                 kept, rejected = pair, rejected[1:]  # the first is named, in the pair

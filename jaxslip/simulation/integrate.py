@@ -28,7 +28,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree
 
 from jaxslip._batching import vmap_skip_one
 from jaxslip._fields import concrete_value
-from jaxslip._precision import float64_solve_entry
+from jaxslip._precision import float64_mode, float64_solve_entry
 from jaxslip.simulation.solvers import JAXSLIP_SOLVERS, AbstractRosenbrock
 from jaxslip.vehicles.base import AbstractVehicleModel
 
@@ -242,6 +242,86 @@ class Solution(eqx.Module):
                 }
             )
         return out
+
+    def to_xarray(self, model: AbstractVehicleModel | None = None, *, outputs: bool = True):
+        """The solution as an ``xarray.Dataset``, units as attributes.
+
+        Arguments:
+            model: the model solved (batched like the solution for a batch), for the states'
+                units and, with ``outputs``, the derived outputs (slip, traction, ...)
+                evaluated along the trajectories. Without it the states carry no units.
+            outputs: evaluate ``model.outputs`` along the saved trajectories.
+
+        Returns:
+            A Dataset with dims ``(member, time)`` (``member_0, member_1, ..., time`` for a
+            batch of several dims; ``(time,)`` unbatched): one variable per state (and
+            output), ``status`` (diffrax's result code, 0 = successful, with
+            ``flag_values``/``flag_meanings``) and ``num_steps`` per member, coordinates
+            ``time`` (s) and ``member`` (an index). Failed members' values are NaN.
+
+        Raises:
+            ValueError: the members were saved at different times (no shared ``time``
+                coordinate); ``model`` does not match the solution's states.
+        """
+        import xarray as xr
+
+        codes = self.result_codes()
+        batch = codes.shape
+        ts = np.asarray(self.ts).reshape(-1, np.shape(self.ts)[-1])
+        ok = (codes == 0).reshape(-1)
+        rows = ts[ok] if ok.any() else ts[:1]
+        if not np.allclose(rows, rows[0], rtol=0, atol=0):
+            raise ValueError(
+                "the members were saved at different times: there is no shared time axis "
+                "(simulate them with the same ts)"
+            )
+        t = rows[0] if ok.any() else ts[0]
+        if len(batch) == 0:
+            bdims: tuple[str, ...] = ()
+        elif len(batch) == 1:
+            bdims = ("member",)
+        else:
+            bdims = tuple(f"member_{i}" for i in range(len(batch)))
+        dims = (*bdims, "time")
+        units = {}
+        if model is not None:
+            if tuple(model.state_names) != tuple(self.state_names):
+                raise ValueError(
+                    f"the model's states {tuple(model.state_names)} are not the solution's "
+                    f"{self.state_names}"
+                )
+            units = dict(zip(model.state_names, model.state_units, strict=True))
+        ys = np.asarray(self.ys)
+        data: dict[str, Any] = {
+            name: (dims, ys[..., i], {"units": units[name]} if name in units else {})
+            for i, name in enumerate(self.state_names)
+        }
+        if model is not None and outputs:
+            with float64_mode():
+                tg = jnp.asarray(t)
+                fn = lambda m, y: m.evaluate_outputs(tg, y)  # noqa: E731
+                for _ in bdims:
+                    fn = eqx.filter_vmap(fn)
+                outs = fn(model, jnp.asarray(ys))
+            out_units = model.output_units()
+            for name, v in outs.items():
+                attrs = {"units": out_units[name]} if name in out_units else {}
+                data[name] = (dims, np.asarray(v), attrs)
+        names = self.status_names()
+        present = sorted(set(zip(np.ravel(codes).tolist(), np.ravel(names).tolist(), strict=True)))
+        data["status"] = (
+            bdims,
+            codes.astype(np.int16),
+            {
+                "long_name": "diffrax result code of the member's solve (0 = successful)",
+                "flag_values": [c for c, _ in present],
+                "flag_meanings": " ".join(n for _, n in present),
+            },
+        )
+        data["num_steps"] = (bdims, np.asarray(self.num_steps).astype(np.int64), {})
+        coords: dict[str, Any] = {"time": ("time", t, {"units": "s"})}
+        coords.update({d: (d, np.arange(n)) for d, n in zip(bdims, batch, strict=True)})
+        return xr.Dataset(data, coords=coords)
 
     def state(self, name: str) -> Float[Array, "*batch n"]:
         """The saved trajectory of one state entry, by name."""

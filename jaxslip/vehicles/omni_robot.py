@@ -317,6 +317,12 @@ class OmniRobot(AbstractOmniPlant):
         out["kinetic_energy"] = self.kinetic_energy(y)
         return out
 
+    def output_units(self) -> dict[str, str]:
+        units = {f"slip{i}": "1" for i in (1, 2, 3)}
+        units.update({f"traction{i}": "N" for i in (1, 2, 3)})
+        units["kinetic_energy"] = "J"
+        return units
+
 
 @VEHICLE_MODELS.register("omni_robot_ideal")
 class IdealOmniRobot(AbstractOmniPlant):

@@ -332,7 +332,6 @@ class DiagnoseExperiment(Experiment):
         (out / ROUNDS).unlink(missing_ok=True)
 
     def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
-        import xarray as xr
 
         cfg: DiagnoseConfig = plan.config  # type: ignore[assignment]
         rounds_path = None if prepared.out is None else prepared.out / ROUNDS
@@ -385,20 +384,11 @@ class DiagnoseExperiment(Experiment):
                     checkpoint=checkpoint,
                     resume=checkpoint is not None,
                 )
-        data_vars, coords = {}, {"member": ("member", [0])}
-        for run in prepared.runs:
-            tdim = f"time_{run.name}"
-            coords[tdim] = (tdim, np.asarray(run.ts))
-            for c, x in run.data.items():
-                data_vars[f"{run.name}_{c}_data"] = (("member", tdim), np.asarray(x)[None])
-                for which, tr in (("baseline", d.baseline_models), ("final", d.final_models)):
-                    y = tr[run.name]["measured"][c]
-                    data_vars[f"{run.name}_{c}_{which}"] = (("member", tdim), np.asarray(y)[None])
         ok = d.status in (
             "explained", "ambiguous", "no_missing_effect", "unnamed_effect", "local_effect"
         )  # fmt: skip
-        data_vars["status"] = (("member",), np.asarray([0 if ok else 1]))
-        ds = xr.Dataset(data_vars, coords=coords)
+        ds = d.to_xarray(prepared.runs).expand_dims(member=[0])
+        ds["status"] = (("member",), np.asarray([0 if ok else 1]))
         ds.attrs.update(name=cfg.name, experiment=self.name)
         summary = diagnosis_summary(d)
         report = render_report(cfg.name, d, prepared.runs)
@@ -428,16 +418,12 @@ class DiagnoseExperiment(Experiment):
         )
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
-        from jaxslip.cli.experiments import _diagnose_plots as P
+        from jaxslip.plot import diagnosis as P
 
-        d = result.context["diagnosis"]
-        runs = result.context["runs"]
-        {
-            "fit": P.plot_fit,
-            "residuals": P.plot_residuals,
-            "ranking": P.plot_ranking,
-            "conditions": P.plot_conditions,
-        }[name](d, runs, path, dpi)
+        draw = {"fit": P.fit, "residuals": P.residuals, "ranking": P.ranking}
+        draw["conditions"] = P.conditions
+        fig = draw[name](result.context["diagnosis"], result.context["runs"])
+        fig.savefig(path, dpi=dpi)
 
 
 # --------------------------------------------------------------------------------------

@@ -103,15 +103,16 @@ from jaxslip.cli.config import (
     _got,
     registry_field,
 )
-from jaxslip.cli.data import CsvText, DataFile, DataFileError, Table, sha256_of
+from jaxslip.cli.data import DataFile
 from jaxslip.cli.errors import Loc, Problem
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from jaxslip.cli.experiments.robot import _OUTPUT_UNITS as _ROBOT_OUTPUT_UNITS
 from jaxslip.cli.experiments.robot import RobotModelConfig
 from jaxslip.cli.experiments.single_wheel import VEHICLE, SingleWheelModelConfig
-from jaxslip.cli.limits import FileReadError, check_regular
 from jaxslip.cli.output import atomic_write_text
 from jaxslip.identification import tire_fit as tirfit
+from jaxslip.io import runs as runs_io
+from jaxslip.io.limits import FileReadError, check_regular
+from jaxslip.io.tables import CsvText, DataFileError, Table, sha256_of
 
 __all__ = [
     "FitCurveConfig",
@@ -724,50 +725,21 @@ class FitCurveExperiment(Experiment):
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
         if name != "fit":  # pragma: no cover - names are validated in the config
             raise ValueError(f"unknown plot {name!r}")
-        import jax.numpy as jnp
+        from jaxslip.plot import curves
 
         ds = result.dataset
-        slip, mu = ds["slip"].values, ds["mu"].values
-        fig = _figure(8.0, 7.0)
-        ax, ax_r = fig.subplots(2, 1, sharex=True, height_ratios=[3, 1.3])
-        ax.plot(slip, mu, "k.", ms=5, label="data")
-        lo, hi = float(min(0.0, slip.min())), float(max(slip.max(), 0.0))
-        grid = np.linspace(lo, hi, 600)
-        for k, fit in enumerate(result.context["fits"]):
-            label = _label(plan, k)
-            color = f"C{k % 10}"
-            if fit is None:
-                continue
-            with jaxslip.float64_mode():
-                ax.plot(
-                    grid,
-                    np.asarray(fit.curve(jnp.asarray(grid))),
-                    color=color,
-                    lw=1.6,
-                    label=f"{label}fit, rmse {fit.rmse:.3g} ({fit.status})",
-                )
-                if k == 0 or len(plan.members) <= 3:
-                    start = plan.members[k].config.curve.module
-                    ax.plot(
-                        grid,
-                        np.asarray(start(jnp.asarray(grid))),
-                        color=color,
-                        lw=0.9,
-                        ls="--",
-                        alpha=0.7,
-                        label=f"{label}start",
-                    )
-                ps, pm = (float(x) for x in fit.curve.peak())
-            if lo <= ps <= hi:
-                ax.plot([ps], [pm], "o", color=color, ms=6)
-            ax_r.plot(slip, ds["residual"].values[k], ".", color=color, ms=4)
-        ax_r.axhline(0.0, color="0.5", lw=0.8)
-        ax.set_ylabel(r"adhesion coefficient $\mu$ [-]")
-        ax.set_title(_title(plan, "data, start (dashed), fit (solid), peak (dot)"), fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
-        ax_r.set(xlabel=r"slip $\lambda$ [-]", ylabel="fit - data [-]")
-        ax_r.grid(alpha=0.3)
+        fits = result.context["fits"]
+        n = len(plan.members)
+        starts = [m.config.curve.module if k == 0 or n <= 3 else None
+                  for k, m in enumerate(plan.members)]  # fmt: skip
+        fig = curves.fit(
+            fits,
+            ds["slip"].values,
+            ds["mu"].values,
+            labels=[_label(plan, k).removesuffix(": ") or "" for k in range(n)] if n > 1 else None,
+            starts=starts,
+            title=_title(plan, "data, start (dashed), fit (solid), peak (dot)"),
+        )
         fig.savefig(path, format="png", dpi=dpi)
 
 
@@ -845,7 +817,6 @@ _MODEL_SPECS: dict[str, type[ModuleSpec]] = {
     VEHICLE: FitWheelModelConfig,
     _ROBOT: FitRobotModelConfig,
 }
-_VEHICLE_LABELS = {VEHICLE: "the single wheel", _ROBOT: "the omni robot"}
 
 
 class _VehicleRef(RegistryRef):
@@ -890,9 +861,6 @@ def _state_units() -> dict[str, str]:
     robot = jaxslip.OmniRobot(wheel_angles=True)
     out.update(zip(robot.state_names, robot.state_units, strict=True))
     return out
-
-
-_WHEEL_ANGLES = ("theta1", "theta2", "theta3")  # robot states only with wheel_angles: true
 
 
 class _InitialStateBase(StrictModel):
@@ -1003,91 +971,24 @@ class FitDynamicsData(DataFile):
     inputs: InputMap = Field(default_factory=dict)
     input_interpolation: Text(choices=_INTERPOLATIONS) = "linear"
     _auto_channels: bool = PrivateAttr(False)
+    _columns: Any = PrivateAttr(None)  # the library's RunColumns, once read
 
     def input_columns(self) -> dict[str, tuple[str, tuple[str | int, ...]]]:
         """Input target -> (column, its config location below ``data``), lists expanded."""
-        out: dict[str, tuple[str, tuple[str | int, ...]]] = {}
-        for k, c in self.inputs.items():
-            if isinstance(c, list):
-                out.update({f"{k}.{i}": (x, ("inputs", k, i)) for i, x in enumerate(c)})
-            else:
-                out[k] = (c, ("inputs", k))
-        return out
+        return dict(self._columns.inputs)
 
     def read(self, text: CsvText) -> Table:
-        inputs: dict[str, tuple[str, tuple[str | int, ...]]] = {}
-        for k, c in self.inputs.items():
-            items = (
-                [(f"{k}.{i}", x, ("inputs", k, i)) for i, x in enumerate(c)]
-                if isinstance(c, list)
-                else [(k, c, ("inputs", k))]
-            )
-            for target, col, loc in items:
-                if target in inputs:
-                    raise DataFileError(
-                        f"input target {target!r} is given twice (also as "
-                        f"data.{'.'.join(str(x) for x in inputs[target][1][1:])})",
-                        path=text.path,
-                        key=loc,
-                    )
-                inputs[target] = (col, loc)
-        input_cols = {c for c, _ in inputs.values()}
-        sigma_cols = set(self.sigma_columns.values())
-        if self.channels is None:
-            chans = {
-                h: h
-                for h in text.header
-                if h != self.time_column and h not in sigma_cols and h not in input_cols
-            }
-            text.index_of(self.time_column, "time_column")
-            if not chans:
-                raise DataFileError(
-                    f"{text.path}: no channel columns besides the time column "
-                    f"{self.time_column!r}"
-                    + (" and the input columns" if input_cols else "")
-                    + f"; {text.columns_text()}",
-                    path=text.path,
-                )
-        else:
-            chans = dict(self.channels)
-            if not chans:
-                raise DataFileError("name at least one channel", path=text.path, key="channels")
-        for ch in self.sigma_columns:
-            if ch not in chans:
-                raise DataFileError(
-                    f"a sigma column for {ch!r}, which is not a data channel (channels: "
-                    f"{', '.join(chans)})",
-                    path=text.path,
-                    key="sigma_columns",
-                )
-        keys: dict[str, str | tuple[str | int, ...]] = {self.time_column: "time_column"}
-        keys.update({c: "sigma_columns" for c in self.sigma_columns.values()})
-        keys.update({c: "channels" for c in chans.values()} if self.channels is not None else {})
-        keys.update({c: loc for c, loc in inputs.values()})
-        cols = [
-            self.time_column,
-            *chans.values(),
-            *self.sigma_columns.values(),
-            *(c for c, _ in inputs.values()),
-        ]
-        table = text.numeric(cols, time_column=self.time_column, min_rows=3, keys=keys)
-        for col in self.sigma_columns.values():
-            bad = table[col] <= 0
-            if bad.any():
-                i = int(np.argmax(bad))
-                line = int(table.lines[i])
-                raise DataFileError(
-                    f"{text.path}:{line} (data row {i + 1}), column {col!r}: a noise standard "
-                    f"deviation must be > 0, got {table[col][i]:g}",
-                    path=text.path,
-                    line=line,
-                    row=i + 1,
-                    column=col,
-                    key="sigma_columns",
-                )
-        self._auto_channels = self.channels is None
-        self.channels = chans  # the resolved config records the channels read
-        return table
+        cols = runs_io.read_columns(
+            text,
+            time_column=self.time_column,
+            channels=self.channels,
+            sigma_columns=self.sigma_columns,
+            inputs=self.inputs,
+        )
+        self._columns = cols
+        self._auto_channels = cols.auto_channels
+        self.channels = cols.channels  # the resolved config records the channels read
+        return cols.table
 
     @property
     def times(self) -> np.ndarray:
@@ -1095,16 +996,11 @@ class FitDynamicsData(DataFile):
 
     def series(self) -> dict[str, np.ndarray]:
         """channel -> measured values."""
-        return {ch: self.table[col] for ch, col in (self.channels or {}).items()}
+        return self._columns.series()
 
     def input_signals(self) -> dict[str, jaxslip.Sampled]:
         """Input target -> the ``jaxslip.Sampled`` signal through its column's samples."""
-        return {
-            target: jaxslip.Sampled(
-                times=self.times, values=self.table[col], method=self.input_interpolation
-            )
-            for target, (col, _) in self.input_columns().items()
-        }
+        return self._columns.input_signals(self.input_interpolation)
 
 
 _DYN_SOLVER_DEFAULTS = {"name": "Rodas4", "rtol": 1e-8, "atol": 1e-10, "adjoint": "forward"}
@@ -1123,65 +1019,26 @@ class FitDynamicsSolverSection(SolverSection):
         return data
 
 
-def _path_text(path: Sequence[Any]) -> str:
-    import jax.tree_util as jtu
-
-    parts = []
-    for key in path:
-        if isinstance(key, jtu.GetAttrKey):
-            parts.append(key.name)
-        elif isinstance(key, jtu.SequenceKey):
-            parts.append(str(key.idx))
-        else:
-            parts.append(str(getattr(key, "key", key)))
-    return ".".join(parts)
-
-
 def _leaf_paths(module: Any) -> list[str]:
     """Dotted paths of the float array leaves of a module (what ``params`` may name)."""
     import jax.tree_util as jtu
 
     return [
-        _path_text(path)
+        runs_io.path_text(path)
         for path, leaf in jtu.tree_flatten_with_path(module)[0]
         if hasattr(leaf, "dtype") and np.issubdtype(np.asarray(leaf).dtype, np.floating)
     ]
 
 
-def _signal_paths(module: Any) -> list[str]:
-    """Dotted paths of a model's input signals (what ``data.inputs`` may name)."""
-    import jax.tree_util as jtu
-
-    is_signal = lambda x: isinstance(x, jaxslip.AbstractSignal)  # noqa: E731
-    flat = jtu.tree_flatten_with_path(module, is_leaf=is_signal)[0]
-    return [_path_text(path) for path, leaf in flat if is_signal(leaf)]
-
-
-def _node(module: Any, path: str) -> Any:
-    node = module
-    for p in path.split("."):
-        node = node[int(p)] if p.isdigit() else getattr(node, p)
-    return node
-
-
 def _leaf(module: Any, path: str) -> np.ndarray:
-    return np.asarray(_node(module, path), dtype=np.float64)
-
-
-def _output_names(model: Any) -> tuple[str, ...]:
-    """Names of ``model.outputs`` (traced on shapes only, nothing evaluated)."""
-    import jax
-
-    with jaxslip.float64_mode():
-        y = jax.ShapeDtypeStruct((model.num_states,), np.float64)
-        return tuple(jax.eval_shape(lambda y: model.outputs(0.0, y), y))
+    return np.asarray(runs_io.node_at(module, path), dtype=np.float64)
 
 
 def _units(model: Any) -> dict[str, str]:
     """Unit of every state and output of ``model``, by name."""
     units = dict(zip(model.state_names, model.state_units, strict=True))
-    known = {**_ROBOT_OUTPUT_UNITS, **model.output_units()}
-    units.update({k: known.get(k, "") for k in _output_names(model)})
+    known = model.output_units()
+    units.update({k: known.get(k, "") for k in runs_io.output_names(model)})
     return units
 
 
@@ -1258,27 +1115,14 @@ class FitDynamicsConfig(_FitConfig):
 
     def _place_inputs(self, problems: list) -> Any:
         """The model with the data's input signals in place; unknown targets -> problems."""
-        import equinox as eqx
-
-        what = _VEHICLE_LABELS[self.vehicle]
         plant = self.model.module
-        targets = _signal_paths(plant)
         columns = self.data.input_columns()
-        signals = self.data.input_signals()
-        for target, (_, loc) in columns.items():
-            if target not in targets:
-                stems = sorted({t.rsplit(".", 1)[0] for t in targets if "." in t})
-                hint = "".join(f" (or {s}: [COLUMN, ...])" for s in stems)
-                problems.append(
-                    (
-                        ("data", *loc),
-                        f"unknown input target {target!r} of {what}; allowed: "
-                        f"{', '.join(targets)}{hint}",
-                        target,
-                    )
-                )
-            else:
-                plant = eqx.tree_at(lambda m, t=target: _node(m, t), plant, signals[target])
+        try:
+            plant = runs_io.place_inputs(
+                plant, self.data.input_signals(), {t: k for t, (_, k) in columns.items()}
+            )
+        except runs_io.RunFormatError as e:
+            problems += [(("data", *p.key), p.message, p.value) for p in e.problems]
         if self.vehicle == VEHICLE:
             if self.model.torque is None and "torque" not in columns:
                 problems.append(
@@ -1301,55 +1145,24 @@ class FitDynamicsConfig(_FitConfig):
 
     def _initial_vector(self, plant: Any, problems: list) -> np.ndarray:
         """``y0`` from ``initial_state``; fills in the resolved config's values."""
-        what = _VEHICLE_LABELS[self.vehicle]
         states = tuple(plant.state_names)
         init = self.initial_state
-        series = self.data.series()
-        measured = {s: float(series[s][0]) for s in states if s in series}
-        y0 = np.zeros(len(states))
-        for name, x in init.given().items():
-            if name not in states:
-                extra = ""
-                if name in _WHEEL_ANGLES and self.vehicle == _ROBOT:
-                    extra = " (the wheel angles are dropped: wheel_angles is false)"
-                problems.append(
-                    (
-                        ("initial_state", name),
-                        f"{name!r} is not a state of {what}{extra}; states: {', '.join(states)}",
-                        x,
-                    )
-                )
-            elif init.from_data and name in measured:
-                problems.append(
-                    (
-                        ("initial_state", name),
-                        f"{name} is a data channel, which from_data starts at its first "
-                        f"sample ({measured[name]:g}); remove it here, or from_data",
-                        x,
-                    )
-                )
-            else:
-                y0[states.index(name)] = x
-        if init.from_data:
-            if not measured:
-                problems.append(
-                    (
-                        ("initial_state", "from_data"),
-                        f"no data channel is a state of {what} (states: {', '.join(states)})",
-                        True,
-                    )
-                )
-            for name, x in measured.items():
-                y0[states.index(name)] = x
+        first = {ch: float(x[0]) for ch, x in self.data.series().items()}
+        try:
+            y0 = runs_io.initial_state(
+                plant, init.given(), from_data=init.from_data, first_samples=first
+            )
+        except runs_io.RunFormatError as e:
+            problems += [(p.key, p.message, p.value) for p in e.problems]
+            y0 = np.zeros(len(states))
         for i, name in enumerate(states):
-            if getattr(init, name) is None and not (init.from_data and name in measured):
+            if getattr(init, name) is None and not (init.from_data and name in first):
                 setattr(init, name, float(y0[i]))  # recorded in the resolved config
         return y0
 
     @model_validator(mode="after")
     def _check_fit(self) -> FitDynamicsConfig:
         problems: list[tuple[Loc, str, Any]] = []
-        what = _VEHICLE_LABELS[self.vehicle]
         plant = self._place_inputs(problems)
         name = type(plant).__name__
         inputs = list(self.data.input_columns())
@@ -1387,42 +1200,17 @@ class FitDynamicsConfig(_FitConfig):
                                 None,
                             )
                         )
-        states = tuple(plant.state_names)
-        outputs = _output_names(plant)
-        auto = self.data._auto_channels
-        for ch in self.data.channels or {}:
-            if ch not in states and ch not in outputs:
-                loc = ("data", "file") if auto else ("data", "channels", ch)
-                col = f"column {ch!r} of {self.data.path}" if auto else f"channel {ch!r}"
-                problems.append(
-                    (
-                        loc,
-                        f"{col} is not a channel of {what}: states "
-                        f"{', '.join(states)}; outputs {', '.join(outputs)}"
-                        + (" (name the channel columns with data.channels)" if auto else ""),
-                        ch,
-                    )
-                )
-        if isinstance(self.sigma, dict):
-            for ch in self.sigma:
-                if ch not in (self.data.channels or {}):
-                    problems.append(
-                        (
-                            ("sigma", ch),
-                            f"{ch!r} is not a data channel; channels: "
-                            f"{', '.join(self.data.channels or {})}",
-                            None,
-                        )
-                    )
-                elif ch in self.data.sigma_columns:
-                    problems.append(
-                        (
-                            ("sigma", ch),
-                            f"{ch!r} has a sigma column too "
-                            "(data.sigma_columns); give one of the two",
-                            None,
-                        )
-                    )
+        for p in runs_io.channel_problems(
+            plant,
+            list(self.data.channels or {}),
+            auto=self.data._auto_channels,
+            path=self.data.path,
+        ):
+            problems.append((("data", *p.key), p.message, p.value))
+        try:
+            self.sigma_argument()
+        except runs_io.RunFormatError as e:
+            problems += [(p.key, p.message, p.value) for p in e.problems]
         y0 = self._initial_vector(plant, problems)
         n = self.data.table.n_rows
         if self.method == "multiple" and self.n_segments > n - 1:
@@ -1436,17 +1224,9 @@ class FitDynamicsConfig(_FitConfig):
 
     def sigma_argument(self) -> dict[str, Any] | float | None:
         """``sigma`` of :func:`jaxslip.fit_dynamics`: scalars and per-sample columns."""
-        cols = {ch: self.data.table[c] for ch, c in self.data.sigma_columns.items()}
-        if self.sigma is None and not cols:
-            return None
-        if isinstance(self.sigma, float) and not cols:
-            return self.sigma
-        out: dict[str, Any] = dict(cols)
-        if isinstance(self.sigma, float):
-            out.update({ch: self.sigma for ch in self.data.channels or {} if ch not in cols})
-        elif isinstance(self.sigma, dict):
-            out.update(self.sigma)
-        return out
+        return runs_io.noise_levels(
+            list(self.data.channels or {}), self.sigma, self.data._columns.sigma_series()
+        )
 
 
 @dataclasses.dataclass
@@ -1923,7 +1703,7 @@ def _tir_path(f: str) -> str:
 
 def _read_tir_file(f: str) -> jaxslip.tires.tir.TirFile:
     """``jaxslip.tires.tir.read_tir`` of a built-in name or a path, within the limits of
-    :mod:`jaxslip.cli.limits` (a regular file of at most ``JAXSLIP_MAX_DATA_MB``). A file
+    :mod:`jaxslip.io.limits` (a regular file of at most ``JAXSLIP_MAX_DATA_MB``). A file
     that does not parse as ``.tir`` is reported by line, never by what the line holds
     (the path may name any file)."""
     path = _tir_path(f)

@@ -1,5 +1,6 @@
-"""Limits on what the command-line layer reads and plans, so that a careless or hostile
-input is refused at once, with one located message, instead of exhausting memory or time.
+"""Limits on what jaxslip reads (data files, configs) and plans (sweeps), so that a careless
+or hostile input is refused at once, with one located message, instead of exhausting memory
+or time.
 
 Every limit has a default and an environment variable that overrides it (a positive
 number; the sizes in MB may be fractional):

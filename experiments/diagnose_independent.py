@@ -217,6 +217,11 @@ def _names(r: dict) -> str:
     return text
 
 
+def _cell(text: str) -> str:
+    """A table cell: a formula's ``|x|`` would end the cell."""
+    return text.replace("|", r"\|")
+
+
 def table(rows: list[dict]) -> str:
     lines = [
         "| case | hidden | in library | status | named (or alternatives) | score "
@@ -229,7 +234,7 @@ def table(rows: list[dict]) -> str:
         )
         lines.append(
             f"| {r['case']} | {hidden} | {'yes' if r['in_library'] else 'no'} | {r['status']} "
-            f"| {_names(r)} | {r['score']} | {r['gap_before_rms']:.2f} -> "
+            f"| {_cell(_names(r))} | {r['score']} | {r['gap_before_rms']:.2f} -> "
             f"{r['gap_after_rms']:.2f} | {r['wall_s']:.0f} |"
         )
     lines += ["", summary(rows)]

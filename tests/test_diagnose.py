@@ -357,6 +357,44 @@ def test_an_implausible_refit_is_restarted_from_the_effects_other_starts(monkeyp
     starts.clear()
     fine = dataclasses.replace(bad, values={**bad.values, pre + "b": 0.001, pre + "T_s": 0.1})
     assert dg._restarted(setup, [0], fine, 0.0) is fine and starts == []
+    # Beside another contender of BIC `beat`, a restart that stays above it is not kept.
+    assert dg._restarted(setup, [0], bad, 0.0, beat=bad.bic + 4.0) is bad
+
+
+def test_a_restart_is_given_up_after_a_chunk_that_is_unphysical_again_or_beaten(monkeypatch):
+    # The restarts' refits look, after each chunk, at what they hold so far (measured: a
+    # Stribeck friction standing in for quadratic drag and a sensor bias crawled back to
+    # T_c < 0 through 4 chunks).
+    setup = types.SimpleNamespace(effects=(fx.StribeckFriction(),))
+    setup.model_effects = setup.effects
+    pre = "effects.0."
+    bad = dataclasses.replace(
+        _row("stribeck_friction", -90.0, 1.0),
+        values={pre + "T_c": -0.08, pre + "T_s": 0.25, pre + "w_s": 0.01, pre + "b": 0.007},
+        standard_errors={pre + "T_c": 0.001},
+    )
+    hooks = []
+
+    def polish(setup, trial, start, ref_bic, num_free, give_up, **kw):
+        hooks.append(give_up)
+        return start
+
+    monkeypatch.setattr(dg, "_polish", polish)
+    monkeypatch.setattr(dg, "_num_free", lambda setup, k: 4)
+    dg._restarted(setup, [0], bad, 0.0, beat=1000.0)
+    assert len(hooks) == 2
+
+    def chunk(cost, **values):
+        v = {pre + "T_c": 0.04, pre + "T_s": 0.12, pre + "w_s": 1.0, pre + "b": 0.0} | {
+            pre + k: x for k, x in values.items()
+        }
+        return types.SimpleNamespace(cost=cost, element_names=list(v), num_samples=1000,
+                                     values=v, standard_errors={k: 1e-3 for k in v})  # fmt: skip
+
+    give_up = hooks[0]
+    assert not give_up(chunk(100.0))  # plausible, below the other contender: go on
+    assert give_up(chunk(100.0, T_c=-0.05))  # unphysical again
+    assert give_up(chunk(600.0))  # 2 * 600 + 4 ln 1000 > 1000: the other contender wins
 
 
 def test_an_effect_and_its_special_case_are_never_fitted_together():

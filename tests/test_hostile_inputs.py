@@ -715,8 +715,8 @@ def _no_solve(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def _resolved(text: str) -> str:
     """``config.resolved.yaml`` as a run of the config ``text`` writes it."""
-    from jaxslip.cli.config import validate_config
     from jaxslip.cli.output import dump_yaml
+    from jaxslip.cli.plan import validate_config
     from jaxslip.cli.yaml_loader import load_yaml_text
 
     return dump_yaml(validate_config(load_yaml_text(text)[0]).resolved())

@@ -50,3 +50,28 @@ def test_a_broken_layer_is_caught(tmp_path):
     )  # fmt: skip
     assert p.returncode == 1, p.stdout + p.stderr
     assert "jaxslip.tires.bad -> jaxslip.vehicles" in p.stdout
+
+
+def test_an_import_cycle_inside_a_package_is_caught(tmp_path):
+    # Between two CLI modules (the config schema and the planner, say): the acyclic
+    # contract names the cycle.
+    pkg = tmp_path / "jaxslip"
+    for d in ["", *LAYERS, "cli"]:
+        (pkg / d).mkdir(exist_ok=True)
+        (pkg / d / "__init__.py").write_text("")
+    (pkg / "cli" / "config.py").write_text("import jaxslip.cli.plan\n")
+    (pkg / "cli" / "plan.py").write_text("import jaxslip.cli.config\n")
+    cfg = (ROOT / "pyproject.toml").read_text()
+    (tmp_path / "pyproject.toml").write_text(
+        cfg[cfg.index("[tool.importlinter]") : cfg.index("[tool.pytest")]
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", "import sys, importlinter.cli as c; "
+         "sys.exit(c.lint_imports(config_filename='pyproject.toml', no_cache=True, no_logo=True, "
+         "limit_to_contracts=('jaxslip-acyclic',)))"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        env={"PYTHONPATH": str(tmp_path), "PATH": ""},
+    )  # fmt: skip
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "No cycles are allowed in jaxslip.cli." in p.stdout, p.stdout
+    assert ".plan -> .config" in p.stdout or ".config -> .plan" in p.stdout, p.stdout

@@ -347,7 +347,7 @@ def test_fit_dynamics_robot_shipped_config(tmp_path):
 
 def robot_plan(**changes):
     """The shipped robot config, with top-level sections replaced, validated."""
-    from jaxslip.cli.config import validate_config
+    from jaxslip.cli.plan import validate_config
 
     raw = yaml.load((CONFIGS / "fit_dynamics_robot.yaml").read_text(), Loader=ConfigLoader)
     return validate_config({**raw, **changes}, base_dir=CONFIGS)

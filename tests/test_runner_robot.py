@@ -21,8 +21,8 @@ import xarray as xr
 
 import jaxslip
 from jaxslip.cli import main
-from jaxslip.cli.config import validate_config
 from jaxslip.cli.experiments import robot
+from jaxslip.cli.plan import validate_config
 from jaxslip.cli.runner import RESOLVED, SUMMARY, TRAJECTORIES
 from jaxslip.cli.yaml_loader import load_yaml
 

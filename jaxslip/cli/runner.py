@@ -42,7 +42,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any, TypeVar
 
-from jaxslip.cli.config import Plan, config_differences, validate_config
+from jaxslip.cli.config import Plan, config_differences
 from jaxslip.cli.errors import CliError, RunError, UsageError
 from jaxslip.cli.output import (
     SUMMARY,
@@ -53,6 +53,7 @@ from jaxslip.cli.output import (
     versions,
     write_zarr,
 )
+from jaxslip.cli.plan import validate_config
 from jaxslip.cli.yaml_loader import load_yaml
 from jaxslip.io.limits import read_bounded
 

@@ -63,7 +63,13 @@ def test_diagnose_measured_runs_within_a_time_budget(tmp_path, monkeypatch, caps
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the README's known wrong answer on these runs")
 def test_diagnose_measured_runs_names_the_hidden_effects(tmp_path, monkeypatch, capsys):
+    import json
+
     out = run_example("diagnose_measured_runs.py", tmp_path, monkeypatch=monkeypatch,
                       capsys=capsys)  # fmt: skip
     assert out.split(" - ")[0] in ("explained", "ambiguous"), out
+    truth = EXAMPLES.parent / "configs" / "data" / "diagnose_wheel" / "truth.json"
+    for e in json.loads(truth.read_text())["effects"]:
+        assert e["id"] in out, out

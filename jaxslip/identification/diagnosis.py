@@ -854,8 +854,7 @@ def _restarted(setup: _Setup, trial: list[int], p: CandidateFit, ref_bic: float,
         projected[k] = np.clip(v, -np.inf if lo is None else lo, np.inf if hi is None else hi)
 
     def give_up(g: DynamicsFit) -> bool:
-        bic = 2.0 * g.cost + len(g.element_names) * math.log(g.num_samples)
-        return bic > beat or bool(_implausible(setup, g, [i]))
+        return _bic(g) > beat or bool(_implausible(setup, g, [i]))
 
     best = None
     for r in cls.restarts:
@@ -1163,6 +1162,11 @@ def _with_inputs_of(src, dst):
     return eqx.tree_at(lambda m: m.base, src, new_base)
 
 
+def _bic(f: DynamicsFit) -> float:
+    """Bayesian information criterion of a fit: chi-square + (fitted elements) ln(samples)."""
+    return 2.0 * f.cost + len(f.element_names) * math.log(f.num_samples)
+
+
 def _record(label: str, f: DynamicsFit | None, gap, k_ref: float | None, setup: _Setup):
     if f is None:
         nan = float("nan")
@@ -1184,7 +1188,7 @@ def _record(label: str, f: DynamicsFit | None, gap, k_ref: float | None, setup: 
     chi2 = 2.0 * f.cost
     n, k = f.num_samples, len(f.element_names)
     dof = max(n - k, 1)
-    bic = chi2 + k * math.log(n)
+    bic = _bic(f)
     # Over the freed elements only: of an array parameter freed element by element (the
     # sparse regression's coefficients), the held elements have no standard error.
     det: dict[str, float] = {}

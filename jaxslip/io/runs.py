@@ -274,19 +274,7 @@ def read_columns(
     cols += [c for c, _ in expanded.values()]
     table = text.numeric(cols, time_column=time_column, min_rows=min_rows, keys=keys)
     for col in sigma_columns.values():
-        bad = table[col] <= 0
-        if bad.any():
-            i = int(np.argmax(bad))
-            line = int(table.lines[i])
-            raise DataFileError(
-                f"{text.path}:{line} (data row {i + 1}), column {col!r}: a noise standard "
-                f"deviation must be > 0, got {table[col][i]:g}",
-                path=text.path,
-                line=line,
-                row=i + 1,
-                column=col,
-                key="sigma_columns",
-            )
+        table.check_positive(col, "a noise standard deviation", key="sigma_columns")
     return RunColumns(table, time_column, chans, auto, sigma_columns, expanded)
 
 

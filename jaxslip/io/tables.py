@@ -103,6 +103,25 @@ class Table:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.columns[name]
 
+    def check_positive(
+        self, column: str, quantity: str, unit: str = "", key: str | tuple[str | int, ...] = "file"
+    ) -> None:
+        """A located :class:`DataFileError` at the first cell of ``column`` that is not > 0
+        (``"...: {quantity} must be > 0{unit}, got ..."``)."""
+        bad = self.columns[column] <= 0
+        if bad.any():
+            i = int(np.argmax(bad))
+            line = int(self.lines[i])
+            raise DataFileError(
+                f"{self.path}:{line} (data row {i + 1}), column {column!r}: {quantity} must be "
+                f"> 0{unit}, got {self.columns[column][i]:g}",
+                path=self.path,
+                line=line,
+                row=i + 1,
+                column=column,
+                key=key,
+            )
+
 
 @dataclasses.dataclass(frozen=True)
 class CsvText:

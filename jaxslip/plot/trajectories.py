@@ -55,6 +55,6 @@ def states(
         ax.tick_params(labelsize=7)
     for ax in axes[len(names) :]:
         ax.set_axis_off()
-    if v.shape[0] > 1 or member_labels:
+    if ds["status"].size > 1 or member_labels:
         axes[0].legend(fontsize=7)
     return fig

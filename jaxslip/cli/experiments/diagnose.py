@@ -420,8 +420,8 @@ class DiagnoseExperiment(Experiment):
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
         from jaxslip.plot import diagnosis as P
 
-        draw = {"fit": P.fit, "residuals": P.residuals, "ranking": P.ranking}
-        draw["conditions"] = P.conditions
+        draw = {"fit": P.fit, "residuals": P.residuals, "ranking": P.ranking,
+                "conditions": P.conditions}  # fmt: skip
         fig = draw[name](result.context["diagnosis"], result.context["runs"])
         fig.savefig(path, dpi=dpi)
 

@@ -414,18 +414,7 @@ class FitCurveData(DataFile):
             cols = [self.slip_column, self.force_column, self.load_column]
         table = text.numeric(cols, min_rows=self.min_rows, keys=keys)
         if self.load_column is not None:
-            load = table[self.load_column]
-            if np.any(load <= 0):
-                i = int(np.argmax(load <= 0))
-                line = int(table.lines[i])
-                raise DataFileError(
-                    f"{text.path}:{line} (data row {i + 1}), column {self.load_column!r}: the "
-                    f"load must be > 0 N, got {load[i]:g}",
-                    path=text.path,
-                    line=line,
-                    row=i + 1,
-                    column=self.load_column,
-                )
+            table.check_positive(self.load_column, "the load", " N")
         return table
 
     def samples(self) -> dict[str, np.ndarray]:

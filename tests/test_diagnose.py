@@ -737,3 +737,70 @@ def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
     named, other = setup.labels[current[0]], setup.labels[({cou, mom} - {current[0]}).pop()]
     assert other in {c.effect for c, _ in alts[named]}
     assert "stribeck_friction" not in {c.effect for c, _ in alts[named]}
+
+
+def test_a_first_contender_is_paired_only_after_a_heldout_veto():
+    first = _row("actuator_lag", -90.0, 2.6)
+    worsens = [(first, "worsens the held-out gap")]
+    assert dg._pairs_first(worsens, first, 0, 2)
+    assert not dg._pairs_first(worsens, first, 1, 2)  # no room for two more effects
+    assert not dg._pairs_first([(first, "implausible: ActuatorLag.T = -0.2")], first, 0, 2)
+    other = _row("quadratic_drag", -80.0, 2.7)
+    assert not dg._pairs_first([(other, "worsens the held-out gap")], first, 0, 2)
+    assert not dg._pairs_first([], first, 0, 2)
+
+
+def test_partners_are_ranked_by_the_score_test_beside_the_first(monkeypatch):
+    # The rule alone (scores given; the slow test below computes them): the model with the
+    # first contender in is the one each partner is scored against, and a candidate that
+    # starts away from absent is ranked by its predicted optimum from there.
+    run = measured([])
+    cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
+    setup = dg._setup([dg.MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS,
+                      cands, None, 5)  # fmt: skip
+    ids = ("rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
+    rr, qd, lag, lim = (setup.labels.index(n) for n in ids)
+    seen = {}
+
+    def scores(s, current, values, nf):
+        seen["current"], seen["values"] = list(current), dict(values)
+        return {rr: -50.0, qd: -70.0}, 100.0, 252
+
+    monkeypatch.setattr(dg, "_scores", scores)
+    monkeypatch.setattr(dg, "_probe_scores", lambda s, c, v, nf, todo, chi2, n: {
+        i: -60.0 for i in todo})  # fmt: skip
+    first = _row("actuator_lag", -90.0, 2.6)
+    first = dataclasses.replace(first, values={f"effects.{lag}.T": 0.15})
+    order = dg._partner_order(setup, [], lag, first, 5, dg.Screening(baseline=first, candidates=[]))
+    assert order == [qd, lim, rr]
+    assert seen["current"] == [lag] and seen["values"][f"effects.{lag}.T"] == 0.15
+
+
+@pytest.mark.slow
+def test_the_second_hidden_effect_ranks_first_beside_the_first():
+    # A lag and rolling resistance hidden: against the baseline the lag explains most and
+    # takes the resistance's place; beside the fitted lag, the resistance is what is left.
+    from jaxslip.identification.diagnosis import (
+        _calibrate,
+        _candidate_start,
+        _fit_one,
+        _num_free,
+        _partner_order,
+        _record,
+        _setup,
+    )
+
+    runs = _runs([fx.ActuatorLag(T=0.15), fx.RollingResistance(c_rr=0.03)], n=1)
+    cands = _cands("actuator_lag", "rolling_resistance", "stribeck_friction",
+                   "coulomb_drivetrain_friction", "quadratic_drag")  # fmt: skip
+    setup = _setup(runs, PARAMS, cands, None, 5)
+    nf = _num_free(setup, 2)
+    cal = _calibrate(setup, nf)
+    lag = setup.labels.index("actuator_lag")
+    free, v = _candidate_start(setup, [], dict(cal.values), lag)
+    f = _fit_one(setup, free, v, nf, 200)
+    first = _record("actuator_lag", f, {}, float("inf"), setup)
+    order = [setup.labels[i] for i in _partner_order(setup, [], lag, first, nf, None)]
+    # Stribeck friction (a resisting torque, and more) may rank above it: the pair refits
+    # decide (on the shipped runs, sixth against the baseline: outside the pairs tried).
+    assert order.index("rolling_resistance") < 2 < order.index("quadratic_drag"), order

@@ -63,7 +63,6 @@ def test_diagnose_measured_runs_within_a_time_budget(tmp_path, monkeypatch, caps
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the README's known wrong answer on these runs")
 def test_diagnose_measured_runs_names_the_hidden_effects(tmp_path, monkeypatch, capsys):
     import json
 

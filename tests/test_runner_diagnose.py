@@ -151,11 +151,6 @@ def test_small_diagnosis_end_to_end(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="names Stribeck friction (T_c = the rolling resistance's torque) with no "
-    "alternative in place of rolling resistance; see the README's known wrong answer",
-)
 def test_config_diagnoses_both_hidden_effects(tmp_path, capsys):
     out = tmp_path / "out"
     code, _, err = run_cli(capsys, "diagnose", CONFIGS / "diagnose_wheel.yaml", "--out", out, "-q")

@@ -895,19 +895,14 @@ def _pair_with(
     plausible is returned (``None`` if none is). Each pair is one fit through the shared
     program.
 
-    The partners tried are the :data:`MAX_PAIRS` best of the round: its fitted candidates by
-    BIC, then the others by their score test. Every candidate of the library beside it was
+    The partners tried are the :data:`MAX_PAIRS` best by the score test at ``first``'s
+    refit (:func:`_partner_order`). Every candidate of the library beside it was
     most of a diagnosis (measured on an adhesion patch, no pair kept: 183 s of 233 s; with
     four partners, 24 s); none are tried once ``out_of_time()``, and each pair's refit
     looks at the clock between chunks (:func:`_polish`)."""
     i1 = setup.labels.index(first.effect)
     fitted = {c.effect: c for c in s.candidates if c.usable}
-    order = sorted(fitted.values(), key=lambda c: c.bic)
-    partners = [setup.labels.index(c.effect) for c in order]
-    partners += sorted(
-        (setup.labels.index(k) for k in s.scores if k not in fitted),
-        key=lambda i: s.scores[setup.labels[i]],
-    )
+    partners = _partner_order(setup, current, i1, first, num_free, s)
     # Not an effect the first holds as a special case, or one that holds it: the pair has
     # a direction that moves neither prediction (Stribeck's viscous part against a viscous
     # friction, measured: b = -0.0017 and +0.0015 N m s/rad, each "plausible" within its
@@ -944,6 +939,64 @@ def _pair_with(
         if best is None or rec.bic < best[0].bic:
             best = (rec, trial)
     return best
+
+
+def _pairs_first(
+    rejected: list[tuple[CandidateFit, str]],
+    first: CandidateFit,
+    n_current: int,
+    max_effects: int,
+) -> bool:
+    """Whether the round's strongest contender ``first`` is tried beside a second effect
+    (:func:`_pair_with`): only when it was vetoed for worsening the held-out runs (it may
+    be right, distorted by a second missing effect) and two more effects are allowed. An
+    implausible one is a stand-in, and its pairs start from its unphysical values
+    (measured: Stribeck friction with T_c < 0 for quadratic drag and a sensor bias, its
+    pair with the drag 79 s for nothing)."""
+    return (
+        bool(rejected)
+        and rejected[0][0].effect == first.effect
+        and rejected[0][1] == "worsens the held-out gap"
+        and n_current + 2 <= max_effects
+    )
+
+
+def _partner_order(
+    setup: _Setup,
+    current: list[int],
+    i1: int,
+    first: CandidateFit,
+    num_free: int,
+    s: Screening,
+) -> list[int]:
+    """The candidates to try beside ``first``, best first: by the score test at ``first``'s
+    refit (what each would add to the model that already has ``first``), the candidates
+    that start away from absent by their predicted optimum from there
+    (:func:`_probe_scores`).
+
+    Not the round's ranking against the baseline: there the second effect competes with
+    what ``first`` explains (measured on the shipped wheel runs, a lag and rolling
+    resistance hidden: rolling resistance sixth against the baseline, outside the four
+    pairs tried, so Stribeck friction was named in its place; first beside the lag). If
+    the conditional scores cannot be computed (``first``'s values do not solve), the
+    round's order: its fitted candidates by BIC, then the others by their score test."""
+    trial = [*current, i1]
+    values = setup.absent_values() | dict(first.values)
+    try:
+        scores, chi2, n = _scores(setup, trial, values, num_free)
+    except ValueError:
+        fitted = {c.effect: c for c in s.candidates if c.usable}
+        order = [setup.labels.index(c.effect) for c in sorted(fitted.values(), key=lambda c: c.bic)]
+        return order + sorted(
+            (setup.labels.index(k) for k in s.scores if k not in fitted),
+            key=lambda i: s.scores[setup.labels[i]],
+        )
+    forced = [
+        i for i in range(len(setup.effects))
+        if i not in trial and i not in scores and setup.start_differs(i)
+    ]  # fmt: skip
+    scores = scores | _probe_scores(setup, trial, values, num_free, forced, chi2, n)
+    return sorted(scores, key=lambda i: scores[i])
 
 
 def _prune(setup: _Setup, current: list[int], best: CandidateFit, num_free: int):
@@ -1868,17 +1921,7 @@ def diagnose(
             lambda fit, trial: _implausible(setup, fit, trial),
             out_of_time,
         )
-        first = s.contenders[0]
-        # Only a first contender that worsens the held-out runs may be right beside a second
-        # effect; an implausible one is a stand-in, and its pairs start from its unphysical
-        # values (measured: Stribeck friction with T_c < 0 for quadratic drag and a sensor
-        # bias, its pair with the drag 79 s for nothing).
-        if (
-            rejected
-            and rejected[0][0].effect == first.effect
-            and rejected[0][1] == "worsens the held-out gap"
-            and len(current) + 2 <= max_effects
-        ):
+        if _pairs_first(rejected, s.contenders[0], len(current), max_effects):
             pair = _pair_with(
                 setup,
                 current,

@@ -37,30 +37,20 @@ import time
 from pathlib import Path
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
-from jaxslip.identification.tire_fit import DEFAULT_LOAD_FACTORS, draw_fits, draw_peaks, fit_tir
+from jaxslip.identification.tire_fit import DEFAULT_LOAD_FACTORS, fit_tir
+from jaxslip.plot import tir as tir_plots
 from jaxslip.tires.tir import BUILTIN_TIR_FILES
 
 OUT = Path(__file__).resolve().parent / "results" / "fit_tir"
 
 
-def _figure(width, height):
-    fig = Figure(figsize=(width, height), layout="tight")
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def plots(result):
     for label in result.files:
-        n = len(result.cases_of(label))
-        fig = _figure(5 * n, 4)
-        draw_fits(fig, result, files=[label])
+        fig = tir_plots.fits(result, files=[label])
         p = result.cases_of(label)[0].pressure_psi
         fig.savefig(OUT / f"fit_{p:g}psi.png", dpi=110)
-    fig = _figure(4 * len(result.files), 7)
-    draw_peaks(fig, result)
+    fig = tir_plots.peaks(result)
     fig.savefig(OUT / "peaks.png", dpi=110)
 
 

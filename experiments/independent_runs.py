@@ -890,22 +890,35 @@ def wheel_case(case: str, n_samples: int = 2000, n_runs: int = 4, seed: int = 0)
     case and ``none:0`` share their torques (and noise draws) run by run."""
     spec = WHEEL_CASES[case]
     runs = []
-    ts = np.arange(n_samples) / FS
     for k in range(n_runs):
         base = (seed, spec["seed"], k)
         tau = wheel_torque(n_samples, np.random.default_rng(_seed("torque", *base)))
-        ph = _physics(spec, k, n_samples)
-        sol = simulate_wheel(ts, tau, ph)
-        w = sol["thetadot"]
-        if ph.delay_w:  # the sensor's latency, whole samples: w at rest before the start
-            w = np.concatenate([np.full(ph.delay_w, w[0]), w[: -ph.delay_w]])
-        clean = {"v": sol["v"] + ph.bias_v, "thetadot": w * (1 + ph.scale_w) + ph.bias_w}
-        rng = np.random.default_rng(_seed("noise", *base))
-        data, sigma = _noisy(clean, WHEEL_SIGMA, spec["noise"], rng, theta=sol["theta"])
-        truth = _truth(case, spec, ph, MU_PEAK, ph.lambda_peak, W_EPS, clean, sol)
-        truth["max_slip"] = float(np.max(np.abs(sol["slip"])))
-        runs.append(_run(k, ts, tau, data, sigma, truth))
+        runs.append(wheel_run(case, tau, k=k, seed=seed))
     return runs
+
+
+def wheel_run(case: str, tau: np.ndarray, k: int = 0, seed: int = 0, name: str | None = None):
+    """One run of ``case`` under the torque command ``tau`` (N m at 100 Hz, from rest): the
+    case's physics of run ``k`` (an adhesion patch is in run 0 only) and its noise, drawn
+    as :func:`wheel_case` draws run ``k``'s (same seeds). A designed run is measured so."""
+    spec = WHEEL_CASES[case]
+    n_samples = len(tau)
+    ts = np.arange(n_samples) / FS
+    base = (seed, spec["seed"], k)
+    ph = _physics(spec, k, n_samples)
+    sol = simulate_wheel(ts, np.asarray(tau, dtype=np.float64), ph)
+    w = sol["thetadot"]
+    if ph.delay_w:  # the sensor's latency, whole samples: w at rest before the start
+        w = np.concatenate([np.full(ph.delay_w, w[0]), w[: -ph.delay_w]])
+    clean = {"v": sol["v"] + ph.bias_v, "thetadot": w * (1 + ph.scale_w) + ph.bias_w}
+    rng = np.random.default_rng(_seed("noise", *base))
+    data, sigma = _noisy(clean, WHEEL_SIGMA, spec["noise"], rng, theta=sol["theta"])
+    truth = _truth(case, spec, ph, MU_PEAK, ph.lambda_peak, W_EPS, clean, sol)
+    truth["max_slip"] = float(np.max(np.abs(sol["slip"])))
+    run = _run(k, ts, tau, data, sigma, truth)
+    if name is not None:
+        run["name"] = name
+    return run
 
 
 def _truth(case, spec, ph, mu_peak, lambda_peak, slip_eps, clean, sol) -> dict[str, Any]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
 import equinox as eqx
@@ -12,6 +13,7 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxslip._precision import float_array
 
 __all__ = [
+    "path_text",
     "param",
     "ScalarLike",
     "concrete_value",
@@ -76,3 +78,18 @@ def check_in_closed_range(owner: str, name: str, v: Any, lo: Any, hi: Any) -> No
         raise ValueError(
             f"{owner}.{name} must lie in [{lo.tolist()}, {hi.tolist()}], got {a.tolist()}"
         )
+
+
+def path_text(path: Sequence[Any]) -> str:
+    """Dotted text of a ``jax.tree_util`` key path (``curve.mu_peak``, ``torques.0``)."""
+    import jax.tree_util as jtu
+
+    parts = []
+    for key in path:
+        if isinstance(key, jtu.GetAttrKey):
+            parts.append(key.name)
+        elif isinstance(key, jtu.SequenceKey):
+            parts.append(str(key.idx))
+        else:
+            parts.append(str(getattr(key, "key", key)))
+    return ".".join(parts)

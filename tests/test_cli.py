@@ -13,8 +13,8 @@ from pydantic import create_model
 
 import jaxslip
 from jaxslip.cli import main
-from jaxslip.cli.config import module_spec, registry_field
 from jaxslip.cli.plan import validate_config
+from jaxslip.cli.specs import module_spec, registry_field
 from jaxslip.cli.yaml_loader import ConfigLoader, load_yaml_text
 
 BASE = """\

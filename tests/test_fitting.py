@@ -2,6 +2,7 @@
 synthetic samples, bounds, Gauss-Newton standard errors against a Monte-Carlo estimate, the
 identifiability warning, input errors and the optax path."""
 
+import json
 import re
 import warnings
 
@@ -95,6 +96,10 @@ def test_recovers_known_parameters(name, noisy):
         if n not in names:
             assert np.asarray(getattr(fit.curve, n)) == np.asarray(getattr(start, n))
     assert fit.num_samples == SLIP.size and fit.dof == SLIP.size - len(names)
+    record = fit.to_dict(start=start)  # plain JSON, NaN/inf as null
+    json.loads(json.dumps(record, allow_nan=False))
+    assert record["start"] == {n: pytest.approx(float(getattr(start, n))) for n in names}
+    assert record["values"] == fit.values and record["identifiable"] == fit.identifiable
 
 
 def test_default_params_are_all_float_fields_and_name_with_init():

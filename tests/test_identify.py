@@ -2,6 +2,7 @@
 
 import dataclasses
 import functools
+import json
 
 import numpy as np
 import pytest
@@ -85,6 +86,30 @@ def test_single_wheel_recovers_traction(wheel_data, method):
         assert short.num_steps == 1 and not short.success, short.status
     if method == "multiple":
         assert fit.n_segments == 8 and fit.continuity_defect < 1e-2
+    record = fit.to_dict(start=start)  # plain JSON, NaN/inf as null
+    json.loads(json.dumps(record, allow_nan=False))
+    assert record["values"]["curve.mu_peak"] == pytest.approx(float(fit.values["curve.mu_peak"]))
+    assert record["start"]["curve.mu_peak"] == pytest.approx(1.5 * TRUE["mu_peak"])
+    rho = record["correlation"]["curve.mu_peak"]["curve.lambda_peak"]
+    assert rho == pytest.approx(float(fit.correlation[0, 1]))
+    assert record["status"] == fit.status and record["num_samples"] == fit.num_samples
+
+
+def test_param_problems_locate_what_is_wrong_before_a_fit():
+    m = wheel(0.8, 0.15)
+    assert identify.param_problems(m, ["curve.mu_peak"], {"curve.mu_peak": (0.1, 2.0)}) == []
+    probs = identify.param_problems(
+        m, ["curve.mu_peak", "curve.nu", "torque.peak"], {"mass": (0.0, 1.0),
+        "curve.mu_peak": (0.9, None)}, inputs=["torque"],
+    )  # fmt: skip
+    keys = [p[0] for p in probs]
+    assert keys == [("params", 1), ("params", 2), ("bounds", "mass"), ("bounds", "curve.mu_peak")]
+    assert probs[0][1].startswith("unknown parameter path 'curve.nu' of SingleWheel; allowed: ")
+    assert "curve.lambda_peak" in probs[0][1] and "torque.peak" not in probs[0][1]
+    assert probs[1][1] == "'torque.peak' is an input from the data (data.inputs)"
+    assert probs[2][1] == "'mass' is not fitted; fitted: curve.mu_peak, curve.nu, torque.peak"
+    assert probs[3][1] == ("the start value curve.mu_peak = 0.8 must lie strictly inside the "
+                           "bounds [0.9, None]")  # fmt: skip
 
 
 @pytest.mark.slow

@@ -9,7 +9,10 @@ import sys
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-LAYERS = ["tires", "vehicles", "control", "simulation", "identification", "sensing", "io", "plot"]
+LAYERS = [
+    "tires", "vehicles", "control", "simulation", "identification", "sensing", "design", "io",
+    "plot",
+]  # fmt: skip
 
 
 def test_the_import_contracts_hold():

@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 
 from pydantic import PrivateAttr, ValidationInfo, model_serializer, model_validator
 
-from jaxslip.cli.config import StrictModel, Text, _fail_at
+from jaxslip.cli.fields import StrictModel, Text, _fail_at
 from jaxslip.io.tables import CsvText, DataFileError, Table, load_csv
 
 __all__ = ["DATA_OVERRIDE", "DataFile"]

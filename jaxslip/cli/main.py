@@ -58,8 +58,8 @@ config (YAML; unknown keys are errors; `1e-6` is a float):
 def _catalogue() -> str:
     """The experiment kinds, traction curves and signals with their keys and defaults."""
     import jaxslip
-    from jaxslip.cli.config import module_spec
     from jaxslip.cli.experiments import EXPERIMENTS
+    from jaxslip.cli.specs import module_spec
 
     def keys(cls, key: str, name: str) -> str:
         spec = module_spec(cls, key, name)
@@ -110,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jaxslip {__version__}")
     debug_help = "show the traceback of an unexpected error (also: JAXSLIP_DEBUG=1)"
     parser.add_argument("--debug", action="store_true", help=debug_help)
-    sub = parser.add_subparsers(dest="command", metavar="{run,validate,diagnose,effects}")
+    sub = parser.add_subparsers(dest="command", metavar="{run,validate,diagnose,design,effects}")
 
     def add_debug(p: argparse.ArgumentParser) -> None:
         # Also after the command; SUPPRESS keeps a --debug given before it.
@@ -266,6 +266,33 @@ def build_parser() -> argparse.ArgumentParser:
     add_debug(diag)
     diag.set_defaults(handler=_diagnose)
 
+    des = sub.add_parser(
+        "design",
+        help="design the run that separates candidate models (or pins parameters)",
+        description=(
+            "Run a `design` config (experiment: design; the same as `jaxslip run` on it):\n"
+            "find, by gradient through the solves, the torque profile within the rig's\n"
+            "limits that best separates the candidate models (a diagnosis's ambiguous\n"
+            "finding, or a list), or pins a model's parameters. Writes into DIR, besides\n"
+            "the files of `jaxslip run`:\n"
+            "  input.csv      the designed run: t (s), torque (N m) at the sample rate\n"
+            "  predicted.csv  each candidate's channels under it\n"
+            "  summary.json   the criterion and the separation, beside a reference chirp's"
+        ),
+        epilog=_OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
+        formatter_class=fmt,
+    )
+    des.add_argument("config", metavar="CONFIG.yaml", help="a config with experiment: design")
+    des.add_argument(
+        "--out", "-o", required=True, metavar="DIR", help="output directory (created if missing)"
+    )
+    des.add_argument(
+        "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
+    )
+    add_out_options(des)
+    add_debug(des)
+    des.set_defaults(handler=_design, executor=None)
+
     effects = sub.add_parser(
         "effects",
         help="list the physical effects that can augment a model",
@@ -336,6 +363,20 @@ def _diagnose(args: argparse.Namespace) -> int:
         )
     overrides = None if args.max_time is None else {"max_time": args.max_time}
     return _run_command(args, overrides=overrides)
+
+
+def _design(args: argparse.Namespace) -> int:
+    from jaxslip.cli.errors import UsageError
+    from jaxslip.cli.yaml_loader import load_yaml
+
+    data = load_yaml(args.config)[0]
+    kind = data.get("experiment") if isinstance(data, dict) else None
+    if kind != "design":
+        raise UsageError(
+            f"{args.config}: experiment is {kind!r}; `jaxslip design` runs configs with "
+            "experiment: design (use `jaxslip run` for the others)"
+        )
+    return _run_command(args)
 
 
 def _validate(args: argparse.Namespace) -> int:

@@ -21,13 +21,10 @@ from jaxslip.cli.config import (
     ExperimentConfig,
     Member,
     Plan,
-    RegistryRef,
-    SampledSpec,
     SweepConfig,
     TimeConfig,
     _describe_keys,
     _field_model,
-    _got,
     _short,
     coordinate_names,
     model_at,
@@ -37,6 +34,8 @@ from jaxslip.cli.data import DATA_OVERRIDE, DataFile
 from jaxslip.cli.errors import ConfigError, Loc, Problem, UsageError
 from jaxslip.cli.experiments import EXPERIMENTS
 from jaxslip.cli.experiments.base import Experiment
+from jaxslip.cli.fields import _got
+from jaxslip.cli.specs import RegistryRef, SampledSpec
 from jaxslip.io.limits import MEMBER_OVERHEAD_BYTES, limit
 
 __all__ = ["validate_config"]

@@ -42,8 +42,9 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any, TypeVar
 
-from jaxslip.cli.config import Plan, config_differences
+from jaxslip.cli.config import Plan
 from jaxslip.cli.errors import CliError, RunError, UsageError
+from jaxslip.cli.fields import config_differences
 from jaxslip.cli.output import (
     SUMMARY,
     atomic_path,

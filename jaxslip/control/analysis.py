@@ -34,7 +34,7 @@ from jaxslip.control.closed_loop import ClosedLoop
 from jaxslip.control.laws import ModelBased
 from jaxslip.vehicles.omni_robot import OmniRobot, rotation
 
-__all__ = ["error_dynamics"]
+__all__ = ["error_dynamics", "error_dynamics_dataset", "ERROR_DYNAMICS_UNITS"]
 
 
 def _one(model: ClosedLoop, t, y):
@@ -116,3 +116,60 @@ def error_dynamics(
     if not isinstance(model.controller, ModelBased):
         raise TypeError("error_dynamics applies to the ModelBased controller (eq. (16))")
     return _along_run(model, jnp.asarray(ts), jnp.asarray(ys))
+
+
+_batch = eqx.filter_jit(eqx.filter_vmap(error_dynamics, in_axes=(0, None, 0)))
+
+ERROR_DYNAMICS_UNITS = {
+    "lyapunov_bound": "mixed: (m, m, rad, m/s, m/s, rad/s)",
+    "error_norm": "mixed: (m, m, rad, m/s, m/s, rad/s)",
+    **{f"traction_margin{i}": "1" for i in (1, 2, 3)},
+    **{f"required_traction{i}": "N" for i in (1, 2, 3)},
+    "f_d_x": "m/s^2",
+    "f_d_y": "m/s^2",
+    "f_d_psi": "rad/s^2",
+}
+"""Units of the variables of :func:`error_dynamics_dataset`."""
+
+
+def error_dynamics_dataset(model: ClosedLoop, ts, ys):
+    """:func:`error_dynamics` along saved runs, as an ``xarray.Dataset`` with units.
+
+    Arguments:
+        model: as :func:`error_dynamics`; for several runs, a batch of them
+            (:func:`jaxslip.stack_models`, one per run).
+        ts: save times, s, shape ``(n,)`` (shared by the runs).
+        ys: states, shape ``(n, num_states)``, or ``(members, n, num_states)`` for a batch.
+
+    Returns:
+        Dims ``(time,)`` or ``(member, time)``: ``lyapunov_bound`` (eq. (21)),
+        ``error_norm`` (eq. (19)), ``traction_margin1..3`` and ``required_traction1..3``
+        (eq. (22)), ``f_d_x``, ``f_d_y``, ``f_d_psi`` (eq. (17)), each with ``units`` and
+        ``equation`` attributes; coordinate ``time`` (s).
+    """
+    import numpy as np
+    import xarray as xr
+
+    from jaxslip._precision import float64_mode
+
+    ys = np.asarray(ys)
+    with float64_mode():
+        t = jnp.asarray(ts)
+        ed = (_batch if ys.ndim == 3 else error_dynamics)(model, t, jnp.asarray(ys))
+        ed = {k: np.asarray(v) for k, v in ed.items()}
+    dims = ("member", "time") if ys.ndim == 3 else ("time",)
+    u = ERROR_DYNAMICS_UNITS
+    data = {
+        "lyapunov_bound": (dims, ed["lyapunov_bound"], {"units": u["lyapunov_bound"],
+                                                       "equation": "(21)"}),
+        "error_norm": (dims, ed["error_norm"], {"units": u["error_norm"], "equation": "(19)"}),
+    }  # fmt: skip
+    for i in range(3):
+        data[f"traction_margin{i + 1}"] = (dims, ed["traction_margin"][..., i],
+                                           {"units": "1", "equation": "(22)"})  # fmt: skip
+        data[f"required_traction{i + 1}"] = (dims, ed["required_traction"][..., i],
+                                             {"units": "N", "equation": "(22)"})  # fmt: skip
+    for i, axis in enumerate(("x", "y", "psi")):
+        data[f"f_d_{axis}"] = (dims, ed["f_d"][..., i], {"units": u[f"f_d_{axis}"],
+                                                         "equation": "(17)"})  # fmt: skip
+    return xr.Dataset(data, coords={"time": ("time", np.asarray(ts), {"units": "s"})})

@@ -108,3 +108,12 @@ class ClosedLoop(AbstractVehicleModel):
             d = pose[:2] - jnp.asarray(self.reference.center)
             out["radial_error"] = jnp.abs(self.reference.radius - safe_norm(d))
         return out
+
+    def output_units(self) -> dict[str, str]:
+        units = dict(self.plant.output_units())
+        units |= {f"tau{i}": "N m" for i in (1, 2, 3)}
+        units |= {"x_ref": "m", "y_ref": "m", "psi_ref": "rad", "ex": "m", "ey": "m",
+                  "epsi": "rad", "tracking_error": "m"}  # fmt: skip
+        if isinstance(self.reference, Circle):
+            units["radial_error"] = "m"
+        return units

@@ -41,6 +41,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import functools
+import math
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -213,6 +214,37 @@ class CurveFit:
         lines += [f"  note: {s}" for s in self.notes]
         return "\n".join(lines)
 
+    def to_dict(self, start: AbstractTractionCurve | None = None) -> dict[str, Any]:
+        """The fit as plain JSON-ready values (floats, lists, ``None`` for NaN or inf):
+        status, values, standard errors, relative standard errors, the correlation table,
+        identifiability, bounds and the residual statistics; with ``start``, its values
+        of the fitted parameters."""
+        out = {
+            "status": self.status,
+            "message": self.message,
+            "values": {p: _plain(v) for p, v in self.values.items()},
+            "standard_errors": {p: _plain(v) for p, v in self.standard_errors.items()},
+            "relative_standard_errors": {
+                p: _relative(self.standard_errors[p], self.values[p]) for p in self.param_names
+            },
+            "correlation": _correlation_table(self.param_names, self.correlation),
+            "condition_number": _plain(self.condition_number),
+            "identifiable": dict(self.identifiable),
+            "identifiability_warnings": list(self.identifiability_issues),
+            "at_bound": dict(self.at_bound),
+            "notes": list(self.notes),
+        }
+        if start is not None:
+            out["start"] = {p: _plain(getattr(start, p)) for p in self.param_names}
+        out |= {
+            "bounds": {p: list(b) for p, b in self.bounds.items()},
+            "num_samples": self.num_samples,
+            "dof": self.dof,
+            "sigma2": _plain(self.sigma2),
+            "rmse": _plain(self.rmse),
+        }
+        return out
+
 
 # --------------------------------------------------------------------------------------
 # Parameter handling
@@ -306,6 +338,35 @@ def _finite_or_none(name, which, v):
             raise ValueError(f"bounds[{name!r}]: {which} bound is {v}")
         return None
     return v
+
+
+def _plain(v: Any) -> Any:
+    """A JSON-ready value: arrays to floats or (nested) lists, NaN and inf to ``None``."""
+    if hasattr(v, "dtype") and hasattr(v, "shape"):
+        a = np.asarray(v, dtype=np.float64)
+        if a.ndim:
+            return [_plain(x) for x in a]
+        v = float(a)
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def _relative(se: Any, value: Any) -> float | None:
+    """``|se / value|`` of a scalar; ``None`` for an array, a zero value or no error."""
+    if np.ndim(value) or np.ndim(se):
+        return None
+    se, value = float(se), float(value)
+    if value == 0 or not math.isfinite(se):
+        return None
+    return abs(se / value)
+
+
+def _correlation_table(names, corr) -> dict[str, dict[str, float | None]]:
+    """``{a: {b: rho}}`` of a correlation matrix, ``None`` where it is not finite."""
+    c = np.asarray(corr, dtype=np.float64)
+    return {a: {b: _plain(float(c[i, j])) for j, b in enumerate(names)}
+            for i, a in enumerate(names)}  # fmt: skip
 
 
 def _resolve_bounds(names, bounds, start):

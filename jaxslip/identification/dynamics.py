@@ -83,14 +83,23 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
 from jaxslip._batching import vmap_skip_one
+from jaxslip._fields import path_text
 from jaxslip._precision import float64_entry, float64_mode
 from jaxslip.identification import curves as _fitting
-from jaxslip.simulation.integrate import SolverConfig, _solve_one, simulate, stack_models
+from jaxslip.simulation.integrate import (
+    SolverConfig,
+    _solve_one,
+    simulate,
+    simulate_batch,
+    stack_models,
+)
 from jaxslip.simulation.sweeps import ChunkFailed, InProcessExecutor
 from jaxslip.vehicles.base import AbstractVehicleModel
 
 __all__ = [
     "fit_dynamics",
+    "fitted_runs",
+    "param_problems",
     "fit_nested",
     "fit_multistart",
     "DynamicsFit",
@@ -200,6 +209,37 @@ class DynamicsFit:
             lines.append(f"  max continuity defect {self.continuity_defect:.3g}")
         return "\n".join(lines)
 
+    def to_dict(self, start: AbstractVehicleModel | None = None) -> dict[str, Any]:
+        """The fit as plain JSON-ready values (floats, lists, ``None`` for NaN or inf):
+        status, method, values, standard errors, relative standard errors, the
+        correlation table of the fitted elements, the residual statistics and costs; with
+        ``start``, its values of the fitted parameters."""
+        out = {
+            "status": self.status,
+            "method": self.method,
+            "n_segments": self.n_segments,
+            "values": {p: _plain(v) for p, v in self.values.items()},
+            "standard_errors": {p: _plain(v) for p, v in self.standard_errors.items()},
+            "relative_standard_errors": {
+                p: _fitting._relative(self.standard_errors[p], self.values[p])
+                for p in self.param_names
+                if np.ndim(self.values[p]) == 0
+            },
+        }
+        if start is not None:
+            out["start"] = {p: _plain(np.asarray(_get(start, _parts(p)))) for p in self.param_names}
+        return out | {
+            "correlation": _fitting._correlation_table(self.element_names, self.correlation),
+            "condition_number": _plain(self.condition_number),
+            "rmse": {c: _plain(v) for c, v in self.rmse.items()},
+            "num_samples": self.num_samples,
+            "dof": self.dof,
+            "sigma2": _plain(self.sigma2),
+            "cost": _plain(self.cost),
+            "initial_cost": _plain(self.initial_cost),
+            "continuity_defect": _plain(self.continuity_defect),
+        }
+
 
 # --------------------------------------------------------------------------------------
 # Parameter paths
@@ -227,6 +267,56 @@ def _place(model, paths, values):
     """``model`` with the leaves at ``paths`` replaced by ``values``."""
     getters = [_getter(_parts(p)) for p in paths]
     return eqx.tree_at(lambda m: [g(m) for g in getters], model, list(values))
+
+
+def param_problems(
+    model: AbstractVehicleModel,
+    params: Sequence[str],
+    bounds: Mapping[str, Sequence[float | None]] | None = None,
+    *,
+    inputs: Sequence[str] = (),
+) -> list[tuple[tuple[str | int, ...], str, Any]]:
+    """What is wrong with ``params`` and ``bounds`` of a fit of ``model``, before fitting.
+
+    Arguments:
+        model: the start model.
+        params: dotted paths of the leaves to fit (as :func:`fit_dynamics` takes them).
+        bounds: ``{path: (lo, hi)}``, ``None`` for no bound.
+        inputs: paths of the model's input signals taken from data (``torque``,
+            ``torques.0``): not parameters.
+
+    Returns:
+        ``[(key, message, value)]``, one per problem, ``key`` locating it
+        (``("params", 2)``, ``("bounds", "curve.mu_peak")``); empty if none. A message
+        names what is allowed: the model's float leaves, the fitted paths, a start value
+        strictly inside its bounds.
+    """
+    import jax.tree_util as jtu
+
+    name = type(model).__name__
+    leaves = [
+        path_text(path)
+        for path, leaf in jtu.tree_flatten_with_path(model)[0]
+        if hasattr(leaf, "dtype") and np.issubdtype(np.asarray(leaf).dtype, np.floating)
+    ]
+    fittable = [p for p in leaves if not any(p.startswith(f"{t}.") for t in inputs)]
+    out: list[tuple[tuple[str | int, ...], str, Any]] = []
+    for i, p in enumerate(params):
+        if any(p == t or p.startswith(f"{t}.") for t in inputs):
+            out.append((("params", i), f"{p!r} is an input from the data (data.inputs)", p))
+        elif p not in fittable:
+            allowed = ", ".join(fittable)
+            out.append((("params", i), f"unknown parameter path {p!r} of {name}; allowed: "
+                        f"{allowed}", p))  # fmt: skip
+    for k, (lo, hi) in (bounds or {}).items():
+        if k not in params:
+            out.append((("bounds", k), f"{k!r} is not fitted; fitted: {', '.join(params)}", None))
+        elif k in fittable:
+            for x in np.asarray(_get(model, _parts(k)), dtype=np.float64).ravel():
+                if (lo is not None and not x > lo) or (hi is not None and not x < hi):
+                    out.append((("bounds", k), f"the start value {k} = {x:g} must lie strictly "
+                                f"inside the bounds [{lo}, {hi}]", None))  # fmt: skip
+    return out
 
 
 def _resolve_params(model, params) -> tuple[tuple[str, ...], dict[str, np.ndarray]]:
@@ -287,6 +377,7 @@ def _transform_spec(names, start, bounds):
 
 
 _theta_of = _fitting._theta_of
+_plain = _fitting._plain
 
 
 def _unflatten(names, shapes, theta):
@@ -1402,3 +1493,45 @@ def fit_multistart(
     pool = pool or [j for j, f in enumerate(fits) if f is not None]
     best = min(pool, key=lambda j: costs[j]) if pool else -1
     return MultiStartFit(fits[best] if pool else None, best, fits, costs, starts)
+
+
+def fitted_runs(
+    start: AbstractVehicleModel,
+    fit: DynamicsFit | None,
+    ts: Any,
+    y0: Any,
+    *,
+    config: SolverConfig | None = None,
+) -> dict[str, Any]:
+    """The start model's and the fitted model's trajectories on the data's times, states
+    and outputs, for a figure or a table of a fit against its data.
+
+    Arguments:
+        start: the model the fit started from (its start values).
+        fit: of :func:`fit_dynamics` on one run (``None``: a fit that raised; only the
+            start is solved).
+        ts: the run's sample times, s, shape ``(n,)``.
+        y0: the initial state, shape ``(num_states,)``.
+        config: the solve (default :data:`DEFAULT_CONFIG`).
+
+    Returns:
+        ``{"start": {name: (n,) array}, "fit": {name: (n,) array} or None, "ok": bool}``:
+        every state and output by name in the model's units; ``ok`` is whether every solve
+        succeeded.
+    """
+    ts = np.asarray(ts, dtype=np.float64)
+    models = [start] + ([fit.model] if fit is not None else [])
+    stacked = stack_models(models)
+    sol = simulate_batch(stacked, np.stack([np.asarray(y0)] * len(models)), t0=float(ts[0]),
+                         t1=float(ts[-1]), ts=ts, config=config or DEFAULT_CONFIG)  # fmt: skip
+    with float64_mode():
+        tg = jnp.asarray(ts)
+        outs = eqx.filter_vmap(lambda m, y: m.evaluate_outputs(tg, y))(stacked, sol.ys)
+    ys = np.asarray(sol.ys)
+    out: dict[str, Any] = {"start": None, "fit": None,
+                           "ok": bool(np.all(np.asarray(sol.result_codes()) == 0))}  # fmt: skip
+    for i, which in enumerate(("start", "fit")[: len(models)]):
+        run = {name: ys[i, :, j] for j, name in enumerate(start.state_names)}
+        run.update({k: np.asarray(v)[i] for k, v in outs.items()})
+        out[which] = run
+    return out

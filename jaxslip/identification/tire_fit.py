@@ -19,9 +19,9 @@ every parameter in its physical range (:func:`start_and_bounds`). Per fit,
 identifiability flags, parameters at bounds and notes.
 
 :func:`fit_tir` returns a :class:`TirFitResult`, which renders the tables (markdown, CSV,
-JSON-ready records); :func:`draw_fits` and :func:`draw_peaks` draw its plots onto a
-matplotlib ``Figure``. ``experiments/fit_tir.py`` and the ``fit_tir`` kind of ``jaxslip
-run`` are both built on these.
+JSON-ready records); :mod:`jaxslip.plot.tir` draws its figures.
+``experiments/fit_tir.py`` and the ``fit_tir`` kind of ``jaxslip run`` are both built on
+these.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from typing import Any
 import equinox as eqx
 import numpy as np
 
-from jaxslip._precision import float64_entry, float64_mode
+from jaxslip._precision import float64_entry
 from jaxslip.identification.curves import CurveFit, fit_curve
 from jaxslip.tires import traction as _traction
 from jaxslip.tires.tir import BUILTIN_TIR_FILES, MagicFormula52, TirFile, builtin_tir, read_tir
@@ -53,8 +53,6 @@ __all__ = [
     "TirCurveFit",
     "TirFitResult",
     "TirLoadCase",
-    "draw_fits",
-    "draw_peaks",
     "fit_tir",
     "start_and_bounds",
 ]
@@ -642,77 +640,3 @@ def fit_tir(
                 )
             )
     return TirFitResult(tuple(cases), curves, load_factors, time.perf_counter() - t0)
-
-
-# --------------------------------------------------------------------------------------
-# Plots (onto a matplotlib Figure the caller owns)
-
-
-def _colors(curves: Sequence[str]) -> dict[str, str]:
-    return {c: f"C{k % 10}" for k, c in enumerate(curves)}
-
-
-def draw_fits(fig: Any, result: TirFitResult, files: Sequence[str] | None = None) -> None:
-    """Data and fitted curves: one row of panels per file, one panel per load.
-
-    Arguments:
-        fig: a matplotlib ``Figure`` (sized by the caller; about 5 x 4 in per panel).
-        result: from :func:`fit_tir`.
-        files: labels of the files to draw (default: all).
-    """
-    import jax.numpy as jnp
-
-    files = list(result.files if files is None else files)
-    ncols = max(len(result.cases_of(f)) for f in files)
-    axes = np.atleast_2d(fig.subplots(len(files), ncols, sharey=True, squeeze=False))
-    colors = _colors(result.curves)
-    for i, label in enumerate(files):
-        cases = result.cases_of(label)
-        for j in range(ncols):
-            ax = axes[i, j]
-            if j >= len(cases):
-                ax.set_visible(False)
-                continue
-            case = cases[j]
-            s_dense = np.linspace(0.0, float(case.slip[-1]), 401)
-            ax.plot(case.slip, case.mu, "k.", ms=4, label="MF 5.2 (.tir)")
-            ax.plot(case.mf_peak_slip, case.mf_peak_mu, "kx", ms=9)
-            for c in result.curves:
-                f = case.fits[c]
-                with float64_mode():
-                    mu_dense = np.asarray(f.fit.curve(jnp.asarray(s_dense)))
-                ax.plot(s_dense, mu_dense, color=colors[c], lw=1.3,
-                        label=f"{c} (rmse {f.rmse:.3f})")  # fmt: skip
-                ax.plot(f.peak_slip, f.peak_mu, "o", color=colors[c], ms=3)
-            ax.set_title(f"{case.pressure_label}, Fz = {case.load_N:.0f} N ({case.load_label})",
-                         fontsize=9)  # fmt: skip
-            ax.set_xlabel("braking slip s = -kappa [-]")
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=6, loc="lower right")
-        axes[i, 0].set_ylabel("mu = -Fx0 / Fz [-]")
-
-
-def draw_peaks(fig: Any, result: TirFitResult) -> None:
-    """Fitted peaks (mu and slip at the peak) against load, one column per file, beside
-    the reference MF peak."""
-    files = result.files
-    axes = fig.subplots(2, len(files), sharey="row", squeeze=False)
-    colors = _colors(result.curves)
-    for j, label in enumerate(files):
-        cases = result.cases_of(label)
-        fz = [c.load_N / 1e3 for c in cases]
-        for k, key in enumerate(("mu", "slip")):
-            ax = axes[k, j]
-            ax.plot(fz, [getattr(c, f"mf_peak_{key}") for c in cases], "k-o", lw=2,
-                    label="MF 5.2 (.tir)")  # fmt: skip
-            for name in result.curves:
-                ax.plot(fz, [getattr(c.fits[name], f"peak_{key}") for c in cases], "--s",
-                        ms=4, color=colors[name], label=name)  # fmt: skip
-            ax.grid(alpha=0.3)
-            if k == 0:
-                ax.set_title(cases[0].pressure_label if cases else label)
-            else:
-                ax.set_xlabel("load Fz [kN]")
-    axes[0, 0].set_ylabel("peak mu [-]")
-    axes[1, 0].set_ylabel("slip at peak [-]")
-    axes[0, -1].legend(fontsize=7)

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from jaxslip._fields import path_text
 from jaxslip.identification.diagnosis import MeasuredRun
 from jaxslip.io.tables import CsvText, DataFileError, Table, load_csv
 from jaxslip.vehicles.inputs import AbstractSignal, Sampled
@@ -97,21 +98,6 @@ def _vehicle_label(model: Any) -> str:
 
 # ---------------------------------------------------------------------------------------
 # Paths into a model
-
-
-def path_text(path: Sequence[Any]) -> str:
-    """Dotted text of a ``jax.tree_util`` key path (``curve.mu_peak``, ``torques.0``)."""
-    import jax.tree_util as jtu
-
-    parts = []
-    for key in path:
-        if isinstance(key, jtu.GetAttrKey):
-            parts.append(key.name)
-        elif isinstance(key, jtu.SequenceKey):
-            parts.append(str(key.idx))
-        else:
-            parts.append(str(getattr(key, "key", key)))
-    return ".".join(parts)
 
 
 def node_at(module: Any, path: str) -> Any:

@@ -12,18 +12,19 @@ from jaxslip.cli.experiments import (
     loader as loader,  # kinds loader_ride, loader_speed_sweep, loader_optimise
 )
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.design import DesignExperiment
 from jaxslip.cli.experiments.diagnose import DiagnoseExperiment
-from jaxslip.cli.experiments.fitting import (
-    FitCurveExperiment,
-    FitDynamicsExperiment,
-    FitTirExperiment,
-)
+from jaxslip.cli.experiments.fit_curve import FitCurveExperiment
+from jaxslip.cli.experiments.fit_dynamics import FitDynamicsExperiment
+from jaxslip.cli.experiments.fit_tir import FitTirExperiment
 from jaxslip.cli.experiments.robot import RobotExperiment
 from jaxslip.cli.experiments.single_wheel import SingleWheelExperiment
-from jaxslip.cli.experiments.sonar import SonarCourseExperiment, SonarRatesExperiment
+from jaxslip.cli.experiments.sonar_course import SonarCourseExperiment
+from jaxslip.cli.experiments.sonar_rates import SonarRatesExperiment
 from jaxslip.cli.experiments.tuning import TuneGainsExperiment
 
 __all__ = [
+    "DesignExperiment",
     "DiagnoseExperiment",
     "EXPERIMENTS",
     "Experiment",

@@ -34,28 +34,12 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, model_validator
 
-from jaxslip.cli.config import (
-    ExecutorConfig,
-    Flag,
-    Integer,
-    Plan,
-    SolverSection,
-    StrictModel,
-    Text,
-    TimeConfig,
-    _fail_at,
-)
+from jaxslip.cli.config import ExecutorConfig, Plan, SolverSection, TimeConfig
 from jaxslip.cli.data import DATA_OVERRIDE
+from jaxslip.cli.experiments._fitting_common import Names, Sigma, _FitConfig, _plain
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from jaxslip.cli.experiments.fitting import (
-    FitDynamicsConfig,
-    FitInitialState,
-    FitModel,
-    Names,
-    Sigma,
-    _FitConfig,
-    _plain,
-)
+from jaxslip.cli.experiments.fit_dynamics import FitDynamicsConfig, FitInitialState, FitModel
+from jaxslip.cli.fields import Flag, Integer, StrictModel, Text, _fail_at
 from jaxslip.cli.output import SUMMARY, append_jsonl, atomic_write_json, atomic_write_text
 from jaxslip.identification import diagnosis as dg
 from jaxslip.vehicles import effects as fx

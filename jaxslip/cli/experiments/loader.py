@@ -32,16 +32,9 @@ import numpy as np
 from pydantic import Field
 
 import jaxslip
-from jaxslip.cli.config import (
-    ExperimentConfig,
-    Finite,
-    Integer,
-    KindSolverSection,
-    Plan,
-    StrictModel,
-    Text,
-)
+from jaxslip.cli.config import ExperimentConfig, KindSolverSection, Plan
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.fields import Finite, Integer, StrictModel, Text
 from jaxslip.cli.output import append_jsonl
 from jaxslip.identification.loader_opt import (
     OPT_PARAMETERS,
@@ -387,57 +380,26 @@ class _RideKind(Experiment):
         return table
 
 
-def _figure(size):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    FigureCanvasAgg(fig)
-    return fig
-
-
 def plot_pressures(plan, result, path, dpi, keys, title):
-    """Normalised dynamic pressures ``N / N_static`` of two wheels against time (Fig. 5, 6):
-    thick black with the bucket load, thin blue without, first road realisation."""
+    """Normalised dynamic pressures of two wheels against time (Fig. 5, 6), first road."""
+    from jaxslip.plot import loader as draw
+
     ds = result.dataset
-    batch = result.context["batch"]
-    fig = _figure((10, 6))
-    axes = fig.subplots(len(keys), 1, sharex=True)
-    seed = plan.config.road.seeds[0]
-    for ax, key in zip(axes, keys, strict=True):
-        for i, r in enumerate(batch.index):
-            if r["realisation"] != seed:
-                continue
-            heavy = r["payload_kg"] > 0
-            ax.plot(ds["time"].values, ds[key].values[i], lw=1.8 if heavy else 0.8,
-                    color="k" if heavy else "C0",
-                    label=f"{r['speed_kmh']:g} km/h, bucket {r['payload_kg']:g} kg")  # fmt: skip
-        ax.axhline(0.0, color="r", lw=0.6)
-        ax.set_ylabel(f"{key} = N / N_static [-]")
-        ax.legend(fontsize=8)
-    axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"{plan.config.name}: {title}")
+    outs = {k: ds[k].values for k in keys}
+    fig = draw.pressures(result.context["batch"], ds["time"].values, outs, keys,
+                         realisation=plan.config.road.seeds[0],
+                         title=f"{plan.config.name}: {title}")  # fmt: skip
     fig.savefig(path, format="png", dpi=dpi)
 
 
 def plot_speed(plan, result, path, dpi):
-    """Forward speed over the smooth-road twin's mean speed (Fig. 7)."""
+    """Forward speed over the smooth-road twin's mean speed (Fig. 7), first road."""
+    from jaxslip.plot import loader as draw
+
     ds = result.dataset
-    batch = result.context["batch"]
-    rows = result.context["rows"]
-    fig = _figure((10, 4))
-    ax = fig.subplots()
-    seed = plan.config.road.seeds[0]
-    for i, r in enumerate(batch.index):
-        if r["realisation"] != seed:
-            continue
-        twin = batch.members(speed_kmh=r["speed_kmh"], payload_kg=r["payload_kg"], realisation=-1)
-        ref = rows[twin[0]]["mean_speed_kmh"] / 3.6
-        heavy = r["payload_kg"] > 0
-        ax.plot(ds["time"].values, ds["forward_speed"].values[i] / ref, lw=1.8 if heavy else 0.8,
-                color="k" if heavy else "C0", label=f"bucket {r['payload_kg']:g} kg")  # fmt: skip
-    ax.set(xlabel="time [s]", ylabel="v / v_smooth [-]", title="speed over smooth-road speed")
-    ax.legend(fontsize=8)
+    means = [r["mean_speed_kmh"] / 3.6 for r in result.context["rows"]]
+    fig = draw.speed(result.context["batch"], ds["time"].values, ds["forward_speed"].values,
+                     means, realisation=plan.config.road.seeds[0])  # fmt: skip
     fig.savefig(path, format="png", dpi=dpi)
 
 
@@ -482,28 +444,9 @@ class LoaderSpeedSweepExperiment(_RideKind):
         return list(cfg.ride.speeds_kmh)
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
-        table = result.extra["table"]
-        fig = _figure((7, 4.5))
-        ax = fig.subplots()
-        for p in sorted({r["payload_kg"] for r in table}):
-            rr = [r for r in table if r["payload_kg"] == p]
-            v = [r["speed_kmh"] for r in rr]
-            ls = "-" if p > 0 else "--"
-            if name == "liftoff":
-                ax.plot(v, [r["liftoff_rear"] for r in rr], "o" + ls, color="C3",
-                        label=f"rear, {p:g} kg")  # fmt: skip
-                ax.plot(v, [r["liftoff_front"] for r in rr], "s" + ls, color="C0",
-                        label=f"front, {p:g} kg")  # fmt: skip
-            else:
-                ax.plot(v, [r["speed_loss_pct"] for r in rr], "o" + ls, color="k",
-                        label=f"{p:g} kg")  # fmt: skip
-        if name == "liftoff":
-            ax.axvline(24.0, color="0.5", lw=0.8, label="paper: 24 km/h")
-            ax.set(ylabel="time fraction with a wheel off the ground [-]")
-        else:
-            ax.set(ylabel="speed loss against the smooth road [%]")
-        ax.set(xlabel="target speed [km/h]", title=plan.config.name)
-        ax.legend(fontsize=8)
+        from jaxslip.plot import loader as draw
+
+        fig = draw.speed_sweep(result.extra["table"], name, title=plan.config.name)
         fig.savefig(path, format="png", dpi=dpi)
 
 
@@ -662,32 +605,19 @@ class LoaderOptimiseExperiment(Experiment):
         return RunResult(ds, members, metrics, defs, extra=extra, context={"result": res})
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
+        from jaxslip.plot import loader as draw
+
         res = result.context["result"]
         if name == "history":
-            fig = _figure((10, 4))
-            a, b = fig.subplots(1, 2)
-            a.plot(res.history["loss"], "o-k")
-            a.set(xlabel="evaluation", ylabel="objective", title="objective")
-            for n, v in res.history["params"].items():
-                lo, hi = (
-                    plan.config.optimise.parameters[n].lower,
-                    plan.config.optimise.parameters[n].upper,
-                )
-                b.plot((np.asarray(v) - lo) / (hi - lo), "o-", label=n)
-            b.set(xlabel="evaluation", ylabel="(p - lower) / (upper - lower)", title="parameters")
-            b.legend(fontsize=8)
+            params = plan.config.optimise.parameters
+            fig = draw.history(res, {n: (p.lower, p.upper) for n, p in params.items()})
             title = f"status {res.status}, objective {res.initial_loss:.4g} -> {res.loss:.4g}"
         else:
             ds = result.dataset
-            fig = _figure((10, 6))
-            axes = fig.subplots(2, 1, sharex=True)
-            for ax, key in zip(axes, ("p2", "p1"), strict=True):
-                ax.plot(ds["time"].values, ds[f"{key}_before"].values[0], lw=0.8, label="before")
-                ax.plot(ds["time"].values, ds[f"{key}_after"].values[0], lw=1.4, label="after")
-                ax.axhline(0.0, color="r", lw=0.6)
-                ax.set_ylabel(f"{key} = N / N_static [-]")
-                ax.legend(fontsize=8)
-            axes[-1].set_xlabel("time [s]")
+            keys = ("p2", "p1")
+            before = {k: ds[f"{k}_before"].values[0] for k in keys}
+            after = {k: ds[f"{k}_after"].values[0] for k in keys}
+            fig = draw.before_after(ds["time"].values, before, after, keys)
             title = f"road realisation {plan.config.road.seeds[0]} (seed)"
         fig.suptitle(f"{plan.config.name}: {title}")
         fig.savefig(path, format="png", dpi=dpi)

@@ -30,16 +30,11 @@ from jaxtyping import Float
 from pydantic import Field
 
 import jaxslip
-from jaxslip.cli.config import (
-    ExperimentConfig,
-    Finite,
-    ModuleSpec,
-    Plan,
-    registry_field,
-    state_spec,
-)
+from jaxslip.cli.config import ExperimentConfig, Plan, state_spec
 from jaxslip.cli.errors import Problem
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.fields import Finite
+from jaxslip.cli.specs import ModuleSpec, registry_field
 
 __all__ = [
     "METRIC_DEFINITIONS",
@@ -168,12 +163,6 @@ class _Prepared:
     modules: list[Any]
 
 
-def _coord_values(values: list[Any]) -> np.ndarray:
-    if all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
-        return np.asarray(values, dtype=np.float64)
-    return np.asarray([str(v) for v in values])
-
-
 @EXPERIMENTS.register("single_wheel")
 class SingleWheelExperiment(Experiment):
     """A single wheel with slip (``jaxslip.SingleWheel``), members solved in one vmapped call."""
@@ -210,7 +199,6 @@ class SingleWheelExperiment(Experiment):
     def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
         import equinox as eqx
         import jax
-        import xarray as xr
 
         cfg = plan.config
         n = len(plan.members)
@@ -233,58 +221,23 @@ class SingleWheelExperiment(Experiment):
         ys = np.asarray(sol.ys)
         names = np.asarray(sol.status_names())
         codes = np.asarray(sol.result_codes())
-        # The shared save grid, from a member that succeeded (a failed one's may be inf).
-        ok_rows = np.nonzero(codes == 0)[0]
-        if ok_rows.size:
-            ts = np.asarray(sol.ts)[ok_rows[0]]
-        else:
-            ts = np.linspace(cfg.time.t0, cfg.time.t1, cfg.time.n_save)
         with reporter.stage("outputs", "evaluating derived outputs"):
+            ds = sol.to_xarray(prepared.models)
             with jaxslip.float64_mode():
-                t_grid = jax.numpy.asarray(ts)
-                outs = eqx.filter_vmap(lambda m, y: m.evaluate_outputs(t_grid, y))(
-                    prepared.models, sol.ys
-                )
                 peak_slip, peak_mu = eqx.filter_vmap(lambda c: c.peak())(prepared.models.curve)
-            outs = {k: np.asarray(v) for k, v in outs.items()}
             peak_slip, peak_mu = np.asarray(peak_slip), np.asarray(peak_mu)
+        if not (codes == 0).any():  # no member saved the grid (a failed one's may be inf)
+            ds = ds.assign_coords(time=np.linspace(cfg.time.t0, cfg.time.t1, cfg.time.n_save))
+            ds["time"].attrs["units"] = "s"
+        ts = ds["time"].values
+        outs = {k: ds[k].values for k in prepared.modules[0].output_units()}
         failures = {f["member"]: f["message"] for f in sol.failures()}
         steps = {
             "num_steps": np.asarray(sol.num_steps),
             "num_accepted_steps": np.asarray(sol.num_accepted_steps),
             "num_rejected_steps": np.asarray(sol.num_rejected_steps),
         }
-        wheel0 = prepared.modules[0]
-        state_units = dict(zip(_Wheel.state_names, _Wheel.state_units, strict=True))
-
-        data_vars: dict[str, Any] = {}
-        for i, name in enumerate(sol.state_names):
-            data_vars[name] = (("member", "time"), ys[..., i], {"units": state_units[name]})
-        for name, unit in wheel0.output_units().items():
-            data_vars[name] = (("member", "time"), outs[name], {"units": unit})
-        present = sorted(set(zip(codes.tolist(), names.tolist(), strict=True)))
-        data_vars["status"] = (
-            ("member",),
-            codes.astype(np.int16),
-            {
-                "long_name": "diffrax result code of the member's solve (0 = successful)",
-                "flag_values": [c for c, _ in present],
-                "flag_meanings": " ".join(nm for _, nm in present),
-            },
-        )
-        data_vars["num_steps"] = (("member",), steps["num_steps"].astype(np.int64), {})
-        coords: dict[str, Any] = {
-            "member": ("member", np.arange(n)),
-            "time": ("time", ts, {"units": "s"}),
-        }
-        for path in plan.sweep_paths:
-            values = [m.values[path] for m in plan.members]
-            coords[plan.coord_names[path]] = (
-                "member",
-                _coord_values(values),
-                {"config_path": path},
-            )
-        ds = xr.Dataset(data_vars, coords=coords)
+        ds = ds.assign_coords(plan.sweep_coords())
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model=VEHICLE)
 
         statuses, metrics, extra = [], [], []
@@ -331,7 +284,7 @@ class SingleWheelExperiment(Experiment):
             metrics=metrics,
             metric_definitions=dict(METRIC_DEFINITIONS),
             extra={"member_extra": extra},
-            context={"curves": [m.curve for m in prepared.modules], "peak_slip": peak_slip},
+            context={"solution": sol, "models": prepared.models},
         )
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
@@ -342,95 +295,15 @@ class SingleWheelExperiment(Experiment):
 
 
 def plot_fig4(plan: Plan, result: RunResult, path: Path, dpi: int = 150) -> None:
-    """The four panels of Fig. 4 of Balakrishna & Ghosal, one colour per member.
-
-    (a) slip vs time with the curve's peak slip; (b) ``v/r`` against ``thetadot`` beside
-    the ideal-rolling line ``v/r = thetadot``; (c) the torque; (d) the adhesion
-    coefficient against slip on each member's traction curve (the part of the curve the
-    run visited drawn thick, the peak marked).
-    """
-    import jax.numpy as jnp
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    ds = result.dataset
-    t = ds["time"].values
-    fig = Figure(figsize=(11.0, 8.5), layout="constrained")
-    FigureCanvasAgg(fig)
-    (ax_a, ax_b), (ax_c, ax_d) = fig.subplots(2, 2)
-    colors = [f"C{k % 10}" for k in range(len(plan.members))]
-    labels = []
-    for k, member in enumerate(plan.members):
-        label = plan.label(member)
-        if not result.members[k].ok:
-            label += f" (failed: {result.members[k].result})"
-        labels.append(label)
-
-    # (a) slip vs time
-    peaks = np.asarray(result.context["peak_slip"])
-    for k in range(len(plan.members)):
-        ax_a.plot(t, ds["slip"].values[k], color=colors[k], lw=1.6, label=labels[k])
-    for k, p in enumerate(peaks):
-        if k == 0 or not np.isclose(p, peaks[:k]).any():
-            kw = {"label": "curve's peak slip"} if k == 0 else {}
-            ax_a.axhline(p, color="0.4", ls=":", lw=1.0, **kw)
-    ax_a.set(xlabel="time t [s]", ylabel=r"slip $\lambda$ [-]", title="(a) slip")
-    ax_a.legend(fontsize=8, loc="best")
-
-    # (b) v/r against thetadot, with ideal rolling
-    thetadot = ds["thetadot"].values
-    v_over_r = ds["v_over_r"].values
-    for k in range(len(plan.members)):
-        ax_b.plot(thetadot[k], v_over_r[k], color=colors[k], lw=1.6, label=labels[k])
-    finite = np.concatenate([thetadot[np.isfinite(thetadot)], v_over_r[np.isfinite(v_over_r)]])
-    lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-    ax_b.plot(
-        [lo, hi], [lo, hi], color="k", ls="--", lw=1.0, label=r"ideal rolling $v/r = \dot\theta$"
-    )
-    ax_b.set(
-        xlabel=r"wheel rate $\dot\theta$ [rad/s]",
-        ylabel=r"ground rate $v/r$ [rad/s]",
-        title=r"(b) $v/r$ against $\dot\theta$",
-    )
-    ax_b.legend(fontsize=8, loc="upper left")
-
-    # (c) torque
-    torque = ds["torque"].values
-    same = np.allclose(torque, torque[:1], equal_nan=True)
-    if same:
-        ax_c.plot(t, torque[0], color="k", lw=1.6, label="all members")
-    else:
-        for k in range(len(plan.members)):
-            ax_c.plot(t, torque[k], color=colors[k], lw=1.6, label=labels[k])
-    ax_c.set(xlabel="time t [s]", ylabel=r"axle torque $\tau$ [N m]", title="(c) torque")
-    ax_c.legend(fontsize=8, loc="best")
-
-    # (d) mu against slip on the traction curve
-    slip = ds["slip"].values
-    visited = slip[np.isfinite(slip)]
-    s_lo = min(-0.05, float(visited.min()) - 0.05) if visited.size else -0.05
-    grid = np.linspace(s_lo, 1.0, 801)
-    for k, curve in enumerate(result.context["curves"]):
-        with jaxslip.float64_mode():
-            mu_grid = np.asarray(curve(jnp.asarray(grid)))
-        ax_d.plot(grid, mu_grid, color=colors[k], lw=0.8, ls="--")
-        ax_d.plot(slip[k], ds["mu"].values[k], color=colors[k], lw=3.0, alpha=0.8, label=labels[k])
-        if np.isfinite(peaks[k]):
-            with jaxslip.float64_mode():
-                mu_peak = float(np.asarray(curve(jnp.asarray(peaks[k]))))
-            ax_d.plot([peaks[k]], [mu_peak], "o", color=colors[k], ms=5)
-    ax_d.axvline(0.0, color="0.7", lw=0.6)
-    ax_d.axhline(0.0, color="0.7", lw=0.6)
-    ax_d.set(
-        xlabel=r"slip $\lambda$ [-]",
-        ylabel=r"adhesion coefficient $\mu$ [-]",
-        title=r"(d) $\mu(\lambda)$: curve (dashed), visited (thick), peak (dot)",
-    )
-    ax_d.legend(fontsize=8, loc="lower right")
+    """The four panels of Fig. 4 of Balakrishna & Ghosal (:func:`jaxslip.plot.wheel.fig4`),
+    one colour per member, saved as a PNG."""
+    from jaxslip.plot.wheel import fig4
 
     title = plan.config.name
     desc = plan.config.description.strip().splitlines()
     if desc and len(desc[0]) <= 90:
         title += f": {desc[0]}"
-    fig.suptitle(title)
+    labels = [plan.label(m) for m in plan.members]
+    fig = fig4(result.context["solution"], result.context["models"], member_labels=labels,
+               title=title)  # fmt: skip
     fig.savefig(path, format="png", dpi=dpi)

@@ -39,24 +39,21 @@ import numpy as np
 from pydantic import Field, PlainValidator, model_validator
 
 import jaxslip
-from jaxslip.cli.config import (
+from jaxslip.cli.config import ExperimentConfig, KindSolverSection, Plan, unequal_lengths
+from jaxslip.cli.errors import Problem
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.closed_loop import ClosedLoopConfig, RobotBuilder
+from jaxslip.cli.fields import (
     Allowed,
-    ExperimentConfig,
     Finite,
     Integer,
-    KindSolverSection,
-    Plan,
     StrictModel,
     Text,
     _fail,
     _fail_at,
     _finite_number,
     _got,
-    unequal_lengths,
 )
-from jaxslip.cli.errors import Problem
-from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
-from jaxslip.cli.experiments.robot import ClosedLoopConfig, RobotBuilder
 from jaxslip.identification import tuning
 
 __all__ = ["TuneGainsConfig", "TuneGainsExperiment", "HISTORY_CSV"]
@@ -716,94 +713,37 @@ class TuneGainsExperiment(Experiment):
     # ---------------------------------------------------------------- plots
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
-        import matplotlib
+        """Each figure is :mod:`jaxslip.plot.tuning`'s, titled and saved."""
+        from matplotlib.figure import Figure
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from jaxslip.plot import tuning as draw
 
         res: tuning.TuneResult = result.context["result"]
         grid = result.context["grid"]
-        h = res.history
-        k = np.arange(1, len(h["loss"]) + 1)
+        title = f"{plan.config.name}: {name}"
+        losses = None if grid is None else grid["losses"]
         if name == "loss":
-            fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
-            ax.plot(k, h["loss"], "o-", ms=3, label="gradient tuning")
-            ax.plot(res.best_iteration + 1, res.loss, "r*", ms=12, label="best")
-            if grid is not None and grid["best_loss"] is not None:
-                ax.axhline(
-                    grid["best_loss"],
-                    color="k",
-                    ls="--",
-                    label=f"grid best ({grid['num_simulations']} solves)",
-                )
-                ax.axhline(1.05 * grid["best_loss"], color="0.5", ls=":", label="grid best + 5%")
-            ax.set_yscale("log")
-            ax.set_xlabel("evaluation (each solves every scenario member)")
-            ax.set_ylabel(f"loss ({plan.config.tune.risk} over the scenarios)")
-            ax.legend()
+            fig = draw.loss(res, grid_losses=losses, risk=plan.config.tune.risk, title=title)
         elif name == "gains":
-            fig, ax = plt.subplots(figsize=(6.5, 4.0), layout="constrained")
-            for n, v in h["gains"].items():
-                v = np.asarray(v)
-                if v.ndim == 1:
-                    ax.plot(k, v, "o-", ms=3, label=n.split(".")[-1])
-                else:
-                    for a, lab in enumerate(("x", "y", "psi")):
-                        ax.plot(k, v[:, a], "o-", ms=3, label=f"{n.split('.')[-1]}[{lab}]")
-            ax.set_yscale("log")
-            ax.set_xlabel("evaluation")
-            ax.set_ylabel("gain")
-            ax.legend()
+            fig = draw.gains(res, title=title)
         elif name == "paths":
-            ds = result.dataset
-            M = result.context["M"]
-            fig, axs = plt.subplots(
-                1, M, figsize=(4.2 * M, 4.2), layout="constrained", squeeze=False
-            )
-            for i in range(M):
-                ax = axs[0, i]
-                ax.plot(ds["x_ref"][i], ds["y_ref"][i], "k--", lw=1, label="reference")
-                ax.plot(ds["x"][i], ds["y"][i], color="C3", label="start gains")
-                ax.plot(ds["x"][M + i], ds["y"][M + i], color="C0", label="tuned gains")
-                title = ", ".join(
-                    f"{c} {float(ds[c][i]):.3g}"
-                    for c in ds.coords
-                    if c not in ("run", "time", "gains", "scenario")
-                )
-                ax.set_title(title or f"scenario {i}")
-                ax.set_aspect("equal", adjustable="datalim")
-                ax.set_xlabel("x, m")
-                ax.set_ylabel("y, m")
-            axs[0, 0].legend()
-        elif name == "grid":
-            fig, ax = plt.subplots(figsize=(6.0, 5.0), layout="constrained")
-            if grid is None or len(grid["gains"]) != 2:
-                ax.text(
-                    0.5,
-                    0.5,
-                    "no two-gain grid search in this run (grid section)",
-                    ha="center",
-                    va="center",
-                )
-                ax.set_axis_off()
-            else:
-                ga, gb = grid["gains"]
-                A, B = (np.asarray(grid["axes"][g.split(".")[-1]]) for g in (ga, gb))
-                L = np.asarray(grid["losses"], dtype=float)
-                pc = ax.pcolormesh(A, B, np.log10(L.T), shading="nearest", cmap="viridis")
-                fig.colorbar(pc, ax=ax, label="log10 loss")
-                ax.plot(h["gains"][ga], h["gains"][gb], "w.-", ms=4, label="gradient tuning")
-                ax.plot(res.gains[ga], res.gains[gb], "r*", ms=14, label="tuned")
-                bg = grid["best_gains"]
-                if bg is not None:
-                    ax.plot(bg[ga], bg[gb], "kx", ms=10, mew=2, label="grid best")
-                ax.set_xscale("log")
-                ax.set_yscale("log")
-                ax.set_xlabel(ga.split(".")[-1])
-                ax.set_ylabel(gb.split(".")[-1])
-                ax.legend(loc="upper right")
-        else:  # pragma: no cover - names are validated in the config
-            raise ValueError(f"unknown plot {name!r}")
-        fig.suptitle(f"{plan.config.name}: {name}")
+            ds, m = result.dataset, result.context["M"]
+            runs = {k: ds[v].values for k, v in
+                    {"X": "x", "Y": "y", "x_ref": "x_ref", "y_ref": "y_ref"}.items()}  # fmt: skip
+            skip = ("run", "time", "gains", "scenario")
+            labels = [", ".join(f"{c} {float(ds[c][i]):.3g}" for c in ds.coords if c not in skip)
+                      or f"scenario {i}" for i in range(m)]  # fmt: skip
+            fig = draw.paths({k: v[:m] for k, v in runs.items()},
+                             {k: v[m:] for k, v in runs.items()},
+                             scenario_labels=labels, title=title)  # fmt: skip
+        elif grid is not None and len(grid["gains"]) == 2:
+            axes = {g: grid["axes"][g.split(".")[-1]] for g in grid["gains"]}
+            fig = draw.grid(res, axes, losses, title=title)
+        else:
+            fig = Figure(figsize=(6.0, 5.0))
+            ax = fig.subplots()
+            ax.text(0.5, 0.5, "no two-gain grid search in this run (grid section)",
+                    ha="center", va="center")  # fmt: skip
+            ax.set_axis_off()
+            fig.suptitle(title)
         fig.savefig(path, format="png", dpi=dpi)
-        plt.close(fig)

@@ -1,0 +1,303 @@
+"""Experiment kind ``design``: the single-wheel run that separates candidate models, or
+pins parameters (:func:`jaxslip.design.design_input`)::
+
+    model: {vehicle: single_wheel, mass: 2.0, radius: 0.3,      # the baseline, with its
+            traction: {model: smooth_piecewise_linear, mu_peak: 0.8}}   # calibrated values
+    candidates:                    # a diagnosis's ambiguous finding ...
+      from_diagnosis: runs/diagnose_wheel/summary.json   # (relative to the config)
+      finding: null                # index into its named_effects; null: the first ambiguous
+    # ... or by hand: {effects: [{effect: NAME, values: {PARAM: VALUE}}, ...]}
+    params: [curve.mu_peak]        # baseline parameters refitted with every candidate
+    criterion: discriminate        # discriminate | d_optimal | e_optimal (one candidate)
+    limits: {duration: 10.0, sample_rate: 100.0, torque_max: 9.0, torque_rate_max: 30.0,
+             n_knots: 41, speed_max: null}     # s, Hz, N m, N m/s, -, m/s
+    sigma: {v: 0.01, thetadot: 0.03}           # noise sd of the measured channels
+    starts: 4                      # optimised together (vmapped); the first is the chirp
+    steps: 40                      # Adam steps
+    check: true                    # nonlinear refits of the separation found
+
+Writes ``input.csv`` (``t`` s, ``torque`` N m at the sample rate: the measured-data format's
+columns, ready for the rig), ``predicted.csv`` (each candidate's channels), the usual
+``summary.json`` (the criterion, the separation matrices of the design and of the reference
+chirp, the limits' check) and the plots ``torque``, ``predicted``, ``history``.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import json
+from pathlib import Path
+from typing import Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
+
+from jaxslip.cli.config import ExperimentConfig, Plan, SolverSection, SweepConfig, TimeConfig
+from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
+from jaxslip.cli.experiments.fit_dynamics import FitModel
+from jaxslip.cli.fields import Finite, Integer, StrictModel, Text, _fail, _fail_at, _got
+from jaxslip.cli.output import atomic_write_text
+
+__all__ = ["DesignConfig", "DesignExperiment"]
+
+INPUT_CSV = "input.csv"
+PREDICTED_CSV = "predicted.csv"
+
+
+class LimitsConfig(StrictModel):
+    """The limits of the designed run (:class:`jaxslip.design.InputLimits`)."""
+
+    duration: Finite(gt=0, le=3600, unit="s") = 10.0
+    sample_rate: Finite(gt=0, le=10_000, unit="Hz") = 100.0
+    torque_max: Finite(gt=0, unit="N m")
+    torque_rate_max: Finite(gt=0, unit="N m/s")
+    n_knots: Integer(ge=3, le=1000) = 41
+    speed_max: Finite(gt=0, unit="m/s", optional=True) = None
+
+    def module(self):
+        from jaxslip.design import InputLimits
+
+        return InputLimits(**self.model_dump())
+
+
+class CandidateSpec(StrictModel):
+    """A candidate by hand: a library effect at a size."""
+
+    effect: Text()
+    values: dict[str, float] = Field(default_factory=dict)
+
+
+class CandidatesConfig(StrictModel):
+    """Where the candidates come from: a diagnosis's ``summary.json``, or ``effects`` by
+    hand (``effect: none`` is the baseline itself)."""
+
+    from_diagnosis: Text(optional=True) = None
+    finding: int | None = Field(None, ge=0)
+    effects: list[CandidateSpec] | None = None
+
+    @field_validator("from_diagnosis", mode="after")
+    @classmethod
+    def _resolve(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None:
+            return None
+        p = Path(v)
+        p = p if p.is_absolute() else Path((info.context or {}).get("base_dir", ".")) / p
+        if not p.is_file():
+            raise _fail(f"{p.resolve()}: file not found (a diagnosis's summary.json)")
+        return str(p.resolve())
+
+    @model_validator(mode="after")
+    def _one_source(self) -> CandidatesConfig:
+        if (self.from_diagnosis is None) == (self.effects is None):
+            raise _fail("give one of from_diagnosis (a diagnosis's summary.json) or effects "
+                        "([{effect: NAME, values: {...}}, ...])")  # fmt: skip
+        return self
+
+
+class DesignConfig(ExperimentConfig):
+    """Config of the ``design`` experiment kind (see the module docstring). After
+    validation, :attr:`built_candidates` and :attr:`input_limits` are the library's
+    objects."""
+
+    plot_names: ClassVar[tuple[str, ...]] = ("torque", "predicted", "history")
+    default_plots: ClassVar[tuple[str, ...]] = ("torque", "predicted", "history")
+    unused_keys: ClassVar = {"time": "the run's length is limits.duration"}
+
+    experiment: Literal["design"]
+    time: TimeConfig = Field(
+        default_factory=lambda: TimeConfig.model_construct(t0=0.0, t1=1.0, n_save=2),
+        exclude=True,
+    )
+    model: FitModel = Field(description="the baseline: {vehicle: single_wheel, ...}")
+    candidates: CandidatesConfig
+    params: list[str] = Field(default_factory=list, description="baseline paths refitted")
+    criterion: Text(choices=("discriminate", "d_optimal", "e_optimal")) = "discriminate"
+    limits: LimitsConfig
+    sigma: dict[str, Finite(gt=0)] = Field(description="{channel: noise sd}")
+    starts: Integer(ge=1, le=64) = 4
+    steps: Integer(ge=0, le=10_000) = 40
+    check: bool = True
+    solver: SolverSection = Field(default_factory=SolverSection, exclude=True)
+    sweep: SweepConfig | None = Field(None, exclude=True)
+    _candidates: Any = PrivateAttr(None)
+    _limits: Any = PrivateAttr(None)
+
+    @property
+    def built_candidates(self) -> list[Any]:
+        return self._candidates
+
+    @property
+    def input_limits(self) -> Any:
+        return self._limits
+
+    @model_validator(mode="after")
+    def _build(self) -> DesignConfig:
+        problems = []
+        if not self.sigma:
+            problems.append((("sigma",), "give the noise sd of at least one channel", None))
+        try:
+            self._limits = self.limits.module()
+        except ValueError as e:
+            problems.append((("limits",), str(e), None))
+        if not problems:
+            try:
+                self._candidates = _candidates(self)
+                from jaxslip.design import check_design
+
+                check_design(self._candidates, self.sigma, self.criterion)
+            except (ValueError, KeyError, OSError, json.JSONDecodeError) as e:
+                problems.append((("candidates",), str(e), None))
+        if problems:
+            raise _fail_at("design", problems)
+        self.time = TimeConfig.model_construct(t0=0.0, t1=self.limits.duration, n_save=2)
+        return self
+
+
+def _candidates(cfg) -> list[Any]:
+    from jaxslip import design
+    from jaxslip.vehicles import effects as fx
+
+    base = cfg.model.module
+    channels = list(cfg.sigma)
+    if cfg.candidates.from_diagnosis is not None:
+        s = json.loads(Path(cfg.candidates.from_diagnosis).read_text())
+        if "named_effects" not in s:
+            raise ValueError(f"{cfg.candidates.from_diagnosis}: not a diagnosis's summary.json "
+                             "(no named_effects)")  # fmt: skip
+        return design.candidates_from_findings(
+            s["named_effects"], base, cfg.params, channels=channels,
+            finding=cfg.candidates.finding, status=s.get("diagnosis_status", ""),
+        )  # fmt: skip
+    out = []
+    for i, c in enumerate(cfg.candidates.effects):
+        if c.effect == "none":
+            out.append(design.Candidate("baseline", base, tuple(cfg.params)))
+            continue
+        if c.effect.split(":")[0] not in fx.EFFECTS.names():
+            raise ValueError(f"effects[{i}].effect: unknown effect {_got(c.effect)}; allowed: "
+                             "none, "
+                             f"{', '.join(fx.EFFECTS.names())}")  # fmt: skip
+        record = {"id": c.effect.split(":")[0], "label": c.effect, "parameters": c.values}
+        out += design.candidates_from_findings(
+            [{**record, "alternatives": [record]}], base, cfg.params, channels=channels
+        )[:1]
+    return out
+
+
+@dataclasses.dataclass
+class _Prepared:
+    out: Path | None = None
+
+
+@EXPERIMENTS.register("design")
+class DesignExperiment(Experiment):
+    """The run that separates candidate models or pins parameters (jaxslip.design)."""
+
+    name: ClassVar[str] = "design"
+    Config: ClassVar = DesignConfig
+    sweepable: ClassVar[tuple[str, ...]] = ()
+    output_files: ClassVar[tuple[str, ...]] = (INPUT_CSV, PREDICTED_CSV)
+    plots: ClassVar[dict[str, str]] = {
+        "torque": "the designed torque beside the reference chirp, with the limits",
+        "predicted": "each candidate's channels under the design, and their differences in "
+        "noise units",
+        "history": "the criterion over the Adam steps, beside the reference chirp's",
+    }
+
+    def prepare(self, plan: Plan) -> _Prepared:
+        return _Prepared()
+
+    def open_out_dir(self, plan: Plan, prepared: _Prepared, out: Path) -> None:
+        prepared.out = out
+
+    def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
+        import xarray as xr
+
+        from jaxslip import design
+
+        cfg = plan.config
+        cands, limits = cfg.built_candidates, cfg.input_limits
+        with reporter.stage(
+            "design",
+            f"designing a {limits.duration:g} s run ({cfg.criterion}; {len(cands)} "
+            f"candidate(s), {cfg.starts} starts x {cfg.steps} steps; the first step compiles)",
+        ):
+            res = design.design_input(cands, limits, cfg.sigma, criterion=cfg.criterion,
+                                      starts=cfg.starts, steps=cfg.steps)  # fmt: skip
+        checked = None
+        if cfg.check and cfg.criterion == "discriminate" and res.status == "successful":
+            with reporter.stage("check", "nonlinear refits of each candidate to the others"):
+                checked = design.check_separation(cands, res.knots, limits, cfg.sigma)
+        if res.message:
+            reporter.info(res.message)
+        t = limits.sample_times()
+        torque = np.interp(t, res.knot_times, res.knots)
+        if prepared.out is not None:
+            atomic_write_text(prepared.out / INPUT_CSV, _csv({"t": t, "torque": torque}))
+            cols = {"t": t}
+            for n, p in res.predicted.items():
+                cols |= {f"{n}.{c}": p[c] for c in p if c != "t"}
+            atomic_write_text(prepared.out / PREDICTED_CSV, _csv(cols))
+        ds = xr.Dataset(
+            {"torque": (("time",), torque, {"units": "N m"}),
+             **{f"{n}_{c}": (("time",), p[c]) for n, p in res.predicted.items() for c in p
+                if c != "t"}},
+            coords={"time": ("time", t, {"units": "s"})},
+        )  # fmt: skip
+        ds.attrs.update(name=cfg.name, experiment=self.name)
+        off = _smallest(res.separation)
+        metrics = {"criterion_value": res.value, "reference_value": res.reference_value,
+                   "gain_over_reference": res.gain_over_reference,
+                   "smallest_separation_chi2": off,
+                   "reference_smallest_separation_chi2": _smallest(res.reference_separation),
+                   "checked_smallest_separation_chi2": _smallest(checked)}  # fmt: skip
+        defs = {
+            "criterion_value": "the design's criterion (log smallest refit chi-square, or log "
+            "det / log smallest eigenvalue of the relative Fisher information)",
+            "reference_value": "the same for the reference chirp of the same limits",
+            "gain_over_reference": "exp(criterion_value - reference_value)",
+            "smallest_separation_chi2": "smallest chi-square a candidate, refitted to first "
+            "order, leaves on another's predicted channels under the design (1)",
+            "reference_smallest_separation_chi2": "the same under the reference chirp (1)",
+            "checked_smallest_separation_chi2": "the same by nonlinear refits (1)",
+        }
+        ok = res.status == "successful" and res.limits_ok
+        return RunResult(
+            dataset=ds,
+            members=[MemberStatus(ok=ok, result=res.status, message=res.message)],
+            metrics=[metrics],
+            metric_definitions=defs,
+            extra={"design": res.to_dict(), "checked_separation": None if checked is None
+                   else checked.tolist(), "files": {"input": INPUT_CSV,
+                   "predicted": PREDICTED_CSV}},
+            context={"result": res},
+        )  # fmt: skip
+
+    def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
+        from jaxslip.plot import design as draw
+
+        res, cfg = result.context["result"], plan.config
+        title = f"{cfg.name}: {name}"
+        fig = {"torque": lambda: draw.torque(res, cfg.input_limits, title=title),
+               "predicted": lambda: draw.predicted(res, cfg.sigma, title=title),
+               "history": lambda: draw.history(res, title=title)}[name]()  # fmt: skip
+        fig.savefig(path, format="png", dpi=dpi)
+
+
+def _smallest(D) -> float | None:
+    if D is None:
+        return None
+    D = np.asarray(D)
+    off = [D[a, b] for a in range(len(D)) for b in range(len(D)) if a != b and D[a, b] > 1e-6]
+    return float(min(off)) if off else None
+
+
+def _csv(cols: dict[str, np.ndarray]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(list(cols))
+    for row in zip(*cols.values(), strict=True):
+        w.writerow([f"{x:.10g}" for x in row])
+    return buf.getvalue()

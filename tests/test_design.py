@@ -1,0 +1,137 @@
+"""Designing the run that separates two candidate models, or pins parameters
+(jaxslip.design)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxslip as js
+from jaxslip import design
+from jaxslip.design import runs as design_runs
+from jaxslip.vehicles import effects as fx
+
+CURVE = js.SmoothPiecewiseLinear(mu_peak=0.8, lambda_peak=0.15)
+LIMITS = design.InputLimits(duration=4.0, sample_rate=25.0, torque_max=9.0,
+                            torque_rate_max=30.0, n_knots=9)  # fmt: skip
+SIGMA = {"v": 0.01, "thetadot": 0.03}
+
+
+def wheel(effect):
+    base = js.SingleWheel(curve=CURVE, torque=js.Constant(0.0))
+    return js.AugmentedWheel(base, (effect,))
+
+
+def candidates(T_c=0.18, c_rr=0.03):
+    # A torque on the wheel against a force on the body: alike while the wheel rolls (the
+    # force is the torque over the radius), apart once it slips.
+    coulomb = wheel(fx.CoulombDrivetrainFriction(T_c=T_c))
+    return [
+        design.Candidate("coulomb_drivetrain_friction", coulomb,
+                         ("effects.0.T_c", "base.curve.mu_peak")),
+        design.Candidate("rolling_resistance", wheel(fx.RollingResistance(c_rr=c_rr)),
+                         ("effects.0.c_rr", "base.curve.mu_peak")),
+    ]  # fmt: skip
+
+
+def test_limits_are_met_by_construction():
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-30, 30, LIMITS.n_knots)
+    p = np.asarray(design.project_knots(u, LIMITS))
+    assert p[0] == 0.0 and np.max(np.abs(p)) <= LIMITS.torque_max + 1e-12
+    assert np.max(np.abs(np.diff(p))) <= LIMITS.torque_rate_max * LIMITS.knot_spacing + 1e-12
+    inside = np.asarray(design.project_knots(p, LIMITS))
+    np.testing.assert_array_equal(inside, p)  # a feasible profile is unchanged
+    for ref in (design.chirp_input(LIMITS), design.steps_input(LIMITS)):
+        assert np.max(np.abs(ref)) <= LIMITS.torque_max
+        assert np.max(np.abs(np.diff(ref))) <= LIMITS.torque_rate_max * LIMITS.knot_spacing + 1e-12
+    with pytest.raises(ValueError, match="InputLimits.torque_max must be a finite number > 0"):
+        design.InputLimits(duration=1.0, sample_rate=10.0, torque_max=-1.0, torque_rate_max=1.0)
+    with pytest.raises(ValueError, match="n_knots must be an integer >= 3"):
+        design.InputLimits(duration=1.0, sample_rate=10.0, torque_max=1.0, torque_rate_max=1.0,
+                           n_knots=2)  # fmt: skip
+
+
+def test_the_discrimination_of_a_candidate_against_itself_is_zero_and_refits_absorb_a_shift():
+    a, b = candidates()
+    knots = design.chirp_input(LIMITS)
+    with js.float64_mode():
+        D = design.discrimination([a, a.__class__("copy", a.model, a.free)], knots, LIMITS, SIGMA)
+    assert np.max(np.abs(D)) < 1e-12
+    # The same effect at another size: the refit of its size removes the difference.
+    shifted = design.Candidate("shifted", wheel(fx.CoulombDrivetrainFriction(T_c=0.25)), a.free)
+    with js.float64_mode():
+        D = design.discrimination([a, shifted], knots, LIMITS, SIGMA)
+        raw = design.predict(a, knots, LIMITS, SIGMA), design.predict(shifted, knots, LIMITS, SIGMA)
+    chi2_raw = sum(np.sum(((raw[0][c] - raw[1][c]) / SIGMA[c]) ** 2) for c in SIGMA)
+    assert chi2_raw > 100 and D[0, 1] < 1e-3 * chi2_raw
+
+
+def test_the_criterion_gradient_matches_finite_differences():
+    cands = tuple(candidates())
+    z = jnp.asarray(design.chirp_input(LIMITS) / LIMITS.torque_max * 0.8)
+    with js.float64_mode():
+        cands_, _, sigma, config = design_runs._checked(cands, SIGMA, None, "discriminate")
+        vals, grads = design_runs._value_and_grad(z[None], cands_, LIMITS, tuple(SIGMA), sigma,
+                                                  config, "discriminate")  # fmt: skip
+        f = jax.jit(lambda x: design_runs._criterion(x, cands_, LIMITS, tuple(SIGMA), sigma,
+                                                     config, "discriminate"))  # fmt: skip
+        h = 1e-5
+        for k in (2, 5):
+            e = jnp.zeros_like(z).at[k].set(h)
+            fd = (f(z + e) - f(z - e)) / (2 * h)
+            assert float(grads[0, k]) == pytest.approx(float(fd), rel=2e-3, abs=1e-6)
+    assert np.isfinite(vals[0])
+
+
+@pytest.mark.slow
+def test_the_designed_run_separates_what_a_gentle_step_cannot():
+    cands = candidates()
+    with js.float64_mode():
+        res = design.design_input(cands, LIMITS, SIGMA, starts=3, steps=15)
+        n = design_runs.TRACE_COUNTS["design_step"]
+        step = design.steps_input(LIMITS, levels=(0.2, 0.0))  # a gentle step: no slip
+        d_step = design.discrimination(cands, step, LIMITS, SIGMA)
+        checked = design.check_separation(cands, res.knots, LIMITS, SIGMA)
+        # A second design of the same shape (other values): no retrace.
+        design.design_input(candidates(T_c=0.2, c_rr=0.02), LIMITS, SIGMA, starts=3, steps=2)
+    print(res.to_dict())
+    assert res.status == "successful" and res.limits_ok, res.limit_report
+    off = lambda D: min(D[0, 1], D[1, 0])  # noqa: E731
+    assert off(res.separation) > 25.0  # 5 noise sigmas or more on the whole run
+    assert off(res.separation) > 20 * off(d_step)
+    assert off(checked) > 0.5 * off(res.separation)  # the nonlinear refit agrees
+    assert res.value >= res.reference_value  # the chirp is one of the starts
+    assert design_runs.TRACE_COUNTS["design_step"] == n
+
+
+def test_errors_name_what_is_wrong():
+    a, b = candidates()
+    with pytest.raises(ValueError, match="needs two or more candidates, got 1"):
+        design.design_input([a], LIMITS, SIGMA, steps=0)
+    with pytest.raises(ValueError, match="candidate names must differ: coulomb"):
+        design.design_input([a, a], LIMITS, SIGMA, steps=0)
+    with pytest.raises(ValueError, match=r"sigma\['v'\] must be a finite number > 0"):
+        design.design_input([a, b], LIMITS, {"v": 0.0}, steps=0)
+    with pytest.raises(ValueError, match="criterion must be 'discriminate'"):
+        design.design_input([a, b], LIMITS, SIGMA, criterion="a_optimal")
+    with pytest.raises(ValueError, match="unknown parameter path 'effects.0.T_s'"):
+        design.Candidate("x", a.model, ("effects.0.T_s",))
+    robot = js.OmniRobot()
+    with pytest.raises(ValueError, match="has 3 .*the omni robot's three torques are not designed"):
+        design.Candidate("robot", robot)
+    with pytest.raises(ValueError, match="config.adjoint must be 'forward'"):
+        design.design_input([a, b], LIMITS, SIGMA, steps=0, config=js.SolverConfig())
+
+
+def test_a_fisher_design_pins_the_parameters_better_than_the_chirp():
+    c = design.Candidate("wheel", js.SingleWheel(curve=CURVE, torque=js.Constant(0.0)),
+                         ("curve.mu_peak", "curve.lambda_peak"))  # fmt: skip
+    limits = design.InputLimits(duration=2.0, sample_rate=25.0, torque_max=9.0,
+                                torque_rate_max=30.0, n_knots=6)  # fmt: skip
+    with js.float64_mode():
+        res = design.design_input([c], limits, {"v": 0.01}, criterion="d_optimal", starts=2,
+                                  steps=5)  # fmt: skip
+    assert res.limits_ok and res.fisher.shape == (2, 2)
+    assert np.linalg.slogdet(res.fisher)[1] == pytest.approx(res.value, abs=1e-6)
+    assert res.value >= res.reference_value

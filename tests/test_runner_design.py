@@ -1,0 +1,110 @@
+"""``jaxslip design`` / ``jaxslip run`` of the ``design`` kind: config errors, candidates
+from a diagnosis's summary, and a design end to end."""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jaxslip.cli import main
+from jaxslip.cli.runner import SUMMARY
+
+pytestmark = pytest.mark.usefixtures("release_compiled_programs")
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+TEXT = (CONFIGS / "design_wheel.yaml").read_text()
+
+
+def run_cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def write(tmp_path, text):
+    p = tmp_path / "design.yaml"
+    p.write_text(text)
+    return p
+
+
+def test_the_shipped_config_validates(capsys):
+    code, out, err = run_cli(capsys, "validate", CONFIGS / "design_wheel.yaml")
+    assert code == 0, err
+    assert "experiment design" in out
+
+
+@pytest.mark.parametrize(
+    "old, new, parts",
+    [
+        ("torque_max: 9.0", "torque_max: -9.0",
+         ["limits.torque_max", "must be a finite number > 0"]),
+        ("{effect: rolling_resistance, values: {c_rr: 0.03}}", "{effect: rolling_drag}",
+         ["candidates", "unknown effect 'rolling_drag'", "allowed: none,"]),
+        ("criterion: discriminate", "criterion: a_optimal", ["criterion", "discriminate"]),
+        ("  effects:\n", "  from_diagnosis: nowhere/summary.json\n  effects:\n",
+         ["candidates.from_diagnosis", "file not found"]),
+        ("sigma: {v: 0.01, thetadot: 0.03}", "sigma: {v: 0.0}", ["sigma.v", "> 0"]),
+        ("criterion: discriminate", "criterion: d_optimal",
+         ["candidates", "pins the parameters of one candidate, got 2"]),
+    ],
+)  # fmt: skip
+def test_config_errors_name_the_field(tmp_path, capsys, old, new, parts):
+    assert old in TEXT
+    code, _, err = run_cli(capsys, "validate", write(tmp_path, TEXT.replace(old, new)))
+    assert code != 0
+    for p in parts:
+        assert p in err, err
+
+
+def test_candidates_from_a_diagnosis_summary(tmp_path, capsys):
+    # The ambiguous finding of a diagnosis: its named effect and each alternative.
+    named = [{"id": "coulomb_drivetrain_friction", "label": "coulomb_drivetrain_friction",
+              "parameters": {"T_c": {"value": 0.18, "standard_error": 0.001}},
+              "alternatives": [{"id": "stribeck_friction", "label": "stribeck_friction",
+                                "parameters": {"T_c": 0.17, "T_s": 0.05, "w_s": 1.0, "b": 0.0}}]},
+             {"id": "actuator_lag", "label": "actuator_lag",
+              "parameters": {"T": {"value": 0.15, "standard_error": 0.001}},
+              "alternatives": []}]  # fmt: skip
+    (tmp_path / "summary.json").write_text(json.dumps({"named_effects": named}))
+    a, b = TEXT.index("  effects:\n"), TEXT.index("params:")
+    text = TEXT[:a] + "  from_diagnosis: summary.json\n" + TEXT[b:]
+    assert "from_diagnosis" in text
+    from jaxslip.cli.runner import Reporter, load_plan
+
+    plan, _ = load_plan(write(tmp_path, text), Reporter(quiet=True))
+    cands = plan.config.built_candidates
+    assert [c.name for c in cands] == ["coulomb_drivetrain_friction", "stribeck_friction"]
+    m = cands[1].model
+    assert [type(e).__name__ for e in m.effects] == ["ActuatorLag", "StribeckFriction"]
+    assert float(m.effects[0].T) == 0.15 and float(m.effects[1].T_s) == 0.05
+    assert cands[1].free == ("effects.1.T_c", "effects.1.T_s", "effects.1.w_s", "effects.1.b",
+                             "base.curve.mu_peak")  # fmt: skip
+    (tmp_path / "summary.json").write_text(json.dumps({"named_effects": named[1:]}))
+    code, _, err = run_cli(capsys, "validate", write(tmp_path, text))
+    assert code != 0 and "reports no ambiguous finding" in err, err
+
+
+def test_design_refuses_another_kind(capsys):
+    code, _, err = run_cli(capsys, "design", CONFIGS / "diagnose_wheel.yaml", "--out", "x")
+    assert code != 0 and "`jaxslip design` runs configs with experiment: design" in err
+
+
+@pytest.mark.slow
+def test_the_shipped_design_separates_the_candidates_within_the_limits(tmp_path, capsys):
+    out = tmp_path / "out"
+    code, _, err = run_cli(capsys, "design", CONFIGS / "design_wheel.yaml", "--out", out, "-q")
+    assert code == 0, err
+    s = json.loads((out / SUMMARY).read_text())
+    m = s["members"][0]["metrics"] if "metrics" in s["members"][0] else s["metrics"][0]
+    assert s["design"]["limits_ok"] and s["design"]["status"] == "successful"
+    assert m["smallest_separation_chi2"] > 2 * m["reference_smallest_separation_chi2"]
+    assert m["checked_smallest_separation_chi2"] > 0.5 * m["smallest_separation_chi2"]
+    rows = list(csv.reader((out / "input.csv").open()))
+    assert rows[0] == ["t", "torque"] and len(rows) == 1002
+    torque = np.array([float(r[1]) for r in rows[1:]])
+    assert np.max(np.abs(torque)) <= 9.0 + 1e-9
+    assert np.max(np.abs(np.diff(torque))) * 100 <= 30.0 + 1e-6
+    for p in ("torque", "predicted", "history"):
+        assert (out / f"{p}.png").exists()

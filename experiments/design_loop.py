@@ -69,14 +69,17 @@ def run_case(case: str) -> dict:
     dt = 1.0 / ir.FS
     limits = design.InputLimits(
         duration=(SAMPLES - 1) * dt, sample_rate=ir.FS, torque_max=float(np.max(np.abs(taus))),
-        torque_rate_max=float(np.max(np.abs(np.diff(taus, axis=1)))) / dt, n_knots=41,
+        torque_rate_max=float(np.max(np.abs(np.diff(taus, axis=1)))) / dt, n_knots=21,
     )  # fmt: skip
     sigma = {c: float(np.median(np.asarray(measured[0].sigma[c]))) for c in ("v", "thetadot")}
     t0 = time.perf_counter()
-    res = design.design_input(cands, limits, sigma, starts=4, steps=30)
+    res = design.design_input(cands, limits, sigma, starts=4, steps=25)
     row |= {"candidates": [c.name for c in cands], "design_s": time.perf_counter() - t0,
             "design_status": res.status, "design_message": res.message,
             "inseparable": [list(p) for p in res.inseparable],
+            "pairs": [list(p) for p in res.pairs],
+            "smallest": res.smallest_separation(),
+            "reference_smallest": res.smallest_separation(reference=True),
             "separation": res.separation.tolist(),
             "reference_separation": res.reference_separation.tolist(),
             "limits_ok": res.limits_ok}  # fmt: skip
@@ -103,11 +106,6 @@ def table(rows: list[dict]) -> str:
     def fmt(n: dict) -> str:
         return "; ".join(f"{k}" + (f" (or {', '.join(v)})" if v else "") for k, v in n.items())
 
-    def sep(D) -> str:
-        D = np.asarray(D)
-        off = [D[a, b] for a in range(len(D)) for b in range(len(D)) if a != b and D[a, b] > 1e-6]
-        return f"{min(off):.3g}" if off else "-"
-
     lines = ["| case | before | candidates | smallest separation (chi2): designed / chirp | "
              "with the designed run | with the chirp | wall (diagnose, design) |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -118,8 +116,8 @@ def table(rows: list[dict]) -> str:
             continue
         lines.append(
             f"| {r['case']} | {r['status_before']}: {fmt(r['named_before'])} | "
-            f"{', '.join(r['candidates'])} | {sep(r['separation'])} / "
-            f"{sep(r['reference_separation'])} | {r['designed']['status']}: "
+            f"{', '.join(r['candidates'])} | {r['smallest']:.3g} / {r['reference_smallest']:.3g} "
+            f"| {r['designed']['status']}: "
             f"{fmt(r['designed']['named'])} | {r['chirp']['status']}: {fmt(r['chirp']['named'])} "
             f"| {r['diagnose_s']:.0f} s, {r['design_s']:.0f} s |"
         )

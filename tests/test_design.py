@@ -82,6 +82,14 @@ def test_the_criterion_gradient_matches_finite_differences():
             fd = (f(z + e) - f(z - e)) / (2 * h)
             assert float(grads[0, k]) == pytest.approx(float(fd), rel=2e-3, abs=1e-6)
     assert np.isfinite(vals[0])
+    # Other values of the same structure (the candidates' sizes, the start): no retrace.
+    n = design_runs.TRACE_COUNTS["design_step"]
+    with js.float64_mode():
+        other, _, sigma, config = design_runs._checked(tuple(candidates(T_c=0.25, c_rr=0.02)),
+                                                       SIGMA, None, "discriminate")  # fmt: skip
+        design_runs._value_and_grad(0.5 * z[None], other, LIMITS, tuple(SIGMA), sigma, config,
+                                    "discriminate")  # fmt: skip
+    assert design_runs.TRACE_COUNTS["design_step"] == n
 
 
 @pytest.mark.slow
@@ -135,3 +143,28 @@ def test_a_fisher_design_pins_the_parameters_better_than_the_chirp():
     assert res.limits_ok and res.fisher.shape == (2, 2)
     assert np.linalg.slogdet(res.fisher)[1] == pytest.approx(res.value, abs=1e-6)
     assert res.value >= res.reference_value
+
+
+def test_candidates_no_torque_profile_separates_are_reported_not_designed_for():
+    # A friction torque on the wheel and rolling resistance as a wheel moment are the same
+    # torque at the rig's constant load: no profile separates them.
+    a = candidates()[0]
+    moment = design.Candidate("rolling_resistance_moment",
+                              wheel(fx.RollingResistanceMoment(f=0.18 / (2 * 9.80665 * 0.3))),
+                              ("effects.0.f", "base.curve.mu_peak"))  # fmt: skip
+    with js.float64_mode():
+        res = design.design_input([a, moment], LIMITS, SIGMA, starts=2, steps=3)
+    assert res.status == "inseparable" and not np.isfinite(res.value)
+    assert res.inseparable == [("coulomb_drivetrain_friction", "rolling_resistance_moment")]
+    assert "no torque profile within the limits separates" in res.message
+    assert np.max(res.separation) < design.INSEPARABLE_CHI2
+
+
+def test_a_candidate_that_holds_another_is_judged_the_other_way_only():
+    coulomb = design.Candidate("c", wheel(fx.CoulombDrivetrainFriction(T_c=0.1)),
+                               effect="coulomb_drivetrain_friction")  # fmt: skip
+    stribeck = design.Candidate("s", wheel(fx.StribeckFriction()), effect="stribeck_friction")
+    drag = design.Candidate("d", wheel(fx.QuadraticDrag()), effect="quadratic_drag")
+    assert design_runs._holds(stribeck, coulomb) and not design_runs._holds(coulomb, stribeck)
+    assert not design_runs._holds(drag, coulomb)
+    assert not design_runs._holds(design.Candidate("x", coulomb.model), coulomb)  # no effect id

@@ -804,3 +804,18 @@ def test_the_second_hidden_effect_ranks_first_beside_the_first():
     # Stribeck friction (a resisting torque, and more) may rank above it: the pair refits
     # decide (on the shipped runs, sixth against the baseline: outside the pairs tried).
     assert order.index("rolling_resistance") < 2 < order.index("quadratic_drag"), order
+
+
+def test_an_alternative_that_holds_another_alternative_is_not_listed(monkeypatch):
+    # Named: the rolling moment; alike: Coulomb friction and a Stribeck friction. The
+    # Stribeck friction holds the Coulomb friction as a special case: it is that friction.
+    d2 = {"coulomb_drivetrain_friction": 0.01, "stribeck_friction": 0.02, "quadratic_drag": 50.0}
+    monkeypatch.setattr(dg, "_prediction_chi2", lambda ref, c: d2[c.effect])
+    rows = [dataclasses.replace(_row(e, -90.0, 1.0), fit=object()) for e in (
+        "rolling_resistance_moment", "coulomb_drivetrain_friction", "stribeck_friction",
+        "quadratic_drag")]  # fmt: skip
+    alts = dg._equivalents("rolling_resistance_moment", rows)
+    assert [c.effect for c, _ in alts] == ["coulomb_drivetrain_friction"]
+    # Without the Coulomb friction in the set, the Stribeck friction is an alternative.
+    alts = dg._equivalents("rolling_resistance_moment", [rows[0], rows[2]])
+    assert [c.effect for c, _ in alts] == ["stribeck_friction"]

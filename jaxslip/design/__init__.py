@@ -39,6 +39,7 @@ from jaxslip.design.inputs import (
     steps_input,
 )
 from jaxslip.design.runs import (
+    INSEPARABLE_CHI2,
     Candidate,
     DesignResult,
     check_design,
@@ -50,6 +51,7 @@ from jaxslip.design.runs import (
 )
 
 __all__ = [
+    "INSEPARABLE_CHI2",
     "Candidate",
     "candidates_from_diagnosis",
     "candidates_from_findings",

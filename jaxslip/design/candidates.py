@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import jax.numpy as jnp
+import numpy as np
 
 from jaxslip.design.runs import Candidate
 from jaxslip.identification.diagnosis import Diagnosis, candidate_effects
@@ -50,7 +50,7 @@ def candidates_from_diagnosis(
     for k, v in diagnosis.final.values.items():
         if k.startswith("base."):
             try:
-                base = _place(base, [k[len("base.") :]], [jnp.asarray(v)])
+                base = _place(base, [k[len("base.") :]], [np.asarray(v, np.float64)])
             except (AttributeError, IndexError, TypeError, ValueError):
                 continue
     return candidates_from_findings(diagnosis.named_effects, base, params, channels=channels,
@@ -96,7 +96,8 @@ def candidates_from_findings(
         k = len(others)
         free = tuple(f"effects.{k}.{p}" for p in type(e).fitted_parameters())
         free += tuple(f"base.{p}" for p in params)
-        out.append(Candidate(o["label"], AugmentedWheel(base, (*others, e)), free))
+        out.append(Candidate(o["label"], AugmentedWheel(base, (*others, e)), free,
+                             effect=o["id"]))  # fmt: skip
     return out
 
 
@@ -108,5 +109,5 @@ def _effect(id_: str, label: str, values: dict[str, Any], base, channels) -> fx.
             continue
         if getattr(e, "channel", None) is not None and not label.endswith(f":{e.channel}"):
             continue
-        return _place(e, list(values), [jnp.asarray(values[n], jnp.float64) for n in values])
+        return _place(e, list(values), [np.asarray(values[n], np.float64) for n in values])
     raise ValueError(f"no effect {label!r} ({id_}) in the library for {type(base).__name__}")

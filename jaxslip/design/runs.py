@@ -23,10 +23,12 @@ from jaxslip._precision import float64_entry
 from jaxslip.design.inputs import InputLimits, chirp_input, knot_input, project_knots
 from jaxslip.identification.dynamics import _get, _parts, _place, fit_dynamics
 from jaxslip.simulation.integrate import SolverConfig, _solve_one
+from jaxslip.vehicles import effects as fx
 from jaxslip.vehicles.base import AbstractVehicleModel
 from jaxslip.vehicles.inputs import AbstractSignal
 
 __all__ = [
+    "INSEPARABLE_CHI2",
     "Candidate",
     "DEFAULT_CONFIG",
     "DesignResult",
@@ -45,6 +47,9 @@ are both forward-mode derivatives of the solve), a Rosenbrock solver (no Newton 
 counts to differentiate)."""
 
 TRACE_COUNTS = {"design_step": 0}
+INSEPARABLE_CHI2 = 1e-2
+"""A pair of candidates whose refit chi-square stays below this on every probe run (a
+hundredth of one noise variance over the whole run) counts as inseparable by this rig."""
 _RIDGE = 1e-12  # relative ridge of the refit's normal equations (scaled columns)
 _SPEED_PENALTY = 100.0
 
@@ -63,12 +68,18 @@ class Candidate(eqx.Module):
             Fisher-information design.
         input_path: the path of the torque signal in ``model`` (default: found, the one
             :class:`~jaxslip.vehicles.inputs.AbstractSignal` of the model).
+        effect: the id of the effect that sets this candidate apart (``""``: none known).
+            A candidate whose effect holds another's as a special case
+            (:attr:`~jaxslip.vehicles.effects.AbstractEffect.special_cases`: Stribeck
+            friction holds Coulomb friction) refits that one's runs exactly, so the pair
+            is judged the other way only.
     """
 
     name: str = eqx.field(static=True)
     model: AbstractVehicleModel
     free: tuple[str, ...] = eqx.field(default=(), static=True, converter=tuple)
     input_path: str = eqx.field(default="", static=True)
+    effect: str = eqx.field(default="", static=True)
 
     def __check_init__(self):
         for p in self.free:
@@ -150,21 +161,29 @@ def _predicted(c: Candidate, knots, limits, channels, sigma, config, theta=None)
     return _stack(pred, sigma, channels), speed
 
 
-def _refit_chi2(ya: Array, b: Candidate, knots, limits, channels, sigma, config) -> Array:
-    """Chi-square left on ``ya`` (normalised) by ``b`` after a Gauss-Newton refit of
-    ``b.free`` from its values: ``|r - J c|^2`` with ``(J^T J) c = J^T r``, columns scaled
-    to unit norm and a tiny ridge (a parameter the run does not see adds nothing)."""
-    th0 = b.free_values()
+def _with_sensitivities(c: Candidate, knots, limits, channels, sigma, config):
+    """Candidate ``c``'s normalised channels ``y`` ``(C n,)``, their sensitivities ``J``
+    to ``c.free`` ``(C n, p)`` and ``|v|``, from one solve with ``p`` tangents."""
+    th0 = c.free_values()
 
-    def yb(th):
-        y = _predicted(b, knots, limits, channels, sigma, config, th)[0]
-        return y, y
+    def y(th):
+        yn, speed = _predicted(c, knots, limits, channels, sigma, config, th)
+        return yn, (yn, speed)
 
-    if not b.free:
-        r = ya - yb(th0)[0]
+    if not c.free:
+        yn, speed = y(th0)[1]
+        return yn, jnp.zeros((yn.shape[0], 0)), speed
+    J, (yn, speed) = jax.jacfwd(y, has_aux=True)(th0)
+    return yn, J, speed
+
+
+def _refit_chi2(r: Array, J: Array) -> Array:
+    """Chi-square left on the difference ``r`` (normalised) after a Gauss-Newton refit
+    along the sensitivities ``J``: ``|r - J c|^2`` with ``(J^T J) c = J^T r``, columns
+    scaled to unit norm and a tiny ridge (a parameter the run does not see adds
+    nothing)."""
+    if J.shape[1] == 0:
         return r @ r
-    J, y0 = jax.jacfwd(yb, has_aux=True)(th0)
-    r = ya - y0
     norm = jnp.sqrt(jnp.sum(J**2, axis=0)) + 1e-300
     Js = J / norm
     A = Js.T @ Js + _RIDGE * jnp.eye(Js.shape[1])
@@ -175,17 +194,14 @@ def _refit_chi2(ya: Array, b: Candidate, knots, limits, channels, sigma, config)
 
 def _discrimination(cands, knots, limits, channels, sigma, config):
     """Chi-square matrix ``D[a, b]``: what ``b``, refitted, leaves on ``a``'s prediction
-    (diagonal 0), and the speed-limit penalty."""
-    preds = [_predicted(c, knots, limits, channels, sigma, config) for c in cands]
+    (diagonal 0), and the speed-limit penalty. One solve per candidate, its sensitivities
+    carried along: the refit of ``b`` to every other candidate's run uses them."""
+    sol = [_with_sensitivities(c, knots, limits, channels, sigma, config) for c in cands]
     n = len(cands)
-    rows = []
-    for a in range(n):
-        row = []
-        for b in range(n):
-            row.append(jnp.zeros(()) if a == b else _refit_chi2(
-                preds[a][0], cands[b], knots, limits, channels, sigma, config))  # fmt: skip
-        rows.append(jnp.stack(row))
-    return jnp.stack(rows), _speed_penalty([p[1] for p in preds], limits)
+    D = jnp.stack([jnp.stack([jnp.zeros(()) if a == b else _refit_chi2(sol[a][0] - sol[b][0],
+                                                                        sol[b][1])
+                              for b in range(n)]) for a in range(n)])  # fmt: skip
+    return D, _speed_penalty([p[2] for p in sol], limits)
 
 
 def _speed_penalty(speeds, limits: InputLimits):
@@ -265,6 +281,7 @@ def _fisher_jit(knots, cand, limits, channels, sigma, config):
 # Public functions
 
 
+@float64_entry
 def predict(
     candidate: Candidate,
     knots: Float[ArrayLike, " k"],
@@ -358,6 +375,8 @@ class DesignResult:
             are the reference run's).
         inseparable: the pairs of candidates that no probe run separated (left out of the
             criterion; named in ``message``).
+        pairs: the ordered pairs ``(a, b)`` the criterion counts (``b`` refitted to ``a``'s
+            run; the smallest of their separations is the criterion).
         timings: wall seconds by stage.
     """
 
@@ -381,6 +400,7 @@ class DesignResult:
     candidates: tuple[str, ...]
     timings: dict[str, float]
     inseparable: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+    pairs: list[tuple[str, str]] = dataclasses.field(default_factory=list)
 
     @property
     def gain_over_reference(self) -> float:
@@ -390,6 +410,15 @@ class DesignResult:
         if not (math.isfinite(self.value) and math.isfinite(self.reference_value)):
             return float("nan")
         return float(math.exp(self.value - self.reference_value))
+
+    def smallest_separation(self, reference: bool = False) -> float | None:
+        """The smallest separation (chi-square) over the counted :attr:`pairs`, of the
+        design or of the reference run; ``None`` for a Fisher design."""
+        D = self.reference_separation if reference else self.separation
+        if D is None or not self.pairs:
+            return None
+        idx = {n: i for i, n in enumerate(self.candidates)}
+        return float(min(D[idx[a], idx[b]] for a, b in self.pairs))
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready values (no trajectories)."""
@@ -402,6 +431,8 @@ class DesignResult:
             "candidates": list(self.candidates), "value": self.value,
             "reference_value": self.reference_value,
             "gain_over_reference": self.gain_over_reference,
+            "smallest_separation": self.smallest_separation(),
+            "reference_smallest_separation": self.smallest_separation(reference=True),
             "separation": mat(self.separation),
             "reference_separation": mat(self.reference_separation),
             "fisher": mat(self.fisher), "reference_fisher": mat(self.reference_fisher),
@@ -409,6 +440,7 @@ class DesignResult:
             "start_values": self.start_values.tolist(), "history": self.history.tolist(),
             "limits_ok": self.limits_ok, "limit_report": dict(self.limit_report),
             "inseparable": [list(p) for p in self.inseparable],
+            "pairs": [list(p) for p in self.pairs],
             "timings_s": dict(self.timings),
         }  # fmt: skip
 
@@ -507,21 +539,29 @@ def design_input(
     z = jnp.asarray(z)
     pairs, inseparable, one_way = None, [], []
     if criterion == "discriminate":
-        # A pair that no probe run separates (the chirp and the random starts, to 1e-6 of
-        # the noise) is left out of the criterion: e.g. a friction torque and a rolling
-        # moment at one normal load predict every torque profile alike.
+        # A pair that no probe run separates (the chirp and the random starts: a chi-square
+        # below INSEPARABLE_CHI2) is left out of the criterion, or its min would be all the
+        # design looks at: e.g. a friction torque and a rolling moment at one normal load
+        # predict every torque profile alike (measured: 5e-4, against 8-10 for the pairs
+        # with a Stribeck friction, on the benchmark's smooth-Coulomb case).
         probes = np.stack([discrimination(cands, np.asarray(zi) * limits.torque_max, limits,
                                           sig, config=config) for zi in z])  # fmt: skip
         n = len(cands)
         most = probes.max(axis=0)
-        pairs = tuple((a, b) for a in range(n) for b in range(n) if a != b and most[a, b] > 1e-6)
+        cut = INSEPARABLE_CHI2
+        holds = {
+            (a, b) for a in range(n) for b in range(n) if a != b and _holds(cands[b], cands[a])
+        }
+        pairs = tuple((a, b) for a in range(n) for b in range(n)
+                      if a != b and (a, b) not in holds and most[a, b] > cut)  # fmt: skip
         inseparable = sorted({tuple(sorted((cands[a].name, cands[b].name)))
                               for a in range(n) for b in range(n)
-                              if a != b and max(most[a, b], most[b, a]) <= 1e-6})  # fmt: skip
+                              if a != b and max(most[a, b], most[b, a]) <= cut})  # fmt: skip
         # One way only: b refitted reproduces a's runs (b holds a as a special case), so
         # the run is judged by how well a mimics b's.
         one_way = [(cands[b].name, cands[a].name) for a in range(n) for b in range(n)
-                   if a != b and most[a, b] <= 1e-6 < most[b, a]]  # fmt: skip
+                   if a != b and ((a, b) in holds or most[a, b] <= cut < most[b, a])
+                   and (b, a) in pairs]  # fmt: skip
         if not pairs:
             return _inseparable_result(cands, limits, ref, probes[0], inseparable, criterion,
                                        channels, config, t0)  # fmt: skip
@@ -577,6 +617,7 @@ def design_input(
         predicted=predicted, history=np.asarray(history), start_values=best_v, limits_ok=ok,
         limit_report=report, status=status, message=message,
         candidates=tuple(c.name for c in cands), timings=timings, inseparable=inseparable,
+        pairs=[] if pairs is None else [(cands[a].name, cands[b].name) for a, b in pairs],
     )  # fmt: skip
 
 
@@ -602,6 +643,13 @@ def _inseparable_result(cands, limits, ref, D, inseparable, criterion, channels,
     )  # fmt: skip
 
 
+def _holds(general: Candidate, special: Candidate) -> bool:
+    """Whether ``general``'s effect holds ``special``'s as a special case."""
+    if not general.effect or not special.effect or general.effect not in fx.EFFECTS.names():
+        return False
+    return special.effect in fx.EFFECTS[general.effect].special_cases
+
+
 def _speed_channel(c: Candidate) -> tuple[str, ...]:
     return ("v",) if "v" in c.model.state_names else ()
 
@@ -620,6 +668,7 @@ def _limit_report(knots, limits: InputLimits, predicted) -> dict[str, float]:
     return out
 
 
+@float64_entry
 def check_separation(
     candidates: Sequence[Candidate],
     knots: Float[ArrayLike, " k"],

@@ -1342,10 +1342,11 @@ def _equivalents(
     """The round's other contenders whose predictions on the training runs are those of
     ``chosen``'s fit within :data:`EQUIVALENT_CHI2` (judged on the round's fits, which
     share one set of runs), with that distance, closest first; not those whose fit is
-    not physical (``implausible(c)`` not empty) and not those that hold ``chosen`` as a
-    special case: a Stribeck friction that predicts the runs as a viscous one is that
-    viscous friction (measured on the robot: T_c = -2e-4, w_s = 4e-4 rad/s and an
-    undetermined T_s = -3.4 N m reported as the alternative to b = 0.030 N m s/rad)."""
+    not physical (``implausible(c)`` not empty) and not those that hold ``chosen`` or
+    another of the set as a special case: a Stribeck friction that predicts the runs as a
+    viscous one is that viscous friction (measured on the robot: T_c = -2e-4, w_s = 4e-4
+    rad/s and an undetermined T_s = -3.4 N m reported as the alternative to b = 0.030
+    N m s/rad)."""
     ref = next((c for c in rows if c.effect == chosen and c.fit is not None), None)
     if ref is None:
         return []
@@ -1358,6 +1359,14 @@ def _equivalents(
         d2 = _prediction_chi2(ref, c)
         if d2 < EQUIVALENT_CHI2:
             out.append((c, d2))
+    # Nor one that holds another of the set as a special case: a Stribeck friction that
+    # predicts the runs as the Coulomb friction beside it is that Coulomb friction
+    # (measured on the independent smooth-Coulomb case: a rolling moment named, "or Coulomb
+    # friction, or Stribeck friction", the last refitted to the same torque).
+    names = {c.effect for c, _ in out}
+    out = [
+        (c, d2) for c, d2 in out if not any(_generalises(c.effect, o) for o in names - {c.effect})
+    ]
     return sorted(out, key=lambda x: x[1])
 
 

@@ -247,12 +247,12 @@ class DesignExperiment(Experiment):
             coords={"time": ("time", t, {"units": "s"})},
         )  # fmt: skip
         ds.attrs.update(name=cfg.name, experiment=self.name)
-        off = _smallest(res.separation)
+        off = res.smallest_separation()
         metrics = {"criterion_value": res.value, "reference_value": res.reference_value,
                    "gain_over_reference": res.gain_over_reference,
                    "smallest_separation_chi2": off,
-                   "reference_smallest_separation_chi2": _smallest(res.reference_separation),
-                   "checked_smallest_separation_chi2": _smallest(checked)}  # fmt: skip
+                   "reference_smallest_separation_chi2": res.smallest_separation(True),
+                   "checked_smallest_separation_chi2": _smallest(checked, res)}  # fmt: skip
         defs = {
             "criterion_value": "the design's criterion (log smallest refit chi-square, or log "
             "det / log smallest eigenvalue of the relative Fisher information)",
@@ -286,12 +286,12 @@ class DesignExperiment(Experiment):
         fig.savefig(path, format="png", dpi=dpi)
 
 
-def _smallest(D) -> float | None:
-    if D is None:
+def _smallest(D, res) -> float | None:
+    """The smallest of ``D`` over the pairs the design counts."""
+    if D is None or not res.pairs:
         return None
-    D = np.asarray(D)
-    off = [D[a, b] for a in range(len(D)) for b in range(len(D)) if a != b and D[a, b] > 1e-6]
-    return float(min(off)) if off else None
+    idx = {n: i for i, n in enumerate(res.candidates)}
+    return float(min(D[idx[a], idx[b]] for a, b in res.pairs))
 
 
 def _csv(cols: dict[str, np.ndarray]) -> str:

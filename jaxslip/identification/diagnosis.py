@@ -1359,15 +1359,18 @@ def _equivalents(
         d2 = _prediction_chi2(ref, c)
         if d2 < EQUIVALENT_CHI2:
             out.append((c, d2))
-    # Nor one that holds another of the set as a special case: a Stribeck friction that
-    # predicts the runs as the Coulomb friction beside it is that Coulomb friction
-    # (measured on the independent smooth-Coulomb case: a rolling moment named, "or Coulomb
-    # friction, or Stribeck friction", the last refitted to the same torque).
-    names = {c.effect for c, _ in out}
-    out = [
-        (c, d2) for c, d2 in out if not any(_generalises(c.effect, o) for o in names - {c.effect})
+    return sorted(_drop_nested(out), key=lambda x: x[1])
+
+
+def _drop_nested(alike: list[tuple[CandidateFit, float]]) -> list[tuple[CandidateFit, float]]:
+    """``alike`` without those that hold another of it as a special case: a Stribeck
+    friction that predicts the runs as the Coulomb friction beside it is that Coulomb
+    friction (measured on the independent smooth-Coulomb case: a rolling moment named, "or
+    Coulomb friction, or Stribeck friction", the last refitted to the same torque)."""
+    names = {c.effect for c, _ in alike}
+    return [
+        (c, d2) for c, d2 in alike if not any(_generalises(c.effect, o) for o in names - {c.effect})
     ]
-    return sorted(out, key=lambda x: x[1])
 
 
 def _screen(
@@ -2503,7 +2506,7 @@ def _swaps(setup: _Setup, current: list[int], final: CandidateFit, rounds, named
             if not _generalises(r.effect, lab)
             and (d2 := _prediction_chi2(final, r)) < EQUIVALENT_CHI2
         ]
-        out[lab] = sorted(eq, key=lambda x: x[1])
+        out[lab] = sorted(_drop_nested(eq), key=lambda x: x[1])
     return final, out
 
 

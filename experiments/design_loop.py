@@ -1,10 +1,12 @@
 """Closing the loop: a diagnosis's ambiguity settled by a designed run.
 
-For each ambiguous case of the independent benchmark (runs from
+For each case (the independent benchmark's ambiguous ones, and two whose runs are too
+gentle to tell a wheel torque from a body force; runs from
 ``experiments/independent_runs.py``, which imports nothing of jaxslip): diagnose the
 case's runs; take the ambiguous finding's explanations as the candidates
-(``jaxslip.design.candidates_from_diagnosis``); design a run of the same length, sample
-rate and torque limits as the case's runs (``jaxslip.design.design_input``); measure it
+(``jaxslip.design.candidates_from_diagnosis``); design a run of the same length and
+sample rate, within the rig's torque limits (``RIG``; the benchmark's pulses reach 10 N m)
+(``jaxslip.design.design_input``); measure it
 *under the hidden truth* with the generator (its physics and its noise), add it to the
 training runs and diagnose again. The same with a hand-made chirp of the same limits in its
 place. Each case in a fresh process (compilation included), on the 2-core CPU::
@@ -32,7 +34,8 @@ from diagnose_independent import PARAMS, measured_runs  # noqa: E402
 
 RESULTS = Path(__file__).parent / "results"
 OUT = RESULTS / "design_loop.jsonl"
-CASES = ("coulomb_smooth", "lag+moment")
+CASES = ("coulomb_smooth", "lag+moment", "rolling_resistance_gentle", "coulomb_gentle")
+RIG = {"torque_max": 10.0, "torque_rate_max": 200.0}  # N m, N m/s: what the rig's motor can do
 SAMPLES, RUNS, MAX_TIME = 2000, 3, 170.0
 
 
@@ -65,12 +68,9 @@ def run_case(case: str) -> dict:
     if d.status != "ambiguous":
         return row
     cands = design.candidates_from_diagnosis(d, measured[0].model, PARAMS)
-    taus = np.stack([np.asarray(r.model.torque.values) for r in measured])
     dt = 1.0 / ir.FS
-    limits = design.InputLimits(
-        duration=(SAMPLES - 1) * dt, sample_rate=ir.FS, torque_max=float(np.max(np.abs(taus))),
-        torque_rate_max=float(np.max(np.abs(np.diff(taus, axis=1)))) / dt, n_knots=21,
-    )  # fmt: skip
+    limits = design.InputLimits(duration=(SAMPLES - 1) * dt, sample_rate=ir.FS, n_knots=21,
+                                **RIG)  # fmt: skip
     sigma = {c: float(np.median(np.asarray(measured[0].sigma[c]))) for c in ("v", "thetadot")}
     t0 = time.perf_counter()
     res = design.design_input(cands, limits, sigma, starts=4, steps=25)

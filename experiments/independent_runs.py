@@ -553,9 +553,10 @@ def simulate_wheel(ts, tau_cmd, ph: WheelPhysics):
     return out
 
 
-def wheel_torque(n: int, rng: np.random.Generator) -> np.ndarray:
+def wheel_torque(n: int, rng: np.random.Generator, pulses: bool = True) -> np.ndarray:
     """A drive torque command (N m) at ``n`` samples that changes at every sample (see the
-    module docstring)."""
+    module docstring); without ``pulses``, gentle: the wheel never passes the traction
+    peak (the same random draws)."""
     t = np.arange(n) / FS
     T = t[-1] if n > 1 else 1.0
     peak = W_PEAK_TORQUE
@@ -565,12 +566,13 @@ def wheel_torque(n: int, rng: np.random.Generator) -> np.ndarray:
     trap = np.clip(np.minimum(phase / 0.2, (0.9 - phase) / 0.2), 0.0, 1.0) * height
     first = rng.choice([-1.0, 1.0])
     sign = np.where((t // period) % 2 == 0, first, -first)  # reversals
-    pulses = np.where((phase > 0.45) & (phase < 0.48), rng.uniform(1.4, 1.7) * peak, 0.0)
+    kick = np.where((phase > 0.45) & (phase < 0.48), rng.uniform(1.4, 1.7) * peak, 0.0)
+    kick = kick if pulses else 0.0 * kick
     f0, f1 = rng.uniform(0.08, 0.12), rng.uniform(0.3, 0.5)
     chirp = 0.1 * peak * np.sin(2 * np.pi * (f0 + f1 * t / T) * t + rng.uniform(0, 2 * np.pi))
     walk = np.cumsum(rng.normal(0.0, 0.01 * peak, n)) / np.sqrt(n)
     start = np.clip(t / (0.02 * T), 0.0, 1.0)  # from rest and zero command, as a log starts
-    return start * (sign * (trap + pulses) + chirp + walk)
+    return start * (sign * (trap + kick) + chirp + walk)
 
 
 # ------------------------------------------------------------------ the omni robot
@@ -888,11 +890,12 @@ def wheel_case(case: str, n_samples: int = 2000, n_runs: int = 4, seed: int = 0)
     "thetadot" (rad/s)}, "sigma": {channel: float or (n,) array}, "truth": {...}}``. The
     torques depend on ``seed``, the case's own seed and the run, not on the effect, so a
     case and ``none:0`` share their torques (and noise draws) run by run."""
-    spec = WHEEL_CASES[case]
+    spec = {**WHEEL_CASES, **LOOP_CASES}[case]
     runs = []
     for k in range(n_runs):
         base = (seed, spec["seed"], k)
-        tau = wheel_torque(n_samples, np.random.default_rng(_seed("torque", *base)))
+        rng = np.random.default_rng(_seed("torque", *base))
+        tau = wheel_torque(n_samples, rng, pulses=not spec.get("gentle", False))
         runs.append(wheel_run(case, tau, k=k, seed=seed))
     return runs
 
@@ -901,7 +904,7 @@ def wheel_run(case: str, tau: np.ndarray, k: int = 0, seed: int = 0, name: str |
     """One run of ``case`` under the torque command ``tau`` (N m at 100 Hz, from rest): the
     case's physics of run ``k`` (an adhesion patch is in run 0 only) and its noise, drawn
     as :func:`wheel_case` draws run ``k``'s (same seeds). A designed run is measured so."""
-    spec = WHEEL_CASES[case]
+    spec = {**WHEEL_CASES, **LOOP_CASES}[case]
     n_samples = len(tau)
     ts = np.arange(n_samples) / FS
     base = (seed, spec["seed"], k)
@@ -965,6 +968,23 @@ def robot_case(case: str, n_samples: int = 2000, n_runs: int = 4, seed: int = 0)
         truth["max_slip"] = [float(np.max(np.abs(sol[f"slip{i}"]))) for i in (1, 2, 3)]
         runs.append(_run(k, ts, taus, data, sigma, truth))
     return runs
+
+
+# Cases of the design benchmark (experiments/design_loop.py), not of the diagnosis's: runs
+# too gentle to tell the physics apart (the wheel never passes the traction peak), where a
+# friction torque on the wheel and a force on the body look alike.
+LOOP_CASES: dict[str, dict[str, Any]] = {
+    "rolling_resistance_gentle": {
+        **_wheel(
+            ["rolling_resistance"], "c_rr = 0.008: R = 0.16 N; gentle runs (no pulses)", c_rr=0.008
+        ),
+        "gentle": True,
+    },
+    "coulomb_gentle": {
+        **_wheel(_FRICTION, "T_c = 0.05 N m (smooth sign); gentle runs (no pulses)", coulomb=0.05),
+        "gentle": True,
+    },
+}
 
 
 def cases(vehicle: str) -> dict[str, dict[str, Any]]:

@@ -106,6 +106,9 @@ def table(rows: list[dict]) -> str:
     def fmt(n: dict) -> str:
         return "; ".join(f"{k}" + (f" (or {', '.join(v)})" if v else "") for k, v in n.items())
 
+    def num(x) -> str:
+        return "inseparable" if x is None else f"{x:.3g}"
+
     lines = ["| case | before | candidates | smallest separation (chi2): designed / chirp | "
              "with the designed run | with the chirp | wall (diagnose, design) |",
              "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -116,7 +119,7 @@ def table(rows: list[dict]) -> str:
             continue
         lines.append(
             f"| {r['case']} | {r['status_before']}: {fmt(r['named_before'])} | "
-            f"{', '.join(r['candidates'])} | {r['smallest']:.3g} / {r['reference_smallest']:.3g} "
+            f"{', '.join(r['candidates'])} | {num(r['smallest'])} / {num(r['reference_smallest'])} "
             f"| {r['designed']['status']}: "
             f"{fmt(r['designed']['named'])} | {r['chirp']['status']}: {fmt(r['chirp']['named'])} "
             f"| {r['diagnose_s']:.0f} s, {r['design_s']:.0f} s |"

@@ -137,12 +137,39 @@ def test_a_fisher_design_pins_the_parameters_better_than_the_chirp():
                          ("curve.mu_peak", "curve.lambda_peak"))  # fmt: skip
     limits = design.InputLimits(duration=2.0, sample_rate=25.0, torque_max=9.0,
                                 torque_rate_max=30.0, n_knots=6)  # fmt: skip
+    gentle = design.steps_input(limits, levels=(0.15, 0.0))  # the runs the user has: no slip
     with js.float64_mode():
+        prior = design.fisher_information(c, gentle, limits, {"v": 0.01})
         res = design.design_input([c], limits, {"v": 0.01}, criterion="d_optimal", starts=2,
-                                  steps=5)  # fmt: skip
+                                  steps=5, prior_fisher=prior)  # fmt: skip
     assert res.limits_ok and res.fisher.shape == (2, 2)
-    assert np.linalg.slogdet(res.fisher)[1] == pytest.approx(res.value, abs=1e-6)
+    assert np.linalg.slogdet(res.fisher + prior)[1] == pytest.approx(res.value, abs=1e-6)
     assert res.value >= res.reference_value
+    se = res.relative_standard_errors
+    # Below the traction peak only mu_peak / lambda_peak is seen: the gentle runs alone
+    # leave the two undetermined (a singular information); with the designed run both are.
+    assert se["before"]["curve.lambda_peak"] is None or se["before"]["curve.lambda_peak"] > 1
+    for p in c.free:
+        assert se["after"][p] is not None and se["after"][p] < 0.1, se
+    with pytest.raises(ValueError, match=r"prior_fisher must be a finite \(2, 2\) matrix"):
+        design.design_input([c], limits, {"v": 0.01}, criterion="d_optimal", steps=0,
+                            prior_fisher=np.eye(3))  # fmt: skip
+
+
+@pytest.mark.slow
+def test_the_fisher_information_of_a_fit_is_that_of_its_runs():
+    c = design.Candidate("wheel", js.SingleWheel(curve=CURVE, torque=js.Constant(0.0)),
+                         ("curve.mu_peak", "curve.lambda_peak"))  # fmt: skip
+    limits = design.InputLimits(duration=2.0, sample_rate=25.0, torque_max=9.0,
+                                torque_rate_max=30.0, n_knots=6)  # fmt: skip
+    knots = design.chirp_input(limits)
+    with js.float64_mode():
+        data = design.predict(c, knots, limits, ["v"])
+        model = c.with_input(design.knot_input(knots, limits))
+        fit = js.fit_dynamics(model, data["t"], {"v": data["v"]}, params=list(c.free),
+                              sigma=0.01)  # fmt: skip
+        F = design.fisher_information(c, knots, limits, {"v": 0.01})
+    np.testing.assert_allclose(design.fisher_from_fit(fit, c), F, rtol=1e-3)
 
 
 def test_candidates_no_torque_profile_separates_are_reported_not_designed_for():

@@ -46,6 +46,7 @@ from jaxslip.design.runs import (
     check_separation,
     design_input,
     discrimination,
+    fisher_from_fit,
     fisher_information,
     predict,
 )
@@ -62,6 +63,7 @@ __all__ = [
     "chirp_input",
     "design_input",
     "discrimination",
+    "fisher_from_fit",
     "fisher_information",
     "knot_input",
     "predict",

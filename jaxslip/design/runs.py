@@ -35,6 +35,7 @@ __all__ = [
     "check_design",
     "check_separation",
     "design_input",
+    "fisher_from_fit",
     "discrimination",
     "fisher_information",
     "predict",
@@ -227,7 +228,7 @@ def _fisher(c: Candidate, knots, limits, channels, sigma, config):
     return J.T @ J, _speed_penalty([speed], limits)
 
 
-def _criterion(z, cands, limits, channels, sigma, config, kind, pairs=None):
+def _criterion(z, cands, limits, channels, sigma, config, kind, pairs=None, prior=None):
     """The design's objective (to maximise) at unconstrained knots ``z`` (units of
     ``torque_max``): the log of the smallest refit chi-square, or the log-determinant /
     log smallest eigenvalue of the relative Fisher information; minus the speed
@@ -241,6 +242,8 @@ def _criterion(z, cands, limits, channels, sigma, config, kind, pairs=None):
         val = jnp.log(jnp.min(off) + 1e-300)
     else:
         F, pen = _fisher(cands[0], knots, limits, channels, sigma, config)
+        if prior is not None:  # the runs the user already has
+            F = F + prior
         F = F + 1e-12 * jnp.trace(F) * jnp.eye(F.shape[0])
         if kind == "d_optimal":
             val = jnp.linalg.slogdet(F)[1]
@@ -250,13 +253,13 @@ def _criterion(z, cands, limits, channels, sigma, config, kind, pairs=None):
 
 
 @eqx.filter_jit
-def _value_and_grad(z, cands, limits, channels, sigma, config, kind, pairs=None):
+def _value_and_grad(z, cands, limits, channels, sigma, config, kind, pairs=None, prior=None):
     """Criterion and its gradient w.r.t. ``z`` for a batch of starts ``z`` ``(S, k)``, in
     forward mode (one tangent per knot; the solves' own sensitivities nested inside)."""
     TRACE_COUNTS["design_step"] += 1
 
     def one(zi):
-        f = lambda x: _criterion(x, cands, limits, channels, sigma, config, kind, pairs)  # noqa: E731
+        f = lambda x: _criterion(x, cands, limits, channels, sigma, config, kind, pairs, prior)  # noqa: E731
         basis = jnp.eye(zi.shape[0], dtype=zi.dtype)
         vals, grads = jax.vmap(lambda e: jax.jvp(f, (zi,), (e,)))(basis)
         return vals[0], grads
@@ -377,6 +380,10 @@ class DesignResult:
             criterion; named in ``message``).
         pairs: the ordered pairs ``(a, b)`` the criterion counts (``b`` refitted to ``a``'s
             run; the smallest of their separations is the criterion).
+        relative_standard_errors: for a Fisher design, ``{"before", "after",
+            "after_reference"}``: each parameter's predicted relative standard error from
+            the prior runs alone (``None`` without ``prior_fisher``), with the designed run
+            added, and with the reference run added instead.
         timings: wall seconds by stage.
     """
 
@@ -401,6 +408,7 @@ class DesignResult:
     timings: dict[str, float]
     inseparable: list[tuple[str, str]] = dataclasses.field(default_factory=list)
     pairs: list[tuple[str, str]] = dataclasses.field(default_factory=list)
+    relative_standard_errors: dict[str, Any] | None = None
 
     @property
     def gain_over_reference(self) -> float:
@@ -441,6 +449,7 @@ class DesignResult:
             "limits_ok": self.limits_ok, "limit_report": dict(self.limit_report),
             "inseparable": [list(p) for p in self.inseparable],
             "pairs": [list(p) for p in self.pairs],
+            "relative_standard_errors": self.relative_standard_errors,
             "timings_s": dict(self.timings),
         }  # fmt: skip
 
@@ -495,6 +504,7 @@ def design_input(
     learning_rate: float = 0.05,
     key: PRNGKeyArray | None = None,
     config: SolverConfig | None = None,
+    prior_fisher: ArrayLike | None = None,
 ) -> DesignResult:
     """Design the torque of a new run within ``limits``, by gradient through the solves.
 
@@ -513,6 +523,10 @@ def design_input(
         learning_rate: Adam's step, in units of ``torque_max``.
         key: PRNG key of the random starts (default ``PRNGKey(0)``).
         config: the solves (default :data:`DEFAULT_CONFIG`: forward mode is required).
+        prior_fisher: for a Fisher design, the relative Fisher information of the runs the
+            user already has, shape ``(p, p)`` in the order of ``candidate.free``
+            (:func:`fisher_from_fit`): the design maximises the criterion of the sum, and
+            the result gives the relative standard errors before and after.
 
     Returns:
         A :class:`DesignResult`; the separation it reports is the linearised one (check it
@@ -524,6 +538,15 @@ def design_input(
     if not (isinstance(steps, int) and steps >= 0):
         raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
     cands, channels, sig, config = _checked(candidates, sigma, config, criterion)
+    prior = None
+    if prior_fisher is not None:
+        p = len(cands[0].free)
+        prior = np.asarray(prior_fisher, dtype=np.float64)
+        if criterion == "discriminate" or prior.shape != (p, p) or not np.all(np.isfinite(prior)):
+            raise ValueError(f"prior_fisher must be a finite ({p}, {p}) matrix (the order of "
+                             f"candidate.free) for a Fisher design, got shape {prior.shape} "
+                             f"with criterion {criterion!r}")  # fmt: skip
+        prior = jnp.asarray(0.5 * (prior + prior.T))
     if config.adjoint != "forward":
         raise ValueError(f"config.adjoint must be 'forward' for a design (forward-mode "
                          f"sensitivities and gradient), got {config.adjoint!r}")  # fmt: skip
@@ -570,7 +593,8 @@ def design_input(
     best_z, best_v = np.asarray(z), np.full(starts, -np.inf)
     history = []
     for _ in range(steps + 1):
-        vals, grads = _value_and_grad(z, cands, limits, channels, sig, config, criterion, pairs)
+        vals, grads = _value_and_grad(z, cands, limits, channels, sig, config, criterion, pairs,
+                                      prior)  # fmt: skip
         vals, grads = np.asarray(vals), np.asarray(grads)
         better = np.isfinite(vals) & (vals > best_v)
         best_v = np.where(better, vals, best_v)
@@ -587,7 +611,7 @@ def design_input(
     i = int(np.argmax(best_v))
     knots = np.asarray(project_knots(best_z[i] * limits.torque_max, limits))
     ref_v = float(_criterion_jit(jnp.asarray(ref / limits.torque_max), cands, limits, channels, sig,
-                             config, criterion, pairs))  # fmt: skip
+                             config, criterion, pairs, prior))  # fmt: skip
     status, message = "successful", ""
     if inseparable:
         message = _inseparable_text(inseparable, cands)
@@ -598,13 +622,19 @@ def design_input(
             for g, sp in one_way)  # fmt: skip
     if not np.isfinite(best_v[i]):
         status, message = "failed", "no start gave a finite criterion (every solve failed?)"
-    sep = ref_sep = fish = ref_fish = None
+    sep = ref_sep = fish = ref_fish = se = None
     if criterion == "discriminate":
         sep = discrimination(cands, knots, limits, sig, config=config)
         ref_sep = discrimination(cands, ref, limits, sig, config=config)
     else:
         fish = fisher_information(cands[0], knots, limits, sig, config=config)
         ref_fish = fisher_information(cands[0], ref, limits, sig, config=config)
+        F0 = 0.0 if prior is None else np.asarray(prior)
+        se = {
+            "before": None if prior is None else _relative_se(np.asarray(prior), cands[0]),
+            "after": _relative_se(fish + F0, cands[0]),
+            "after_reference": _relative_se(ref_fish + F0, cands[0]),
+        }
     predicted = {c.name: predict(c, knots, limits, channels + _speed_channel(c), config=config)
                  for c in cands}  # fmt: skip
     report = _limit_report(knots, limits, predicted)
@@ -618,7 +648,37 @@ def design_input(
         limit_report=report, status=status, message=message,
         candidates=tuple(c.name for c in cands), timings=timings, inseparable=inseparable,
         pairs=[] if pairs is None else [(cands[a].name, cands[b].name) for a, b in pairs],
+        relative_standard_errors=se,
     )  # fmt: skip
+
+
+def _relative_se(F: np.ndarray, c: Candidate) -> dict[str, float | None]:
+    """Relative standard errors ``sqrt(diag(F^-1))`` by parameter (``None`` where ``F`` is
+    singular: the runs do not pin it)."""
+    try:
+        cov = np.linalg.inv(F)
+    except np.linalg.LinAlgError:
+        return dict.fromkeys(c.free)
+    d = np.diag(cov)
+    return {p: (float(np.sqrt(v)) if v > 0 and np.isfinite(v) else None)
+            for p, v in zip(c.free, d, strict=True)}  # fmt: skip
+
+
+def fisher_from_fit(fit: Any, candidate: Candidate) -> np.ndarray:
+    """The relative Fisher information of ``candidate.free`` in the runs a fit used:
+    ``J^T J`` of the fit's Jacobian of normalised residuals (:attr:`DynamicsFit.jacobian`)
+    on those parameters, each column times the parameter's fitted value (1 where it is 0),
+    for :func:`design_input`'s ``prior_fisher``. The fit's parameter paths must be the
+    candidate's (``fit_dynamics(candidate.model, ..., params=candidate.free)``)."""
+    names = list(fit.element_names)
+    missing = [p for p in candidate.free if p not in names]
+    if missing:
+        raise ValueError(f"the fit did not free {missing} (it freed {names}): fit the "
+                         "candidate's free parameters")  # fmt: skip
+    J = np.nan_to_num(np.asarray(fit.jacobian))[:, [names.index(p) for p in candidate.free]]
+    v = np.asarray([float(np.asarray(fit.values[p])) for p in candidate.free])
+    J = J * np.where(v == 0, 1.0, np.abs(v))
+    return J.T @ J
 
 
 def _inseparable_text(pairs, cands) -> str:

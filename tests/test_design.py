@@ -195,3 +195,28 @@ def test_a_candidate_that_holds_another_is_judged_the_other_way_only():
     assert design_runs._holds(stribeck, coulomb) and not design_runs._holds(coulomb, stribeck)
     assert not design_runs._holds(drag, coulomb)
     assert not design_runs._holds(design.Candidate("x", coulomb.model), coulomb)  # no effect id
+
+
+def test_the_fisher_information_from_a_fit_record_inverts_its_covariance():
+    F = np.array([[40.0, -12.0], [-12.0, 9.0]])  # relative
+    v = np.array([0.8, 0.15])
+    cov = np.linalg.inv(F / np.outer(v, v))
+    se = np.sqrt(np.diag(cov))
+    R = cov / np.outer(se, se)
+    names = ["curve.mu_peak", "curve.lambda_peak"]
+    record = {"values": dict(zip(names, v, strict=True)),
+              "standard_errors": dict(zip(names, se, strict=True)),
+              "correlation": {a: {b: R[i, j] for j, b in enumerate(names)}
+                              for i, a in enumerate(names)}}  # fmt: skip
+    c = design.Candidate("wheel", js.SingleWheel(curve=CURVE, torque=js.Constant(0.0)),
+                         tuple(names))  # fmt: skip
+    np.testing.assert_allclose(design.fisher_from_record(record, c), F, rtol=1e-12)
+    augmented = design.Candidate("aug", wheel(fx.ViscousBearingFriction()),
+                                 tuple(f"base.{n}" for n in names))  # fmt: skip
+    np.testing.assert_allclose(design.fisher_from_record(record, augmented), F, rtol=1e-12)
+    with pytest.raises(ValueError, match=r"the fit record has no \['effects.0.b'\]"):
+        design.fisher_from_record(record, design.Candidate("b", augmented.model,
+                                                           ("effects.0.b",)))  # fmt: skip
+    record["standard_errors"]["curve.lambda_peak"] = None
+    with pytest.raises(ValueError, match=r"does not determine \['curve.lambda_peak'\]"):
+        design.fisher_from_record(record, c)

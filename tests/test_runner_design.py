@@ -86,6 +86,32 @@ def test_candidates_from_a_diagnosis_summary(tmp_path, capsys):
     assert code != 0 and "reports no ambiguous finding" in err, err
 
 
+def test_a_prior_fit_adds_the_users_runs_to_a_fisher_design(tmp_path, capsys):
+    names = ["curve.mu_peak", "curve.lambda_peak"]
+    corr = {a: {b: 1.0 if a == b else 0.5 for b in names} for a in names}
+    fit = {"values": {"curve.mu_peak": 0.8, "curve.lambda_peak": 0.15},
+           "standard_errors": {"curve.mu_peak": 0.01, "curve.lambda_peak": 0.004},
+           "correlation": corr}  # fmt: skip
+    (tmp_path / "fit.json").write_text(json.dumps({"members": [{"fit": fit}]}))
+    a, b = TEXT.index("  effects:\n"), TEXT.index("params:")
+    text = (
+        (TEXT[:a] + "  effects: [{effect: none}]\n" + TEXT[b:])
+        .replace(
+            "params: [curve.mu_peak]",
+            "params: [curve.mu_peak, curve.lambda_peak]\nprior_fit: fit.json",
+        )
+        .replace("criterion: discriminate", "criterion: d_optimal")
+    )
+    from jaxslip.cli.runner import Reporter, load_plan
+
+    plan, _ = load_plan(write(tmp_path, text), Reporter(quiet=True))
+    F = plan.config._prior
+    assert F.shape == (2, 2) and F[0, 0] > 0 and F[0, 1] < 0  # positively correlated errors
+    code, _, err = run_cli(capsys, "validate", write(tmp_path, text.replace(
+        "criterion: d_optimal", "criterion: discriminate")))  # fmt: skip
+    assert code != 0 and "prior_fit" in err
+
+
 def test_design_refuses_another_kind(capsys):
     code, _, err = run_cli(capsys, "design", CONFIGS / "diagnose_wheel.yaml", "--out", "x")
     assert code != 0 and "`jaxslip design` runs configs with experiment: design" in err

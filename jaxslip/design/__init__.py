@@ -47,6 +47,7 @@ from jaxslip.design.runs import (
     design_input,
     discrimination,
     fisher_from_fit,
+    fisher_from_record,
     fisher_information,
     predict,
 )
@@ -64,6 +65,7 @@ __all__ = [
     "design_input",
     "discrimination",
     "fisher_from_fit",
+    "fisher_from_record",
     "fisher_information",
     "knot_input",
     "predict",

@@ -36,6 +36,7 @@ __all__ = [
     "check_separation",
     "design_input",
     "fisher_from_fit",
+    "fisher_from_record",
     "discrimination",
     "fisher_information",
     "predict",
@@ -679,6 +680,30 @@ def fisher_from_fit(fit: Any, candidate: Candidate) -> np.ndarray:
     v = np.asarray([float(np.asarray(fit.values[p])) for p in candidate.free])
     J = J * np.where(v == 0, 1.0, np.abs(v))
     return J.T @ J
+
+
+def fisher_from_record(record: Mapping[str, Any], candidate: Candidate) -> np.ndarray:
+    """:func:`fisher_from_fit` from a fit's JSON record (:meth:`DynamicsFit.to_dict`, as in
+    a ``fit_dynamics`` summary's ``members[k]["fit"]``): the inverse of the covariance
+    ``diag(se) R diag(se)`` of ``candidate.free``, each row and column times the fitted
+    value. A path ``base.X`` of an augmented candidate is the fit's ``X``."""
+    vals, ses, corr = record["values"], record["standard_errors"], record["correlation"]
+    paths = [p if p in vals or not p.startswith("base.") else p[len("base."):]
+             for p in candidate.free]  # fmt: skip
+    missing = [p for p in paths if p not in vals]
+    if missing:
+        raise ValueError(f"the fit record has no {missing} (it fitted {sorted(vals)}): fit the "
+                         "candidate's free parameters")  # fmt: skip
+    bad = [p for p in paths if ses.get(p) is None or not np.isfinite(ses[p]) or ses[p] <= 0]
+    if bad:
+        raise ValueError(f"the fit does not determine {bad} (no finite standard error): its "
+                         "runs carry no information on them to add")  # fmt: skip
+    se = np.asarray([float(ses[p]) for p in paths])
+    R = np.asarray([[1.0 if a == b else float(corr[a][b] or 0.0) for b in paths] for a in paths])
+    F = np.linalg.inv(se[:, None] * R * se[None, :])
+    v = np.asarray([float(vals[p]) for p in paths])
+    d = np.where(v == 0, 1.0, np.abs(v))
+    return d[:, None] * F * d[None, :]
 
 
 def _inseparable_text(pairs, cands) -> str:

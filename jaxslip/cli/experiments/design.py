@@ -12,6 +12,8 @@ pins parameters (:func:`jaxslip.design.design_input`)::
     limits: {duration: 10.0, sample_rate: 100.0, torque_max: 9.0, torque_rate_max: 30.0,
              n_knots: 41, speed_max: null}     # s, Hz, N m, N m/s, -, m/s
     sigma: {v: 0.01, thetadot: 0.03}           # noise sd of the measured channels
+    prior_fit: null                # a fit_dynamics summary.json of the runs the user has: a
+                                   # Fisher design adds the new run's information to theirs
     starts: 4                      # optimised together (vmapped); the first is the chirp
     steps: 40                      # Adam steps
     check: true                    # nonlinear refits of the separation found
@@ -116,6 +118,7 @@ class DesignConfig(ExperimentConfig):
     criterion: Text(choices=("discriminate", "d_optimal", "e_optimal")) = "discriminate"
     limits: LimitsConfig
     sigma: dict[str, Finite(gt=0)] = Field(description="{channel: noise sd}")
+    prior_fit: Text(optional=True) = None
     starts: Integer(ge=1, le=64) = 4
     steps: Integer(ge=0, le=10_000) = 40
     check: bool = True
@@ -123,6 +126,18 @@ class DesignConfig(ExperimentConfig):
     sweep: SweepConfig | None = Field(None, exclude=True)
     _candidates: Any = PrivateAttr(None)
     _limits: Any = PrivateAttr(None)
+    _prior: Any = PrivateAttr(None)
+
+    @field_validator("prior_fit", mode="after")
+    @classmethod
+    def _prior_file(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None:
+            return None
+        p = Path(v)
+        p = p if p.is_absolute() else Path((info.context or {}).get("base_dir", ".")) / p
+        if not p.is_file():
+            raise _fail(f"{p.resolve()}: file not found (a fit_dynamics summary.json)")
+        return str(p.resolve())
 
     @property
     def built_candidates(self) -> list[Any]:
@@ -149,10 +164,31 @@ class DesignConfig(ExperimentConfig):
                 check_design(self._candidates, self.sigma, self.criterion)
             except (ValueError, KeyError, OSError, json.JSONDecodeError) as e:
                 problems.append((("candidates",), str(e), None))
+        if not problems and self.prior_fit is not None:
+            try:
+                self._prior = _prior(self)
+            except (ValueError, KeyError, IndexError, OSError, json.JSONDecodeError) as e:
+                problems.append((("prior_fit",), str(e), None))
         if problems:
             raise _fail_at("design", problems)
         self.time = TimeConfig.model_construct(t0=0.0, t1=self.limits.duration, n_save=2)
         return self
+
+
+def _prior(cfg) -> Any:
+    """The relative Fisher information of the runs a ``fit_dynamics`` summary fitted."""
+    from jaxslip.design import fisher_from_record
+
+    if cfg.criterion == "discriminate":
+        raise ValueError("a prior fit adds information for a Fisher design (criterion "
+                         "d_optimal or e_optimal), not for discriminate")  # fmt: skip
+    s = json.loads(Path(cfg.prior_fit).read_text())
+    try:
+        record = s["members"][0]["fit"]
+    except (KeyError, IndexError, TypeError):
+        raise ValueError(f"{cfg.prior_fit}: not a fit_dynamics summary.json (no "
+                         "members[0].fit)") from None  # fmt: skip
+    return fisher_from_record(record, cfg.built_candidates[0])
 
 
 def _candidates(cfg) -> list[Any]:
@@ -225,7 +261,8 @@ class DesignExperiment(Experiment):
             f"candidate(s), {cfg.starts} starts x {cfg.steps} steps; the first step compiles)",
         ):
             res = design.design_input(cands, limits, cfg.sigma, criterion=cfg.criterion,
-                                      starts=cfg.starts, steps=cfg.steps)  # fmt: skip
+                                      starts=cfg.starts, steps=cfg.steps,
+                                      prior_fisher=cfg._prior)  # fmt: skip
         checked = None
         if cfg.check and cfg.criterion == "discriminate" and res.status == "successful":
             with reporter.stage("check", "nonlinear refits of each candidate to the others"):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -13,6 +14,7 @@ from jaxtyping import Array, ArrayLike, Float
 from jaxslip._precision import float_array
 
 __all__ = [
+    "json_ready",
     "path_text",
     "param",
     "ScalarLike",
@@ -93,3 +95,15 @@ def path_text(path: Sequence[Any]) -> str:
         else:
             parts.append(str(getattr(key, "key", key)))
     return ".".join(parts)
+
+
+def json_ready(v: Any) -> Any:
+    """A JSON-ready value: arrays to floats or (nested) lists, NaN and inf to ``None``."""
+    if hasattr(v, "dtype") and hasattr(v, "shape"):
+        a = np.asarray(v, dtype=np.float64)
+        if a.ndim:
+            return [json_ready(x) for x in a]
+        v = float(a)
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v

@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
@@ -16,6 +17,7 @@ from pydantic import (
     ConfigDict,
     PlainValidator,
     ValidationError,
+    ValidationInfo,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
@@ -23,6 +25,7 @@ from jaxslip.cli.errors import Loc
 
 __all__ = [
     "Allowed",
+    "ConfigFile",
     "Finite",
     "FiniteList",
     "Flag",
@@ -217,6 +220,24 @@ def Flag() -> Any:
         return v
 
     return Annotated[bool, PlainValidator(check), Allowed("true or false")]
+
+
+def ConfigFile(what: str) -> Any:
+    """An optional path of an existing file, relative to the config's folder (made
+    absolute); ``what`` says in the message what the file should be."""
+
+    def check(v: Any, info: ValidationInfo) -> str | None:
+        if v is None:
+            return None
+        if not isinstance(v, str) or not v:
+            raise _fail(f"must be a file path ({what}), got {_got(v)}")
+        p = Path(v)
+        p = p if p.is_absolute() else Path((info.context or {}).get("base_dir", ".")) / p
+        if not p.is_file():
+            raise _fail(f"{p.resolve()}: file not found ({what})")
+        return str(p.resolve())
+
+    return Annotated[str | None, PlainValidator(check), Allowed(f"a file path: {what}")]
 
 
 class StrictModel(BaseModel):

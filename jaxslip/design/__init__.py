@@ -30,7 +30,11 @@ It may import every layer of the library below the CLI except :mod:`jaxslip.io` 
 :mod:`jaxslip.plot`; the ``design`` kind of the CLI calls it.
 """
 
-from jaxslip.design.candidates import candidates_from_diagnosis, candidates_from_findings
+from jaxslip.design.candidates import (
+    candidate_from_effect,
+    candidates_from_diagnosis,
+    candidates_from_findings,
+)
 from jaxslip.design.inputs import (
     InputLimits,
     chirp_input,
@@ -55,6 +59,7 @@ from jaxslip.design.runs import (
 __all__ = [
     "INSEPARABLE_CHI2",
     "Candidate",
+    "candidate_from_effect",
     "candidates_from_diagnosis",
     "candidates_from_findings",
     "check_design",

@@ -14,7 +14,7 @@ from jaxslip.vehicles import effects as fx
 from jaxslip.vehicles.augmented import AugmentedWheel
 from jaxslip.vehicles.single_wheel import SingleWheel
 
-__all__ = ["candidates_from_diagnosis", "candidates_from_findings"]
+__all__ = ["candidate_from_effect", "candidates_from_diagnosis", "candidates_from_findings"]
 
 
 def candidates_from_diagnosis(
@@ -89,16 +89,37 @@ def candidates_from_findings(
     others = [_effect(n["id"], n["label"], {p: d["value"] for p, d in n["parameters"].items()},
                       base, channels) for i, n in enumerate(named) if i != finding]  # fmt: skip
     options = [named[finding], *named[finding]["alternatives"]]
-    out = []
-    for o in options:
-        values = {p: (d["value"] if isinstance(d, dict) else d) for p, d in o["parameters"].items()}
-        e = _effect(o["id"], o["label"], values, base, channels)
-        k = len(others)
-        free = tuple(f"effects.{k}.{p}" for p in type(e).fitted_parameters())
-        free += tuple(f"base.{p}" for p in params)
-        out.append(Candidate(o["label"], AugmentedWheel(base, (*others, e)), free,
-                             effect=o["id"]))  # fmt: skip
-    return out
+    return [candidate_from_effect(o, base, params, channels=channels, beside=others)
+            for o in options]  # fmt: skip
+
+
+def candidate_from_effect(
+    record: dict[str, Any],
+    model: SingleWheel,
+    params: Sequence[str] = (),
+    *,
+    channels: Sequence[str] = ("v", "thetadot"),
+    beside: Sequence[fx.AbstractEffect] = (),
+) -> Candidate:
+    """The candidate of one library effect at a size, on ``model``.
+
+    Arguments:
+        record: ``{"id", "label", "parameters": {name: value or {"value": value}}}`` (a
+            diagnosis's named effect or alternative, or written by hand; the label of a
+            sensor effect names its channel, ``"sensor_bias:v"``).
+        model: the baseline wheel, with its values.
+        params: baseline parameters refitted with the candidate.
+        beside: effects the model has besides this one (other named findings).
+    """
+    values = {
+        p: (d["value"] if isinstance(d, dict) else d) for p, d in record["parameters"].items()
+    }
+    e = _effect(record["id"], record["label"], values, model, channels)
+    k = len(beside)
+    free = tuple(f"effects.{k}.{p}" for p in type(e).fitted_parameters())
+    free += tuple(f"base.{p}" for p in params)
+    return Candidate(record["label"], AugmentedWheel(model, (*beside, e)), free,
+                     effect=record["id"])  # fmt: skip
 
 
 def _effect(id_: str, label: str, values: dict[str, Any], base, channels) -> fx.AbstractEffect:

@@ -268,9 +268,6 @@ def _value_and_grad(z, cands, limits, channels, sigma, config, kind, pairs=None,
     return jax.vmap(one)(z)
 
 
-_criterion_jit = eqx.filter_jit(_criterion)
-
-
 @eqx.filter_jit
 def _discrimination_jit(knots, cands, limits, channels, sigma, config):
     return _discrimination(cands, project_knots(knots, limits), limits, channels, sigma, config)
@@ -593,10 +590,12 @@ def design_input(
     state = opt.init(z)
     best_z, best_v = np.asarray(z), np.full(starts, -np.inf)
     history = []
-    for _ in range(steps + 1):
+    for step in range(steps + 1):
         vals, grads = _value_and_grad(z, cands, limits, channels, sig, config, criterion, pairs,
                                       prior)  # fmt: skip
         vals, grads = np.asarray(vals), np.asarray(grads)
+        if step == 0:
+            ref_v = float(vals[0])  # start 0 is the reference chirp
         better = np.isfinite(vals) & (vals > best_v)
         best_v = np.where(better, vals, best_v)
         best_z = np.where(better[:, None], np.asarray(z), best_z)
@@ -611,8 +610,6 @@ def design_input(
     t1 = time.perf_counter()
     i = int(np.argmax(best_v))
     knots = np.asarray(project_knots(best_z[i] * limits.torque_max, limits))
-    ref_v = float(_criterion_jit(jnp.asarray(ref / limits.torque_max), cands, limits, channels, sig,
-                             config, criterion, pairs, prior))  # fmt: skip
     status, message = "successful", ""
     if inseparable:
         message = _inseparable_text(inseparable, cands)
@@ -626,7 +623,7 @@ def design_input(
     sep = ref_sep = fish = ref_fish = se = None
     if criterion == "discriminate":
         sep = discrimination(cands, knots, limits, sig, config=config)
-        ref_sep = discrimination(cands, ref, limits, sig, config=config)
+        ref_sep = probes[0]  # the chirp was probe 0
     else:
         fish = fisher_information(cands[0], knots, limits, sig, config=config)
         ref_fish = fisher_information(cands[0], ref, limits, sig, config=config)

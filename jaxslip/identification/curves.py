@@ -54,6 +54,7 @@ import optax
 import optimistix as optx
 from jaxtyping import ArrayLike
 
+from jaxslip._fields import json_ready as _plain
 from jaxslip._precision import float64_entry
 from jaxslip.tires.traction import TRACTION_CURVES, AbstractTractionCurve
 
@@ -336,18 +337,6 @@ def _finite_or_none(name, which, v):
     if np.isinf(v):
         if (which == "lower" and v > 0) or (which == "upper" and v < 0):
             raise ValueError(f"bounds[{name!r}]: {which} bound is {v}")
-        return None
-    return v
-
-
-def _plain(v: Any) -> Any:
-    """A JSON-ready value: arrays to floats or (nested) lists, NaN and inf to ``None``."""
-    if hasattr(v, "dtype") and hasattr(v, "shape"):
-        a = np.asarray(v, dtype=np.float64)
-        if a.ndim:
-            return [_plain(x) for x in a]
-        v = float(a)
-    if isinstance(v, float) and not math.isfinite(v):
         return None
     return v
 

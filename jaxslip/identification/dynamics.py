@@ -83,6 +83,7 @@ import optimistix as optx
 from jax.flatten_util import ravel_pytree
 
 from jaxslip._batching import vmap_skip_one
+from jaxslip._fields import json_ready as _plain
 from jaxslip._fields import path_text
 from jaxslip._precision import float64_entry, float64_mode
 from jaxslip.identification import curves as _fitting
@@ -377,7 +378,6 @@ def _transform_spec(names, start, bounds):
 
 
 _theta_of = _fitting._theta_of
-_plain = _fitting._plain
 
 
 def _unflatten(names, shapes, theta):

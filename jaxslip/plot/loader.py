@@ -45,13 +45,8 @@ def pressures(
             ax.plot(t, np.asarray(outputs[key])[i], lw=1.8 if heavy else 0.8,
                     color="k" if heavy else "C0",
                     label=f"{r['speed_kmh']:g} km/h, bucket {r['payload_kg']:g} kg")  # fmt: skip
-        ax.axhline(0.0, color="r", lw=0.6)
-        ax.set_ylabel(label(f"{key} = N / N_static", "1"))
-        ax.legend(fontsize=8)
-    axes[-1].set_xlabel(label("time", "s"))
-    if title:
-        fig.suptitle(title)
-    return fig
+        _pressure_axes(ax, key)
+    return _finish(fig, axes, title)
 
 
 def speed(
@@ -165,9 +160,18 @@ def before_after(
     for ax, key in zip(axes, keys, strict=True):
         ax.plot(t, np.asarray(before[key]), lw=0.8, label="before")
         ax.plot(t, np.asarray(after[key]), lw=1.4, label="after")
-        ax.axhline(0.0, color="r", lw=0.6)
-        ax.set_ylabel(label(f"{key} = N / N_static", "1"))
-        ax.legend(fontsize=8)
+        _pressure_axes(ax, key)
+    return _finish(fig, axes, title)
+
+
+def _pressure_axes(ax, key: str) -> None:
+    """A pressure panel's lift-off line (zero, red), label and legend."""
+    ax.axhline(0.0, color="r", lw=0.6)
+    ax.set_ylabel(label(f"{key} = N / N_static", "1"))
+    ax.legend(fontsize=8)
+
+
+def _finish(fig: Figure, axes, title: str | None) -> Figure:
     axes[-1].set_xlabel(label("time", "s"))
     if title:
         fig.suptitle(title)

@@ -7,7 +7,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Annotated, Any
 
-import numpy as np
 from pydantic import (
     Field,
     PlainValidator,
@@ -199,10 +198,3 @@ def _label(plan: Plan, k: int) -> str:
 
 def _status_of(success: bool, status: str, message: str = "") -> MemberStatus:
     return MemberStatus(ok=success, result=status, message="" if success else message or status)
-
-
-def _plain(v: Any) -> Any:
-    if hasattr(v, "dtype") and hasattr(v, "shape"):
-        a = np.asarray(v)
-        return float(a) if a.ndim == 0 else a.tolist()
-    return v

@@ -34,12 +34,12 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
+from pydantic import Field, PrivateAttr, model_validator
 
 from jaxslip.cli.config import ExperimentConfig, Plan, SolverSection, SweepConfig, TimeConfig
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.experiments.fit_dynamics import FitModel
-from jaxslip.cli.fields import Finite, Integer, StrictModel, Text, _fail, _fail_at, _got
+from jaxslip.cli.fields import ConfigFile, Finite, Integer, StrictModel, Text, _fail, _fail_at, _got
 from jaxslip.cli.output import atomic_write_text
 
 __all__ = ["DesignConfig", "DesignExperiment"]
@@ -75,20 +75,9 @@ class CandidatesConfig(StrictModel):
     """Where the candidates come from: a diagnosis's ``summary.json``, or ``effects`` by
     hand (``effect: none`` is the baseline itself)."""
 
-    from_diagnosis: Text(optional=True) = None
+    from_diagnosis: ConfigFile("a diagnosis's summary.json") = None
     finding: int | None = Field(None, ge=0)
     effects: list[CandidateSpec] | None = None
-
-    @field_validator("from_diagnosis", mode="after")
-    @classmethod
-    def _resolve(cls, v: str | None, info: ValidationInfo) -> str | None:
-        if v is None:
-            return None
-        p = Path(v)
-        p = p if p.is_absolute() else Path((info.context or {}).get("base_dir", ".")) / p
-        if not p.is_file():
-            raise _fail(f"{p.resolve()}: file not found (a diagnosis's summary.json)")
-        return str(p.resolve())
 
     @model_validator(mode="after")
     def _one_source(self) -> CandidatesConfig:
@@ -118,7 +107,7 @@ class DesignConfig(ExperimentConfig):
     criterion: Text(choices=("discriminate", "d_optimal", "e_optimal")) = "discriminate"
     limits: LimitsConfig
     sigma: dict[str, Finite(gt=0)] = Field(description="{channel: noise sd}")
-    prior_fit: Text(optional=True) = None
+    prior_fit: ConfigFile("a fit_dynamics summary.json") = None
     starts: Integer(ge=1, le=64) = 4
     steps: Integer(ge=0, le=10_000) = 40
     check: bool = True
@@ -127,17 +116,6 @@ class DesignConfig(ExperimentConfig):
     _candidates: Any = PrivateAttr(None)
     _limits: Any = PrivateAttr(None)
     _prior: Any = PrivateAttr(None)
-
-    @field_validator("prior_fit", mode="after")
-    @classmethod
-    def _prior_file(cls, v: str | None, info: ValidationInfo) -> str | None:
-        if v is None:
-            return None
-        p = Path(v)
-        p = p if p.is_absolute() else Path((info.context or {}).get("base_dir", ".")) / p
-        if not p.is_file():
-            raise _fail(f"{p.resolve()}: file not found (a fit_dynamics summary.json)")
-        return str(p.resolve())
 
     @property
     def built_candidates(self) -> list[Any]:
@@ -216,9 +194,7 @@ def _candidates(cfg) -> list[Any]:
                              "none, "
                              f"{', '.join(fx.EFFECTS.names())}")  # fmt: skip
         record = {"id": c.effect.split(":")[0], "label": c.effect, "parameters": c.values}
-        out += design.candidates_from_findings(
-            [{**record, "alternatives": [record]}], base, cfg.params, channels=channels
-        )[:1]
+        out.append(design.candidate_from_effect(record, base, cfg.params, channels=channels))
     return out
 
 

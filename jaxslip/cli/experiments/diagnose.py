@@ -34,9 +34,10 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, model_validator
 
+from jaxslip._fields import json_ready
 from jaxslip.cli.config import ExecutorConfig, Plan, SolverSection, TimeConfig
 from jaxslip.cli.data import DATA_OVERRIDE
-from jaxslip.cli.experiments._fitting_common import Names, Sigma, _FitConfig, _plain
+from jaxslip.cli.experiments._fitting_common import Names, Sigma, _FitConfig
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.experiments.fit_dynamics import FitDynamicsConfig, FitInitialState, FitModel
 from jaxslip.cli.fields import Flag, Integer, StrictModel, Text, _fail_at
@@ -424,9 +425,9 @@ def _round_record(k: int, s: dg.Screening) -> dict[str, Any]:
             "noise_floor_z": c.noise_floor_z,
             "whiteness_p": c.whiteness_p,
             "gap": c.gap,
-            "fitted": {p: _plain(v) for p, v in c.effect_values().items()},
+            "fitted": {p: json_ready(v) for p, v in c.effect_values().items()},
             "standard_errors": {
-                p: _plain(v) for p, v in c.standard_errors.items() if p.startswith("effects.")
+                p: json_ready(v) for p, v in c.standard_errors.items() if p.startswith("effects.")
             },
             "detectable": c.detectable,
             "status": c.status,

@@ -29,6 +29,7 @@ from pydantic import (
 )
 
 import jaxslip
+from jaxslip._fields import json_ready
 from jaxslip.cli.config import Plan, SolverSection
 from jaxslip.cli.data import DataFile
 from jaxslip.cli.experiments._fitting_common import (
@@ -37,7 +38,6 @@ from jaxslip.cli.experiments._fitting_common import (
     Names,
     _FitConfig,
     _label,
-    _plain,
     _status_of,
     _summary_solver,
     _title,
@@ -336,7 +336,7 @@ class FitCurveExperiment(Experiment):
                     "fitted_curve": {
                         "model": curve_name,
                         **{
-                            f.name: _plain(getattr(fit.curve, f.name))
+                            f.name: json_ready(getattr(fit.curve, f.name))
                             for f in dataclasses.fields(fit.curve)
                             if f.init and not f.name.startswith("_")
                         },

@@ -222,7 +222,23 @@ def build_parser() -> argparse.ArgumentParser:
     add_debug(validate)
     validate.set_defaults(handler=_validate)
 
-    diag = sub.add_parser(
+    def kind_command(name: str, help: str, description: str) -> argparse.ArgumentParser:
+        """A command that runs configs of one experiment kind (as `run` does)."""
+        epilog = _OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS
+        p = sub.add_parser(
+            name, help=help, description=description, epilog=epilog, formatter_class=fmt
+        )
+        p.add_argument("config", metavar="CONFIG.yaml", help=f"a config with experiment: {name}")
+        p.add_argument(
+            "--out",
+            "-o",
+            required=True,
+            metavar="DIR",
+            help="output directory (created if missing)",
+        )
+        return p
+
+    diag = kind_command(
         "diagnose",
         help="find the physical effects a model misses in measured runs",
         description=(
@@ -238,12 +254,6 @@ def build_parser() -> argparse.ArgumentParser:
             "  diagnosis.ckpt  the state after the last finished step, while unfinished:\n"
             "                a rerun on the same DIR (or --resume) continues from it"
         ),
-        epilog=_OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
-        formatter_class=fmt,
-    )
-    diag.add_argument("config", metavar="CONFIG.yaml", help="a config with experiment: diagnose")
-    diag.add_argument(
-        "--out", "-o", required=True, metavar="DIR", help="output directory (created if missing)"
     )
     diag.add_argument(
         "--executor",
@@ -266,7 +276,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_debug(diag)
     diag.set_defaults(handler=_diagnose)
 
-    des = sub.add_parser(
+    des = kind_command(
         "design",
         help="design the run that separates candidate models (or pins parameters)",
         description=(
@@ -279,12 +289,6 @@ def build_parser() -> argparse.ArgumentParser:
             "  predicted.csv  each candidate's channels under it\n"
             "  summary.json   the criterion and the separation, beside a reference chirp's"
         ),
-        epilog=_OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
-        formatter_class=fmt,
-    )
-    des.add_argument("config", metavar="CONFIG.yaml", help="a config with experiment: design")
-    des.add_argument(
-        "--out", "-o", required=True, metavar="DIR", help="output directory (created if missing)"
     )
     des.add_argument(
         "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
@@ -350,32 +354,28 @@ def _run_command(args: argparse.Namespace, **options) -> int:
     )
 
 
-def _diagnose(args: argparse.Namespace) -> int:
+def _check_kind(config: str, kind: str) -> None:
+    """Refuse a config of another experiment kind than the command's."""
     from jaxslip.cli.errors import UsageError
     from jaxslip.cli.yaml_loader import load_yaml
 
-    data = load_yaml(args.config)[0]
-    kind = data.get("experiment") if isinstance(data, dict) else None
-    if kind != "diagnose":
+    data = load_yaml(config)[0]
+    got = data.get("experiment") if isinstance(data, dict) else None
+    if got != kind:
         raise UsageError(
-            f"{args.config}: experiment is {kind!r}; `jaxslip diagnose` runs configs with "
-            "experiment: diagnose (use `jaxslip run` for the others)"
+            f"{config}: experiment is {got!r}; `jaxslip {kind}` runs configs with "
+            f"experiment: {kind} (use `jaxslip run` for the others)"
         )
+
+
+def _diagnose(args: argparse.Namespace) -> int:
+    _check_kind(args.config, "diagnose")
     overrides = None if args.max_time is None else {"max_time": args.max_time}
     return _run_command(args, overrides=overrides)
 
 
 def _design(args: argparse.Namespace) -> int:
-    from jaxslip.cli.errors import UsageError
-    from jaxslip.cli.yaml_loader import load_yaml
-
-    data = load_yaml(args.config)[0]
-    kind = data.get("experiment") if isinstance(data, dict) else None
-    if kind != "design":
-        raise UsageError(
-            f"{args.config}: experiment is {kind!r}; `jaxslip design` runs configs with "
-            "experiment: design (use `jaxslip run` for the others)"
-        )
+    _check_kind(args.config, "design")
     return _run_command(args)
 
 

@@ -28,6 +28,7 @@ import pytest
 from jaxslip.cli import main, runner
 from jaxslip.cli.experiments import single_wheel
 from jaxslip.cli.experiments.base import MemberStatus, RunResult
+from jaxslip.io import store
 
 SECRET = "s3cr3t"  # in files that are no data files: must never appear in a message
 
@@ -732,9 +733,9 @@ def _out_with(*names: str, resolved: str | None = None, summary: str | None = No
             else:
                 (out / name).write_text("x")
         if resolved is not None:
-            (out / runner.RESOLVED).write_text(resolved)
+            (out / store.RESOLVED).write_text(resolved)
         if summary is not None:
-            (out / runner.SUMMARY).write_text(summary)
+            (out / store.SUMMARY).write_text(summary)
         path = tmp / "config.yaml"
         path.write_text(SW)
         return ["run", path, "--out", out, "-q"]
@@ -815,7 +816,7 @@ case(
     _locked,
     where=("out is in use by another jaxslip run (pid 4242)",),
     patch=_no_solve,
-    check=lambda t, err: None if not (t / "out" / runner.RESOLVED).exists() else 1 / 0,
+    check=lambda t, err: None if not (t / "out" / store.RESOLVED).exists() else 1 / 0,
 )
 
 # ---- faults while running: the solve is a stub, a write fails --------------------------
@@ -881,7 +882,7 @@ case(
             runner, "write_zarr", PermissionError(13, "Permission denied", "out/trajectories.zarr")
         ),
     ),
-    check=_kept(runner.RESOLVED),
+    check=_kept(store.RESOLVED),
 )
 case(
     "fault-disk-full-summary",
@@ -894,7 +895,7 @@ case(
             runner, "atomic_write_json", OSError(28, "No space left on device", "out/summary.json")
         ),  # fmt: skip
     ),
-    check=_kept(runner.RESOLVED, runner.TRAJECTORIES),
+    check=_kept(store.RESOLVED, store.TRAJECTORIES),
 )
 case(
     "fault-disk-full-plot",
@@ -910,7 +911,7 @@ case(
         ),
     ),
     check=lambda t, err: (
-        _kept(runner.RESOLVED, runner.TRAJECTORIES, runner.SUMMARY)(t, err),
+        _kept(store.RESOLVED, store.TRAJECTORIES, store.SUMMARY)(t, err),
         _last_line_not_success(err),
     ),
 )
@@ -927,7 +928,7 @@ def _summary_becomes_a_folder(monkeypatch: pytest.MonkeyPatch) -> None:
 
     def write_then_block(ds, path):
         real(ds, path)
-        (path.parent / runner.SUMMARY).mkdir()  # someone makes summary.json a folder
+        (path.parent / store.SUMMARY).mkdir()  # someone makes summary.json a folder
 
     monkeypatch.setattr(runner, "write_zarr", write_then_block)
 
@@ -938,7 +939,7 @@ case(
     code=1,
     where=("summary.json", "Is a directory"),
     patch=_and(_stub_solve, _summary_becomes_a_folder),
-    check=_kept(runner.RESOLVED, runner.TRAJECTORIES),
+    check=_kept(store.RESOLVED, store.TRAJECTORIES),
 )
 case(
     "fault-internal-error",
@@ -975,8 +976,8 @@ def _force_replaces(tmp: Path) -> list:
     """An earlier run of another config, with a plot this run does not draw."""
     out = tmp / "out"
     out.mkdir()
-    (out / runner.RESOLVED).write_text(_resolved(SW.replace("mass: 2.0", "mass: 3.0")))
-    (out / runner.SUMMARY).write_text('{"files": {"plots": ["old.png"]}}')
+    (out / store.RESOLVED).write_text(_resolved(SW.replace("mass: 2.0", "mass: 3.0")))
+    (out / store.SUMMARY).write_text('{"files": {"plots": ["old.png"]}}')
     (out / "old.png").write_bytes(PNG)
     (out / "fig4.png").write_bytes(b"stale")
     (out / "mine.txt").write_text("the user's own file")
@@ -990,7 +991,7 @@ def _replaced(tmp: Path, err: str) -> None:
     assert not (out / "old.png").exists()
     assert (out / "fig4.png").read_bytes() == PNG
     assert (out / "mine.txt").exists()  # not an output of jaxslip: kept
-    assert "mass: 2.0" in (out / runner.RESOLVED).read_text()
+    assert "mass: 2.0" in (out / store.RESOLVED).read_text()
 
 
 case("out-force-replaces-another-run", _force_replaces, code=0, patch=_stub_solve, check=_replaced)
@@ -1003,8 +1004,8 @@ def _hostile_summary(force: bool):
     def build(tmp: Path) -> list:
         out = tmp / "out"
         out.mkdir()
-        (out / runner.RESOLVED).write_text(_resolved(SW))
-        (out / runner.SUMMARY).write_text(
+        (out / store.RESOLVED).write_text(_resolved(SW))
+        (out / store.SUMMARY).write_text(
             '{"files": ["config.yaml", {"plots": "../outside.png"}], '
             '"plots_requested": ["config.yaml", "../outside.png", 5, null]}'
         )
@@ -1123,7 +1124,7 @@ def test_output_folder_made_read_only_during_the_run(tmp_path, capsys, monkeypat
     err = capsys.readouterr().err
     assert code == 1 and "Traceback" not in err
     assert "Permission denied" in err and "out" in err
-    assert (tmp_path / "out" / runner.RESOLVED).is_file()
+    assert (tmp_path / "out" / store.RESOLVED).is_file()
 
 
 def test_same_config_runs_again_into_its_folder(tmp_path, capsys, monkeypatch):
@@ -1141,7 +1142,7 @@ def test_same_config_runs_again_into_its_folder(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert sorted(p.name for p in out.iterdir()) == [
-        runner.RESOLVED,
-        runner.SUMMARY,
-        runner.TRAJECTORIES,
+        store.RESOLVED,
+        store.SUMMARY,
+        store.TRAJECTORIES,
     ]

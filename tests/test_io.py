@@ -121,3 +121,42 @@ def test_a_solution_goes_to_xarray_with_units_outputs_and_status():
     assert "slip" not in bare and "units" not in bare["v"].attrs
     with pytest.raises(ValueError, match="the model's states"):
         sol.to_xarray(jaxslip.OmniRobot())
+
+
+def test_results_written_by_the_store_are_read_back_whole(tmp_path):
+    import warnings
+
+    import xarray as xr
+
+    from jaxslip.io import store
+
+    ds = xr.Dataset(
+        {"v": (("member", "time"), np.ones((2, 3)), {"units": "m/s"})},
+        coords={"member": np.arange(2), "time": ("time", np.arange(3.0), {"units": "s"})},
+    )
+    store.write_zarr(ds, tmp_path / store.TRAJECTORIES)
+    store.atomic_write_json(
+        tmp_path / store.SUMMARY,
+        {"status": "partial", "members": [{"member": 0, "ok": True}, {"member": 1, "ok": False}]},
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # consolidated metadata: no warning on opening
+        res = jaxslip.io.open_results(tmp_path)
+        back = res.dataset.load()
+    assert res.config is None and res.status == "partial"
+    assert [m["member"] for m in res.failures] == [1]
+    assert back["v"].attrs["units"] == "m/s" and back["time"].attrs["units"] == "s"
+    np.testing.assert_array_equal(back["v"].values, ds["v"].values)
+
+
+def test_a_folder_without_a_run_is_refused_with_what_it_holds(tmp_path):
+    from jaxslip.io import ResultsError, open_results
+
+    with pytest.raises(ResultsError, match="no such output folder"):
+        open_results(tmp_path / "nowhere")
+    (tmp_path / "config.resolved.yaml").write_text("name: x\n")
+    with pytest.raises(ResultsError, match=r"no summary.json .*holds config.resolved.yaml"):
+        open_results(tmp_path)
+    (tmp_path / "summary.json").write_text('{"status": ')
+    with pytest.raises(ResultsError, match="summary.json: not a readable summary"):
+        open_results(tmp_path)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from jaxslip.cli import main
-from jaxslip.cli.runner import SUMMARY
+from jaxslip.io.store import SUMMARY
 
 pytestmark = pytest.mark.usefixtures("release_compiled_programs")
 

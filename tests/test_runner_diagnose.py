@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from jaxslip.cli import main
-from jaxslip.cli.runner import SUMMARY
+from jaxslip.io.store import SUMMARY
 
 pytestmark = pytest.mark.usefixtures("release_compiled_programs")
 

@@ -13,8 +13,8 @@ import yaml
 
 import jaxslip
 from jaxslip.cli import main
-from jaxslip.cli.runner import RESOLVED, SUMMARY, TRAJECTORIES
 from jaxslip.cli.yaml_loader import ConfigLoader
+from jaxslip.io.store import RESOLVED, SUMMARY, TRAJECTORIES
 from jaxslip.io.tables import DataFileError, read_table
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"

@@ -11,7 +11,7 @@ import pytest
 import xarray as xr
 
 from jaxslip.cli import main
-from jaxslip.cli.runner import SUMMARY, TRAJECTORIES
+from jaxslip.io.store import SUMMARY, TRAJECTORIES
 
 pytestmark = pytest.mark.usefixtures("release_compiled_programs")
 

@@ -23,8 +23,8 @@ import jaxslip
 from jaxslip.cli import main
 from jaxslip.cli.experiments import robot
 from jaxslip.cli.plan import validate_config
-from jaxslip.cli.runner import RESOLVED, SUMMARY, TRAJECTORIES
 from jaxslip.cli.yaml_loader import load_yaml
+from jaxslip.io.store import RESOLVED, SUMMARY, TRAJECTORIES
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -13,9 +13,10 @@ import pytest
 import xarray as xr
 
 import jaxslip
-from jaxslip.cli import main, output
+from jaxslip.cli import main
 from jaxslip.cli.experiments import single_wheel
-from jaxslip.cli.runner import RESOLVED, SUMMARY, TRAJECTORIES
+from jaxslip.io import store
+from jaxslip.io.store import RESOLVED, SUMMARY, TRAJECTORIES
 
 # Short and coarse, with an explicit solver: cheap to compile and to solve.
 CONFIG = """\
@@ -222,9 +223,9 @@ def test_atomic_summary_keeps_the_old_file_on_failure(tmp_path, monkeypatch):
     def failing_replace(src, dst):
         raise OSError("disk full")
 
-    monkeypatch.setattr(output.os, "replace", failing_replace)
+    monkeypatch.setattr(store.os, "replace", failing_replace)
     with pytest.raises(OSError, match="disk full"):
-        output.atomic_write_json(path, {"new": True})
+        store.atomic_write_json(path, {"new": True})
     assert json.loads(path.read_text()) == {"old": True}
     assert [p.name for p in tmp_path.iterdir()] == [SUMMARY]  # no temporary file left
 
@@ -237,8 +238,8 @@ def test_atomic_write_goes_through_a_temporary_file_in_the_same_folder(tmp_path,
         calls.append((src, dst))
         real_replace(src, dst)
 
-    monkeypatch.setattr(output.os, "replace", recording_replace)
-    output.atomic_write_json(tmp_path / SUMMARY, {"x": float("nan"), "y": np.float64(2.0)})
+    monkeypatch.setattr(store.os, "replace", recording_replace)
+    store.atomic_write_json(tmp_path / SUMMARY, {"x": float("nan"), "y": np.float64(2.0)})
     ((src, dst),) = calls
     assert os.path.dirname(src) == str(tmp_path) and dst == tmp_path / SUMMARY
     assert json.loads((tmp_path / SUMMARY).read_text()) == {"x": None, "y": 2.0}
@@ -265,3 +266,18 @@ def test_console_script_run_subprocess(tmp_path):
     summary = json.loads((out / SUMMARY).read_text())
     assert summary["status"] == "success" and summary["files"]["plots"] == ["fig4.png"]
     assert xr.open_zarr(out / TRAJECTORIES).sizes["time"] == 11
+
+
+def test_a_run_is_read_back_with_the_library(run_dir):
+    out, _, _ = run_dir
+    res = jaxslip.io.open_results(out)
+    assert res.status == "success" and [m["label"] for m in res.members] == [
+        m["label"] for m in json.loads((out / SUMMARY).read_text())["members"]
+    ]
+    assert res.failures == []
+    assert res.config["model"]["traction"]["mu_peak"] == 0.3  # the resolved config
+    ds = res.dataset
+    assert ds["v"].attrs["units"] == "m/s"
+    np.testing.assert_array_equal(ds["mu_peak"].values, MU)
+    table = res.metrics()
+    assert list(table.index) == [0, 1] and list(table["mu_peak"]) == MU

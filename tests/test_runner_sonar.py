@@ -12,7 +12,7 @@ import pytest
 import xarray as xr
 
 from jaxslip.cli import main
-from jaxslip.cli.runner import RESOLVED, SUMMARY, TRAJECTORIES
+from jaxslip.io.store import RESOLVED, SUMMARY, TRAJECTORIES
 
 CONFIGS = Path(__file__).parent.parent / "configs"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

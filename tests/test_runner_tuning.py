@@ -11,7 +11,7 @@ import xarray as xr
 
 from jaxslip.cli import main
 from jaxslip.cli.experiments.tuning import HISTORY_CSV
-from jaxslip.cli.runner import SUMMARY, TRAJECTORIES
+from jaxslip.io.store import SUMMARY, TRAJECTORIES
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

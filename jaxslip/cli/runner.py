@@ -45,18 +45,19 @@ from typing import IO, Any, TypeVar
 from jaxslip.cli.config import Plan
 from jaxslip.cli.errors import CliError, RunError, UsageError
 from jaxslip.cli.fields import config_differences
-from jaxslip.cli.output import (
-    SUMMARY,
-    atomic_path,
-    atomic_write_json,
-    atomic_write_text,
-    dump_yaml,
-    versions,
-    write_zarr,
-)
+from jaxslip.cli.output import dump_yaml, versions
 from jaxslip.cli.plan import validate_config
 from jaxslip.cli.yaml_loader import load_yaml
 from jaxslip.io.limits import read_bounded
+from jaxslip.io.store import (
+    RESOLVED,
+    SUMMARY,
+    TRAJECTORIES,
+    atomic_path,
+    atomic_write_json,
+    atomic_write_text,
+    write_zarr,
+)
 
 __all__ = [
     "Reporter",
@@ -66,13 +67,8 @@ __all__ = [
     "prepare_out_dir",
     "run_config",
     "LOCK",
-    "RESOLVED",
-    "SUMMARY",
-    "TRAJECTORIES",
 ]
 
-RESOLVED = "config.resolved.yaml"
-TRAJECTORIES = "trajectories.zarr"
 LOCK = ".jaxslip.lock"
 
 T = TypeVar("T")

@@ -40,7 +40,7 @@ from jaxslip.cli.config import ExperimentConfig, Plan, SolverSection, SweepConfi
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.experiments.fit_dynamics import FitModel
 from jaxslip.cli.fields import ConfigFile, Finite, Integer, StrictModel, Text, _fail, _fail_at, _got
-from jaxslip.cli.output import atomic_write_text
+from jaxslip.io.store import atomic_write_text
 
 __all__ = ["DesignConfig", "DesignExperiment"]
 

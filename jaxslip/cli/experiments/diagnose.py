@@ -41,8 +41,8 @@ from jaxslip.cli.experiments._fitting_common import Names, Sigma, _FitConfig
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.experiments.fit_dynamics import FitDynamicsConfig, FitInitialState, FitModel
 from jaxslip.cli.fields import Flag, Integer, StrictModel, Text, _fail_at
-from jaxslip.cli.output import SUMMARY, append_jsonl, atomic_write_json, atomic_write_text
 from jaxslip.identification import diagnosis as dg
+from jaxslip.io.store import SUMMARY, append_jsonl, atomic_write_json, atomic_write_text
 from jaxslip.vehicles import effects as fx
 
 __all__ = ["DiagnoseConfig", "DiagnoseExperiment", "DiagnoseRun"]

@@ -37,9 +37,9 @@ from jaxslip.cli.experiments._fitting_common import (
 )
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.fields import Allowed, Finite, Integer, _fail, _fail_at, _got
-from jaxslip.cli.output import atomic_write_text
 from jaxslip.identification import tire_fit as tirfit
 from jaxslip.io.limits import FileReadError, check_regular
+from jaxslip.io.store import atomic_write_text
 from jaxslip.io.tables import sha256_of
 
 __all__ = ["FitTirConfig", "FitTirExperiment"]

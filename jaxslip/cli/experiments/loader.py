@@ -35,7 +35,6 @@ import jaxslip
 from jaxslip.cli.config import ExperimentConfig, KindSolverSection, Plan
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.fields import Finite, Integer, StrictModel, Text
-from jaxslip.cli.output import append_jsonl
 from jaxslip.identification.loader_opt import (
     OPT_PARAMETERS,
     optimise_loader,
@@ -43,6 +42,7 @@ from jaxslip.identification.loader_opt import (
     ride_models,
     ride_too_short,
 )
+from jaxslip.io.store import append_jsonl
 from jaxslip.vehicles.roads import ISO8608_GD0
 
 __all__ = [

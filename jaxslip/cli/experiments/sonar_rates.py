@@ -33,7 +33,7 @@ from jaxslip.cli.experiments._sonar_common import (
 )
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.fields import Finite, FiniteList, Integer, StrictModel, _fail_at
-from jaxslip.cli.output import atomic_write_text
+from jaxslip.io.store import atomic_write_text
 from jaxslip.sensing import sonar
 
 __all__ = [

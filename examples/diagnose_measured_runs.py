@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 import jaxslip as js
-from jaxslip.io import read_run
+from jaxslip.io import read_run, write_zarr
 from jaxslip.plot import diagnosis as plots
 
 out = Path(sys.argv[1] if len(sys.argv) > 1 else "diagnosis")
@@ -30,5 +30,5 @@ print(d.status, "-", d.verdict)
 out.mkdir(parents=True, exist_ok=True)
 plots.fit(d, runs).savefig(out / "fit.png", dpi=100)
 plots.residuals(d, runs).savefig(out / "residuals.png", dpi=100)
-d.to_xarray(runs).to_zarr(out / "diagnosis.zarr", mode="w")  # data and both models, units
+write_zarr(d.to_xarray(runs), out / "diagnosis.zarr")  # data and both models, units
 print(f"wrote {out}/fit.png, residuals.png, diagnosis.zarr")

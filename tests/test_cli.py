@@ -536,9 +536,11 @@ def test_help(capsys):
         assert text in out
     code, out, _ = run_cli(capsys, "validate", "--help")
     assert code == 0
-    for name in [*jaxslip.TRACTION_CURVES.names(), *jaxslip.SIGNALS.names(), "single_wheel"]:
+    assert "jaxslip list WHAT" in out  # the names live in `jaxslip list` (test_cli_list.py)
+    code, out, _ = run_cli(capsys, "list", "curves")
+    for name in jaxslip.TRACTION_CURVES.names():
         assert name in out
-    assert "mu_peak, lambda_peak=0.15" in out
+    assert "lambda_peak: " in out and "default 0.15" in out
 
 
 def test_python_dash_m_jaxslip_is_the_cli(capsys, monkeypatch):

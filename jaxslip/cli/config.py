@@ -299,7 +299,7 @@ class ExperimentConfig(StrictModel):
     Attributes:
         name: the run's name (used in summaries and plot titles).
         description: free text.
-        experiment: the experiment kind (see ``jaxslip validate --help``).
+        experiment: the experiment kind (``jaxslip list kinds``).
         time: :class:`TimeConfig`.
         solver: :class:`SolverSection`.
         sweep: :class:`SweepConfig`, or null for a single member.

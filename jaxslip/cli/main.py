@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import textwrap
 import traceback
 from collections.abc import Sequence
 
@@ -55,40 +54,13 @@ config (YAML; unknown keys are errors; `1e-6` is a float):
 """
 
 
-def _catalogue() -> str:
-    """The experiment kinds, traction curves and signals with their keys and defaults."""
-    import jaxslip
-    from jaxslip.cli.experiments import EXPERIMENTS
-    from jaxslip.cli.specs import module_spec
-
-    def keys(cls, key: str, name: str) -> str:
-        spec = module_spec(cls, key, name)
-        parts = []
-        for k in spec.library_fields():
-            f = spec.model_fields[k]
-            parts.append(k if f.is_required() else f"{k}={f.default!r}")
-        return ", ".join(parts)
-
-    def block(title: str, registry, key: str) -> list[str]:
-        out = [title]
-        for name, cls in registry.items():
-            text = f"{name:<24} {keys(cls, key, name)}"
-            out += textwrap.wrap(text, 96, initial_indent="  ", subsequent_indent=" " * 27)
-        return out
-
-    lines = ["experiment kinds:"]
-    for name, exp in EXPERIMENTS.items():
-        plots = ", ".join(exp.plots) or "none"
-        doc = (exp.__doc__ or "").strip().splitlines()[0]
-        text = f"{name:<24} {doc} (plots: {plots})"
-        lines += textwrap.wrap(text, 96, initial_indent="  ", subsequent_indent=" " * 27)
-    lines += block(
-        "traction curves ({model: NAME, KEY: VALUE, ...}):", jaxslip.TRACTION_CURVES, "model"
-    )
-    lines += block("signals ({signal: NAME, KEY: VALUE, ...}):", jaxslip.SIGNALS, "signal")
-    lines.append("  (sampled also takes `file: data.csv` relative to the config, with")
-    lines.append("   `time_column` and `value_column`, instead of times/values)")
-    return "\n".join(lines) + "\n"
+_NAMES = """\
+names and keys a config may use (jaxslip list WHAT [--json]):
+  kinds        experiment kinds          curves       traction curves
+  signals      input signals             controllers  control laws and gains
+  references   reference paths           vehicles     the model sections' keys
+  effects      physical effects          solvers      ODE solvers and their keys
+"""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -102,7 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Run and check jaxslip experiments described in YAML configs.\n\n"
             "  jaxslip validate CONFIG.yaml        check a config (nothing is solved)\n"
             "  jaxslip run CONFIG.yaml --out DIR   run it and write its outputs into DIR\n"
-            "  jaxslip effects                     list the library of physical effects"
+            "  jaxslip list curves                 list what a config may name (curves, signals,\n"
+            "                                      controllers, vehicles, effects, solvers, ...)"
         ),
         epilog=_CONFIG_SHAPE + "\n" + _EXIT_STATUS,
         formatter_class=fmt,
@@ -110,7 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"jaxslip {__version__}")
     debug_help = "show the traceback of an unexpected error (also: JAXSLIP_DEBUG=1)"
     parser.add_argument("--debug", action="store_true", help=debug_help)
-    sub = parser.add_subparsers(dest="command", metavar="{run,validate,diagnose,design,effects}")
+    sub = parser.add_subparsers(
+        dest="command", metavar="{run,validate,diagnose,design,list,effects}"
+    )
 
     def add_debug(p: argparse.ArgumentParser) -> None:
         # Also after the command; SUPPRESS keeps a --debug given before it.
@@ -172,7 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
             "it, and config.resolved.yaml records the file read (absolute path, sha256). A\n"
             "bad data file is an error naming the file, line, data row and column."
         ),
-        epilog=_OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
+        epilog=_NAMES + "\n" + _OUT_DIR + "\n" + limits_help() + "\n" + _EXIT_STATUS,
         formatter_class=fmt,
     )
     run.add_argument("config", metavar="CONFIG.yaml", help="the experiment config")
@@ -206,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
             "build the models (so the models' own range checks run). Every problem is\n"
             "printed on its own line with the dotted path of its field."
         ),
-        epilog=_CONFIG_SHAPE + "\n" + _catalogue() + "\n" + limits_help() + "\n" + _EXIT_STATUS,
+        epilog=_CONFIG_SHAPE + "\n" + _NAMES + "\n" + limits_help() + "\n" + _EXIT_STATUS,
         formatter_class=fmt,
     )
     validate.add_argument("config", metavar="CONFIG.yaml", help="the experiment config")
@@ -297,6 +272,21 @@ def build_parser() -> argparse.ArgumentParser:
     add_debug(des)
     des.set_defaults(handler=_design, executor=None)
 
+    lister = sub.add_parser(
+        "list",
+        help="list what a config may name: kinds, curves, signals, controllers, ...",
+        description="List the names a config may use, each with its keys (allowed values "
+        "with units, default, meaning), read from the schemas that validate configs.",
+        epilog=_NAMES,
+        formatter_class=fmt,
+    )
+    lister.add_argument(
+        "what", choices=_LIST_CHOICES, metavar="WHAT", help=", ".join(_LIST_CHOICES)
+    )
+    lister.add_argument("--json", action="store_true", help="print them as JSON")
+    add_debug(lister)
+    lister.set_defaults(handler=_list)
+
     effects = sub.add_parser(
         "effects",
         help="list the physical effects that can augment a model",
@@ -329,6 +319,39 @@ def _effects(args: argparse.Namespace) -> int:
             print(f"    adds states: {', '.join(info['states'])}")
         if info["excitation"]:
             print(f"    excited by: {info['excitation']}")
+    return 0
+
+
+_LIST_CHOICES = (
+    "kinds",
+    "curves",
+    "signals",
+    "controllers",
+    "references",
+    "vehicles",
+    "effects",
+    "solvers",
+)
+
+
+def _list(args: argparse.Namespace) -> int:
+    from jaxslip.cli.reference import catalogue, format_catalogue
+
+    entries = catalogue(args.what)
+    if args.json:
+        import dataclasses
+        import json
+
+        def plain(e):
+            keys = [
+                {k: v for k, v in dataclasses.asdict(key).items() if k != "section"}
+                for key in e.get("keys", [])
+            ]
+            return {**e, "keys": keys}
+
+        print(json.dumps([plain(e) for e in entries], indent=2))
+    else:
+        sys.stdout.write(format_catalogue(args.what, entries))
     return 0
 
 
@@ -413,7 +436,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_usage(sys.stderr)
         print(
-            "jaxslip: error: a command is required: run, validate, diagnose or effects",
+            "jaxslip: error: a command is required: run, validate, diagnose, design, list or "
+            "effects",
             file=sys.stderr,
         )
         return EXIT_USAGE

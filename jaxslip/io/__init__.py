@@ -16,30 +16,11 @@ Results go to xarray with their methods: :meth:`jaxslip.Solution.to_xarray`,
 
 It may import every layer of the library below the CLI (it reads runs for identification);
 only :mod:`jaxslip.cli` imports it.
+
+Names are imported on first use (the list is ``__init__.pyi``), so the command line can
+read :mod:`jaxslip.io.limits` without loading JAX.
 """
 
-from jaxslip.io import limits, runs, store, tables
-from jaxslip.io.runs import RunColumns, RunFormatError, RunProblem, read_columns, read_run
-from jaxslip.io.store import ResultsError, RunOutputs, open_results, write_zarr
-from jaxslip.io.tables import CsvText, DataFileError, Table, load_csv, read_table
+import lazy_loader as _lazy
 
-__all__ = [
-    "CsvText",
-    "DataFileError",
-    "RunColumns",
-    "RunFormatError",
-    "RunProblem",
-    "ResultsError",
-    "RunOutputs",
-    "Table",
-    "limits",
-    "load_csv",
-    "read_columns",
-    "read_run",
-    "open_results",
-    "read_table",
-    "runs",
-    "store",
-    "tables",
-    "write_zarr",
-]
+__getattr__, __dir__, __all__ = _lazy.attach_stub(__name__, __file__)

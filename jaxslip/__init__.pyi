@@ -1,0 +1,59 @@
+"""The names of :mod:`jaxslip`, each imported on first use (see ``__init__.py``).
+
+Type checkers and documentation tools read this file; at run time
+:func:`lazy_loader.attach_stub` turns it into the package's lazy ``__getattr__``.
+"""
+
+from . import control, design, identification, io, plot, sensing, simulation, tires, vehicles
+from ._precision import float64_mode
+from ._registry import Registry, UnknownNameError
+from .control import ClosedLoop
+from .control.laws import CONTROLLERS, AbstractController, CartesianPID, ModelBased
+from .control.references import (
+    REFERENCES,
+    AbstractReference,
+    Circle,
+    FigureEight,
+    SplinePath,
+    StraightLine,
+)
+from .identification.curves import CurveFit, IdentifiabilityWarning, fit_curve
+from .identification.diagnosis import Diagnosis, MeasuredRun, diagnose
+from .identification.dynamics import DynamicsFit, MultiStartFit, fit_dynamics, fit_multistart
+from .identification.tire_fit import TirFitResult, fit_tir
+from .identification.tuning import TrackingLoss, TuneResult, tune_gains
+from .simulation.integrate import (
+    Solution,
+    SolverConfig,
+    simulate,
+    simulate_batch,
+    solver_names,
+    stack_models,
+)
+from .simulation.sweeps import Grid, MemberList, SweepResult, sweep
+from .tires.slip import lateral_slip, longitudinal_slip, wheel_slip
+from .tires.traction import (
+    TRACTION_CURVES,
+    AbstractTractionCurve,
+    BiParametric,
+    Burckhardt,
+    Dugoff,
+    MagicFormula,
+    PiecewiseLinear,
+    SmoothPiecewiseLinear,
+)
+from .vehicles import (
+    VEHICLE_MODELS,
+    AbstractVehicleModel,
+    AugmentedOmniRobot,
+    AugmentedWheel,
+    BackhoeLoader,
+    IdealOmniRobot,
+    IdealRollingWheel,
+    OmniRobot,
+    SingleWheel,
+)
+from .vehicles.effects import EFFECTS, AbstractEffect
+from .vehicles.inputs import SIGNALS, AbstractSignal, Constant, Sampled, Step, Trapezoid
+
+__version__: str

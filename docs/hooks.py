@@ -10,9 +10,9 @@
 from __future__ import annotations
 
 import contextlib
-import re
 import io
 import pkgutil
+import re
 from pathlib import Path
 
 from mkdocs.structure.files import File

@@ -552,7 +552,14 @@ def test_a_killed_diagnosis_resumes_from_its_checkpoint_to_the_same_result(tmp_p
     assert seen == [1]  # the restored round is reported again, not screened again
     assert d.timings["resumed_after_round"] == 1.0 and "calibrate" in d.timings
     assert not ck.exists()  # removed once the diagnosis finished
-    whole = dg.diagnose(runs, **kw)
+    said = []
+    whole = dg.diagnose(runs, progress=said.append, **kw)
+    # what a long diagnosis tells a log as it goes, stage by stage
+    assert said[0].startswith(f"calibrating {', '.join(PARAMS)} on 1 training runs")
+    assert said[1].startswith("calibrated in ")
+    assert "round 1: screening the effect library" in said
+    assert any(m.startswith("fitting 2 candidates beside the current model: ") for m in said)
+    assert any(m.startswith("refitting rolling_resistance: chi-square ") for m in said)
     assert d.status == whole.status == "explained" and d.verdict == whole.verdict
     assert d.named_effects == whole.named_effects
     assert d.gap_after == whole.gap_after and d.gap_before == whole.gap_before

@@ -107,6 +107,20 @@ def build_parser() -> argparse.ArgumentParser:
             help="compile everything afresh and keep nothing (also: JAXSLIP_NO_CACHE=1)",
         )
 
+    def add_verbosity(p: argparse.ArgumentParser) -> None:
+        group = p.add_mutually_exclusive_group()
+        group.add_argument(
+            "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
+        )
+        group.add_argument(
+            "--verbose",
+            "-v",
+            action="store_true",
+            help="a progress line for every item of a loop and a still-running line every 5 s "
+            "(default: a bar on a terminal, else a line every 5 s; a silent stage says it is "
+            "still running every 30 s)",
+        )
+
     def add_out_options(p: argparse.ArgumentParser) -> None:
         add_cache_options(p)
         group = p.add_mutually_exclusive_group()
@@ -166,9 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="replace the config's executor section: in_process, processes[:N], dask "
         "(a local cluster), dask:local[:N] or dask:ADDRESS (tcp://host:8786)",
     )
-    run.add_argument(
-        "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
-    )
+    add_verbosity(run)
     add_out_options(run)
     add_debug(run)
     run.set_defaults(handler=_run)
@@ -236,9 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="where the candidate fits run (as for run): in_process, processes[:N], dask, "
         "dask:local[:N] or dask:ADDRESS",
     )
-    diag.add_argument(
-        "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
-    )
+    add_verbosity(diag)
     diag.add_argument(
         "--max-time",
         type=float,
@@ -265,9 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
             "  summary.json   the criterion and the separation, beside a reference chirp's"
         ),
     )
-    des.add_argument(
-        "--quiet", "-q", action="store_true", help="no progress messages (errors still shown)"
-    )
+    add_verbosity(des)
     add_out_options(des)
     add_debug(des)
     des.set_defaults(handler=_design, executor=None)
@@ -369,7 +377,7 @@ def _run_command(args: argparse.Namespace, **options) -> int:
     return run_config(
         args.config,
         args.out,
-        Reporter(quiet=args.quiet, debug=args.debug),
+        Reporter(quiet=args.quiet, debug=args.debug, verbose=args.verbose),
         executor=args.executor,
         force=args.force,
         resume=args.resume,

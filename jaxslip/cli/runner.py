@@ -36,6 +36,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import time
 import traceback
 from collections.abc import Iterable, Iterator, Mapping
@@ -75,20 +76,38 @@ T = TypeVar("T")
 
 
 class Reporter:
-    """Progress on stderr: stage messages with wall times, and tqdm bars over loops.
+    """Progress on stderr: stage messages with wall times, progress over loops, and a line
+    while a long stage is silent.
+
+    On a terminal, loops draw a tqdm bar; elsewhere (a log file, CI) they print a line
+    every :attr:`log_every` seconds with the count, the elapsed time and the time left
+    estimated from the rate so far. A stage that prints nothing for :attr:`heartbeat`
+    seconds says that it is still running, with its elapsed time, on a terminal or not.
 
     Arguments:
         quiet: print nothing (errors are still reported by the caller).
         stream: where to write (default ``sys.stderr``).
+        verbose: a line for every item of a loop and a still-running line every 5 s.
     """
 
-    def __init__(self, quiet: bool = False, stream: IO[str] | None = None, debug: bool = False):
+    def __init__(
+        self,
+        quiet: bool = False,
+        stream: IO[str] | None = None,
+        debug: bool = False,
+        verbose: bool = False,
+    ):
         self.quiet = quiet
         self.stream = stream
         self.debug = debug or bool(os.environ.get("JAXSLIP_DEBUG"))
+        self.verbose = verbose and not quiet
+        self.log_every = 0.0 if self.verbose else 5.0  # s
+        self.heartbeat = 5.0 if self.verbose else 30.0  # s
         self.times: dict[str, float] = {}
         self.current: str | None = None  # the stage running now
         self.failed: str | None = None  # the stage an exception left
+        self._last = time.perf_counter()  # when the last line was printed
+        self._lock = threading.Lock()
 
     @property
     def interactive(self) -> bool:
@@ -98,7 +117,9 @@ class Reporter:
 
     def info(self, message: str) -> None:
         if not self.quiet:
-            print(f"jaxslip: {message}", file=self.stream or sys.stderr, flush=True)
+            with self._lock:
+                print(f"jaxslip: {message}", file=self.stream or sys.stderr, flush=True)
+                self._last = time.perf_counter()
 
     @contextlib.contextmanager
     def stage(self, name: str, message: str) -> Iterator[None]:
@@ -106,24 +127,54 @@ class Reporter:
         self.info(f"{message} ...")
         start = time.perf_counter()
         outer, self.current = self.current, name
+        done = threading.Event()
+        beat = None
+        if not self.quiet and outer is None:  # one heartbeat, for the outermost stage
+
+            def still_running() -> None:
+                while not done.wait(min(1.0, self.heartbeat / 4)):
+                    now = time.perf_counter()
+                    if now - self._last >= self.heartbeat:
+                        self.info(f"  {self.current or name}: still running, {now - start:.0f} s")
+
+            beat = threading.Thread(target=still_running, daemon=True)
+            beat.start()
         try:
             yield
         except BaseException:
             self.failed = self.failed or name  # the innermost stage that failed
             raise
         finally:
+            done.set()
+            if beat is not None:
+                beat.join()
             self.times[name] = self.times.get(name, 0.0) + time.perf_counter() - start
             self.current = outer
         self.info(f"  {name} done in {self.times[name]:.2f} s")
 
     def progress(self, items: Iterable[T], desc: str) -> Iterable[T]:
-        """A tqdm bar over ``items`` (on a terminal only, never when quiet)."""
-        from tqdm import tqdm
-
+        """``items``, with a tqdm bar on a terminal, else a line every :attr:`log_every`
+        seconds (count, elapsed, estimated time left); nothing when quiet."""
         items = list(items)
-        if not self.interactive or len(items) < 2:
+        if self.quiet or len(items) < 2:
             return items
-        return tqdm(items, desc=f"jaxslip: {desc}", file=self.stream or sys.stderr, leave=False)
+        if self.interactive:
+            from tqdm import tqdm
+
+            return tqdm(items, desc=f"jaxslip: {desc}", file=self.stream or sys.stderr, leave=False)
+        return self._logged(items, desc)
+
+    def _logged(self, items: list[T], desc: str) -> Iterator[T]:
+        n, start = len(items), time.perf_counter()
+        last = start
+        for k, item in enumerate(items):
+            yield item
+            now = time.perf_counter()
+            if now - last >= self.log_every or k + 1 == n:
+                left = (now - start) / (k + 1) * (n - k - 1)
+                more = f", about {left:.0f} s left" if k + 1 < n else ""
+                self.info(f"  {desc}: {k + 1}/{n} done, {now - start:.1f} s{more}")
+                last = now
 
 
 def load_plan(

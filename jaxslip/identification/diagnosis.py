@@ -68,7 +68,7 @@ import os
 import re
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import equinox as eqx
@@ -576,6 +576,11 @@ class _Setup:
     extra: tuple[fx.AbstractEffect, ...] = ()
     # The free-slot counts of the fit programs used so far (each compiled once).
     programs: set[int] = dataclasses.field(default_factory=set)
+    progress: Any = None  # called with a one-line message at each stage (see `diagnose`)
+
+    def say(self, message: str) -> None:
+        if self.progress is not None:
+            self.progress(message)
 
     @property
     def model_effects(self) -> tuple[fx.AbstractEffect, ...]:
@@ -811,6 +816,7 @@ def _polish(
         if g is None:
             break
         f, left = g, left - n
+        setup.say(f"refitting {best.effect}: chi-square {2 * g.cost:.6g} after {g.num_steps} steps")
         if g.num_steps < n:  # converged or stalled
             break
         if give_up(g):
@@ -915,6 +921,10 @@ def _pair_with(
         and not _generalises(first.effect, setup.labels[i])
         and not _generalises(setup.labels[i], first.effect)
     ][:MAX_PAIRS]
+    setup.say(
+        f"{first.effect} worsens the held-out runs alone: trying it beside "
+        + ", ".join(setup.labels[i] for i in partners)
+    )
     best: tuple[CandidateFit, list[int]] | None = None
     for i2 in partners:
         if out_of_time():
@@ -1386,7 +1396,10 @@ def _screen(
     current model's own fit at ``current_values`` (the calibration or the last polish), is
     its row as it is; else the current model is refitted within the round's budget
     (measured: 20 steps that moved its chi-square by 0.1 after a converged calibration)."""
+    setup.say(f"score test of {len(setup.effects)} candidates at the current model")
     cands, scores = _finalists(setup, current, current_values, prescreen, num_free)
+    named = [setup.labels[i] for i in cands if i is not None and i not in current]
+    setup.say(f"fitting {len(named)} candidates beside the current model: {', '.join(named)}")
     fits = _fit_round(setup, current, current_values, cands, num_free, with_current=latest is None)
     if latest is not None:
         fits = [latest.fit, *fits]
@@ -1777,6 +1790,7 @@ def diagnose(
     max_time: float | None = None,
     checkpoint: str | os.PathLike | None = None,
     resume: bool = False,
+    progress: Callable[[str], None] | None = None,
 ) -> Diagnosis:
     """Find the physical effects the model misses (see the module docstring).
 
@@ -1802,6 +1816,10 @@ def diagnose(
             on runs without one: 40 steps, 8 min of a robot round, measured); the true
             effect converges in 3-13 from the calibration.
         on_round: called as ``on_round(k, screening)`` after each round (to save it).
+        progress: called with a one-line message as each stage starts (the calibration,
+            each round's score test and candidate fits, each chunk of a refit, the checks
+            that follow), e.g. ``print`` or a logger's ``info``, so a long diagnosis shows
+            what it is doing.
         executor: run each round's candidate fits as tasks of a
             :class:`jaxslip.simulation.sweeps.AbstractExecutor` (local processes, a Dask cluster),
             in groups of ``group_size`` (default: spread over its workers); the calibration,
@@ -1843,6 +1861,7 @@ def diagnose(
     setup = _setup(
         runs, params, candidates, config, max_steps, executor, group_size, terms=sparse_fallback
     )
+    setup.progress = progress
 
     store = None
     if checkpoint is not None:
@@ -1861,9 +1880,14 @@ def diagnose(
     if st is None:
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
+        setup.say(
+            f"calibrating {', '.join(params) or 'the baseline'} on {len(setup.train)} training "
+            "runs (the first fit compiles the program every later fit shares)"
+        )
         # (the first round's program: the calibration is its first use)
         calibrated = _calibrate(setup, _num_free(setup, min(1, max_effects)))
         timings["calibrate"] = time.perf_counter() - t0
+        setup.say(f"calibrated in {timings['calibrate']:.1f} s")
         # A baseline already at the noise floor needs no screening: its round is the
         # calibration alone (no candidate fitted).
         cal = _record("baseline", calibrated, _gaps(setup, [calibrated])[0], None, setup)
@@ -1888,6 +1912,8 @@ def diagnose(
                 st.stopped, st.final = True, st.latest
                 break
             t0 = time.perf_counter()
+            if not st.skip:
+                setup.say(f"round {len(rounds) + 1}: screening the effect library")
             s = (
                 Screening(baseline=cal, candidates=[])
                 if st.skip
@@ -1926,6 +1952,10 @@ def diagnose(
             return p, trial
 
         t0 = time.perf_counter()
+        setup.say(
+            f"round {len(rounds)}: refitting the contenders to convergence, best first "
+            f"({', '.join(c.effect for c in s.contenders[:MAX_CONTENDERS])})"
+        )
         kept, rejected = _first_kept(
             s.contenders[:MAX_CONTENDERS],
             polish,
@@ -1984,11 +2014,13 @@ def diagnose(
             skipped.append("the check of each named effect's alternatives beside the others")
         else:
             t0 = time.perf_counter()
+            setup.say("checking each named effect's alternatives beside the others")
             final, swapped = _swaps(setup, current, final, rounds, st.named_in)
             alternatives = {**alternatives, **swapped}
             timings["alternatives"] = time.perf_counter() - t0
     if current and not stopped and not out_of_time():
         t0 = time.perf_counter()
+        setup.say("the final refit of the named effects")
         final = _polish(setup, current, final, final.bic - final.delta_bic,
                         _num_free(setup, len(current)), REFIT_STALL, out_of_time, cut)  # fmt: skip
         timings["final_refit"] = time.perf_counter() - t0
@@ -2039,6 +2071,7 @@ def diagnose(
             skipped.append("the sparse regression on library terms")
         elif sparse_fallback:
             t0 = time.perf_counter()
+            setup.say("no named effect explains the runs: regressing on a library of terms")
             unnamed = _sparse_terms(setup, current, final)
             timings["sparse_regression"] = time.perf_counter() - t0
             if unnamed is not None and unnamed["accepted"]:
@@ -2091,6 +2124,7 @@ def diagnose(
     local: list[LocalChange] = []
     if status in ("partial", "unexplained") and win_before.get("windows"):
         t0 = time.perf_counter()
+        setup.say("fitting each run's worst window as a local change of adhesion")
         got = _local_changes(setup, params, cal, win_before, config, max_steps, out_of_time)
         timings["local_change"] = time.perf_counter() - t0
         if got is None:

@@ -368,6 +368,7 @@ class DiagnoseExperiment(Experiment):
                     max_time=cfg.max_time,
                     checkpoint=checkpoint,
                     resume=checkpoint is not None,
+                    progress=reporter.info,
                 )
         ok = d.status in (
             "explained", "ambiguous", "no_missing_effect", "unnamed_effect", "local_effect"

@@ -97,7 +97,7 @@ def test_fit_curve_recovers_parameters(curve_run):
     assert fit["condition_number"] > 1 and fit["identifiability_warnings"] == []
     assert fit["start"] == {"c1": 0.9, "c2": 15.0, "c3": 0.3}
     assert m["fitted_curve"]["model"] == "burckhardt"
-    assert s["time"] is None and s["solver"]["method"] == "levenberg_marquardt"
+    assert "time" not in s and s["solver"]["method"] == "levenberg_marquardt"
     assert s["data"]["file"] == str((tmp / "samples.csv").resolve())
     assert s["data"]["n_rows"] == 40 and s["data"]["from_command_line"] is False
     assert (out / "fit.png").read_bytes()[:8] == PNG_MAGIC

@@ -281,3 +281,15 @@ def test_a_run_is_read_back_with_the_library(run_dir):
     np.testing.assert_array_equal(ds["mu_peak"].values, MU)
     table = res.metrics()
     assert list(table.index) == [0, 1] and list(table["mu_peak"]) == MU
+
+
+@pytest.mark.parametrize("fmt, magic", [("svg", b"<?xml"), ("pdf", b"%PDF")])
+def test_plots_as_vector_files(tmp_path, fmt, magic):
+    cfg = CONFIG.replace(
+        "output: {plots: [fig4], dpi: 40}", f"output: {{plots: [fig4], format: {fmt}}}"
+    )
+    out = tmp_path / "out"
+    assert main(["run", str(write(tmp_path, cfg)), "--out", str(out), "--quiet"]) == 0
+    assert (out / f"fig4.{fmt}").read_bytes().startswith(magic) and not (out / "fig4.png").exists()
+    summary = json.loads((out / SUMMARY).read_text())
+    assert summary["files"]["plots"] == [f"fig4.{fmt}"]

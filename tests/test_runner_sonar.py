@@ -142,7 +142,7 @@ def test_tiny_rates_run(tmp_path):
     # Crosstalk at 20 Hz: conventional firing passes on erroneous readings, EERUF fewer.
     assert m["conventional_error_rate_Tp_0.05s"] > m["eeruf_error_rate_Tp_0.05s"]
     assert summary["effective"]["T_wind_s"] == pytest.approx(2 * 3.0 / 343.0)
-    assert len(summary["table"]) == 2 and summary["time"] is None
+    assert len(summary["table"]) == 2 and "time" not in summary  # no empty keys
     assert (out / "rates.png").read_bytes()[:8] == PNG_MAGIC
     assert "EERUF errors" in (out / "rates.md").read_text()
     ds = xr.open_zarr(out / TRAJECTORIES)

@@ -173,6 +173,19 @@ def test_resume_computes_only_the_remaining_chunks(baseline, tmp_path):
     again = run_sweep(GRID, store=store, executor=rec)
     assert rec.chunks == [] and again.complete
     assert TRACE_COUNTS["sweep_chunk"] == before
+    # Opened as a user would (xarray's defaults): consolidated metadata, a member index.
+    import warnings
+
+    import xarray as xr
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = xr.open_zarr(store)
+    assert "member" in ds.indexes
+    np.testing.assert_array_equal(ds["member"].values, np.arange(8))
+    np.testing.assert_array_equal(
+        ds.sel(member=5)["max_radial_error_m"], res.dataset["max_radial_error_m"].values[5]
+    )
 
 
 def test_a_different_sweep_on_the_same_store_raises(tmp_path):

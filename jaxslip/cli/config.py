@@ -261,17 +261,23 @@ class SweepConfig(StrictModel):
         return out
 
 
+PLOT_FORMATS = ("png", "svg", "pdf")
+"""The file formats of plots (``output.format``)."""
+
+
 class OutputConfig(StrictModel):
     """What the run writes besides the data.
 
     Attributes:
         plots: names of the experiment kind's plots to draw (null: its defaults;
-            ``[]``: none). Each is written as ``NAME.png``.
-        dpi: resolution of the PNG plots.
+            ``[]``: none). Each is written as ``NAME.FORMAT``.
+        dpi: resolution of raster plots (PNG), dots per inch.
+        format: ``png`` (default), ``svg`` or ``pdf`` (vector, for papers).
     """
 
     plots: list[Text()] | None = None
     dpi: Integer(ge=20, le=1200) = 150
+    format: Text(choices=PLOT_FORMATS) = "png"
 
 
 class StateSpec(StrictModel):

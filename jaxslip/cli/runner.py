@@ -43,7 +43,7 @@ from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any, TypeVar
 
-from jaxslip.cli.config import Plan
+from jaxslip.cli.config import PLOT_FORMATS, Plan
 from jaxslip.cli.errors import CliError, RunError, UsageError
 from jaxslip.cli.fields import config_differences
 from jaxslip.cli.output import dump_yaml, versions
@@ -340,10 +340,15 @@ def _output_names(plan: Plan, *, every_kind: bool) -> dict[str, bool]:
     kinds = [e for _, e in EXPERIMENTS.items()] if every_kind else [type(plan.experiment)]
     for exp in kinds:
         if every_kind:
-            names.update({f"{p}.png": False for p in exp.plots})
+            names.update({f"{p}.{x}": False for p in exp.plots for x in PLOT_FORMATS})
         names.update({f: f.endswith(".zarr") for f in exp.output_files})
-    names.update({f"{p}.png": False for p in plan.config.output.plots or []})
+    names.update({plot_file(plan, p): False for p in plan.config.output.plots or []})
     return names
+
+
+def plot_file(plan: Plan, name: str) -> str:
+    """The file a plot is drawn into: ``NAME.png`` (or ``.svg``, ``.pdf``: output.format)."""
+    return f"{name}.{plan.config.output.format}"
 
 
 def check_out_dir(
@@ -417,20 +422,21 @@ def check_out_dir(
             f"{shown}); {hint}"
         )
     # The same config: its earlier plots that this run does not draw would be stale.
-    drawn = {f"{p}.png" for p in plan.config.output.plots or []}
+    drawn = {plot_file(plan, p) for p in plan.config.output.plots or []}
     for name in old_plots:
         if name not in drawn and (out / name).is_file():
             (out / name).unlink()
 
 
 def _old_plots(summary: Mapping[str, Any] | None) -> list[str]:
-    """The plot files (``NAME.png``, in ``out``) an earlier run's summary names."""
+    """The plot files (``NAME.png``, ``.svg``, ``.pdf``, in ``out``) an earlier run's
+    summary names."""
     if not isinstance(summary, Mapping):
         return []
     files = summary.get("files")
     names = _plain_names(files.get("plots") if isinstance(files, Mapping) else None)
     names += _plain_names(summary.get("plots_requested"))
-    return [n for n in dict.fromkeys(names) if n.endswith(".png")]
+    return [n for n in dict.fromkeys(names) if n.rpartition(".")[2] in PLOT_FORMATS]
 
 
 def _identity_of(old: Mapping[str, Any]) -> Any:
@@ -567,7 +573,7 @@ def _run_locked(
         open_out_dir(plan, prepared, out)
     cfg = plan.config
     plot_names = list(cfg.output.plots or [])
-    plot_files = [f"{name}.png" for name in plot_names]
+    plot_files = [plot_file(plan, name) for name in plot_names]
     for f in plot_files:  # never leave a previous run's plot beside this run's data
         (out / f).unlink(missing_ok=True)
 
@@ -644,6 +650,10 @@ def _run_locked(
         "plots_error": None,
         "wall_time_s": {},
     }
+
+    for key in ("description", "time", "sweep"):  # a kind without them writes no empty key
+        if summary[key] in (None, {}, ""):
+            del summary[key]
 
     def write_summary() -> None:
         summary["wall_time_s"] = {

@@ -923,6 +923,7 @@ def _template(grid, members, metric_names, n, n_chunks, keep, save_ts, n_state, 
     # Object dtype: error messages of any length (a fixed-width array would truncate them).
     data["error"] = ("chunk", np.full(n_chunks, "", dtype=object))
     coords: dict[str, Any] = {name: ("member", members[name]) for name in grid.names}
+    coords["member"] = ("member", np.arange(n))  # an index: ds.sel(member=k)
     if keep:
         data["ys"] = (("member", "time", "state"), np.full((n, len(save_ts), n_state), np.nan))
         coords["time"] = ("time", save_ts)
@@ -959,6 +960,9 @@ def _open_or_create(path, fp, grid, members, metric_names, n, n_chunks, chunk_si
                 "error", shape=(n_chunks,), chunks=(1,), dtype=str, fill_value="",
                 dimension_names=["chunk"],
             )  # fmt: skip
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=".*Consolidated metadata.*")
+                zarr.consolidate_metadata(path)
             existing = xr.open_zarr(path, consolidated=False)
         return existing.load()
     ds = _template(grid, members, metric_names, n, n_chunks, keep, save_ts, n_state, state_names)
@@ -972,14 +976,18 @@ def _open_or_create(path, fp, grid, members, metric_names, n, n_chunks, chunk_si
         enc["error"] = {"chunks": (1,)}
         if keep:
             enc["ys"] = {"chunks": (chunk_size, len(save_ts), n_state)}
-        for name in grid.names:
+        for name in [*grid.names, "member"]:
             enc[name] = {"chunks": (chunk_size,)}
         # Create under a temporary name and rename: a kill during creation leaves no
         # half-made store at ``path`` (only a temporary folder, removed by the next run).
         tmp = path.with_name(path.name + ".creating")
         if tmp.exists():
             shutil.rmtree(tmp)
-        ds.to_zarr(tmp, mode="w", encoding=enc, consolidated=False)
+        # Consolidated metadata: the chunks' writes change data only, never the arrays'
+        # metadata, so it stays true while the sweep runs (and xarray opens it quietly).
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*Consolidated metadata.*")
+            ds.to_zarr(tmp, mode="w", encoding=enc, consolidated=True)
         os.replace(tmp, path)
     return ds
 

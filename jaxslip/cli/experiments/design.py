@@ -296,7 +296,7 @@ class DesignExperiment(Experiment):
         fig = {"torque": lambda: draw.torque(res, cfg.input_limits, title=title),
                "predicted": lambda: draw.predicted(res, cfg.sigma, title=title),
                "history": lambda: draw.history(res, title=title)}[name]()  # fmt: skip
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
 
 
 def _smallest(D, res) -> float | None:

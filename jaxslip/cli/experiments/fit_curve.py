@@ -402,4 +402,4 @@ class FitCurveExperiment(Experiment):
             starts=starts,
             title=_title(plan, "data, start (dashed), fit (solid), peak (dot)"),
         )
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

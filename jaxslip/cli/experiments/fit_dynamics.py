@@ -751,4 +751,4 @@ def plot_dynamics_fit(plan: Plan, result: RunResult, path: Path, dpi: int = 150)
         title=_title(plan, "data, start (dashed), fit (solid)"),
         runs=result.context["runs"],
     )
-    fig.savefig(path, format="png", dpi=dpi)
+    fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

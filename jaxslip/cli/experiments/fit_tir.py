@@ -323,7 +323,7 @@ class FitTirExperiment(Experiment):
 
         fig = {"fits": tir.fits, "peaks": tir.peaks}[name](result.context["result"])
         fig.suptitle(_title(plan, name))
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
 
 
 def _tir_markdown(plan: Plan, result: tirfit.TirFitResult) -> str:

@@ -389,7 +389,7 @@ def plot_pressures(plan, result, path, dpi, keys, title):
     fig = draw.pressures(result.context["batch"], ds["time"].values, outs, keys,
                          realisation=plan.config.road.seeds[0],
                          title=f"{plan.config.name}: {title}")  # fmt: skip
-    fig.savefig(path, format="png", dpi=dpi)
+    fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
 
 
 def plot_speed(plan, result, path, dpi):
@@ -400,7 +400,7 @@ def plot_speed(plan, result, path, dpi):
     means = [r["mean_speed_kmh"] / 3.6 for r in result.context["rows"]]
     fig = draw.speed(result.context["batch"], ds["time"].values, ds["forward_speed"].values,
                      means, realisation=plan.config.road.seeds[0])  # fmt: skip
-    fig.savefig(path, format="png", dpi=dpi)
+    fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
 
 
 @EXPERIMENTS.register("loader_ride")
@@ -447,7 +447,7 @@ class LoaderSpeedSweepExperiment(_RideKind):
         from jaxslip.plot import loader as draw
 
         fig = draw.speed_sweep(result.extra["table"], name, title=plan.config.name)
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
 
 
 HISTORY = "history.jsonl"
@@ -620,4 +620,4 @@ class LoaderOptimiseExperiment(Experiment):
             fig = draw.before_after(ds["time"].values, before, after, keys)
             title = f"road realisation {plan.config.road.seeds[0]} (seed)"
         fig.suptitle(f"{plan.config.name}: {title}")
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

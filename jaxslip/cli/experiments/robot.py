@@ -743,4 +743,4 @@ class RobotExperiment(Experiment):
             draw = {"xy_time": robot.xy_time, "paths": robot.paths,
                     "error_dynamics": robot.error_dynamics}[name]  # fmt: skip
             fig = draw(result.dataset, member_labels=labels, title=title)
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

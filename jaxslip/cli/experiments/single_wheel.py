@@ -306,4 +306,4 @@ def plot_fig4(plan: Plan, result: RunResult, path: Path, dpi: int = 150) -> None
     labels = [plan.label(m) for m in plan.members]
     fig = fig4(result.context["solution"], result.context["models"], member_labels=labels,
                title=title)  # fmt: skip
-    fig.savefig(path, format="png", dpi=dpi)
+    fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

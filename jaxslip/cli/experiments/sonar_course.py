@@ -560,4 +560,4 @@ class SonarCourseExperiment(Experiment):
         fig = draw.course(result.context["world0"], panels, start=cfg.course.start,
                           goal=cfg.avoidance.goal, corridor=cfg.course.corridor,
                           title=_title(plan, "paths through the poles"))  # fmt: skip
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

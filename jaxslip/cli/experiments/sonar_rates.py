@@ -411,7 +411,7 @@ class SonarRatesExperiment(Experiment):
         from jaxslip.plot import sonar as draw
 
         title = _title(plan, "EERUF vs conventional firing (Monte-Carlo, 1-SE bars)")
-        draw.rates(result.context["sweep"], title=title).savefig(path, format="png", dpi=dpi)
+        draw.rates(result.context["sweep"], title=title).savefig(path, dpi=dpi)
 
 
 def _fmt_ratio(x: float | None) -> str:

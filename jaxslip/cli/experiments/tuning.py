@@ -746,4 +746,4 @@ class TuneGainsExperiment(Experiment):
                     ha="center", va="center")  # fmt: skip
             ax.set_axis_off()
             fig.suptitle(title)
-        fig.savefig(path, format="png", dpi=dpi)
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

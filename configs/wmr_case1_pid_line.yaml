@@ -61,5 +61,5 @@ solver:               # jaxslip's Rosenbrock solver (the equations are stiff nea
   max_steps: 16384
 
 output:
-  plots: [xy_time, paths]
+  plots: [xy_time]   # a straight line: its path figure would show one line (x(t) is panel a)
   dpi: 150

@@ -260,6 +260,19 @@ def table1_run(tmp_path_factory):
     return out, code, err
 
 
+def test_a_run_computes_nothing_in_float32_outside_the_tests_x64(tmp_path):
+    # The tests run with jax_enable_x64; a user's process does not. kv = 2 sqrt(kp) of
+    # the error-dynamics outputs was traced in float32 there (JAX warns on truncation).
+    cfg = write(tmp_path, TABLE1.replace("[xy_time, paths, error_dynamics]", "[]"))
+    env = {**os.environ, "JAX_ENABLE_X64": "0"}
+    p = subprocess.run(
+        [sys.executable, "-W", "error::UserWarning", "-m", "jaxslip", "run", str(cfg),
+         "--out", str(tmp_path / "out"), "--quiet", "--no-cache", "--debug"],
+        capture_output=True, text=True, env=env, timeout=300,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr[-3000:]
+
+
 def test_run_writes_every_output(table1_run):
     out, code, err = table1_run
     assert code == 0, err

@@ -67,7 +67,10 @@ def paths(
     ds: Any, *, member_labels: Sequence[str] | None = None, title: str | None = None
 ) -> Figure:
     """The paths ``(x, y)`` of the members beside the reference path (dashed); each path's
-    start is a dot, its end a square."""
+    start is a dot, its end a square, and thin grey lines join the robot to its reference
+    point at ten equally spaced times (the tracking error, also along the path). The axes
+    are to scale unless the paths are nearly straight (one extent under 5 % of the other),
+    where equal scales would leave the figure empty: then the title says so."""
     ds, labels, colors = _members(ds, member_labels)
     n = ds.sizes["member"]
     fig = Figure(figsize=(8.0, 7.5), layout="constrained")
@@ -82,13 +85,25 @@ def paths(
         if not shared:
             ax.plot(xr_[k], yr_[k], color=colors[k], ls="--", lw=0.9)
         fin = np.isfinite(x) & np.isfinite(y)
+        for i in np.linspace(0, len(x) - 1, 10).round().astype(int)[1:]:
+            if fin[i]:
+                ax.plot([x[i], xr_[k][i]], [y[i], yr_[k][i]], color="0.55", lw=0.7, zorder=1)
         if fin.any():
             i0, i1 = np.argmax(fin), len(fin) - 1 - np.argmax(fin[::-1])
             ax.plot([x[i0]], [y[i0]], "o", color=colors[k], ms=5)
             ax.plot([x[i1]], [y[i1]], "s", color=colors[k], ms=5)
+    xs = np.concatenate([ds["X"].values.ravel(), xr_.ravel()])
+    ys = np.concatenate([ds["Y"].values.ravel(), yr_.ravel()])
+    dx, dy = np.nanmax(xs) - np.nanmin(xs), np.nanmax(ys) - np.nanmin(ys)
+    to_scale = min(dx, dy) >= 0.05 * max(dx, dy)
+    what = "paths: start (dot), end (square), grey: to the reference at 10 times"
     ax.set(xlabel=label("x", "m"), ylabel=label("y", "m"),
-           title="paths: start (dot), end (square)")  # fmt: skip
-    ax.set_aspect("equal", adjustable="datalim")
+           title=what if to_scale else what + " (axes not to scale)")  # fmt: skip
+    if to_scale:
+        ax.set_aspect("equal", adjustable="datalim")
+    elif dy < 1e-3 * max(dx, 1e-12):  # a straight path along x: show a band around it
+        mid = 0.5 * (np.nanmax(ys) + np.nanmin(ys))
+        ax.set_ylim(mid - 0.05 * dx, mid + 0.05 * dx)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     if title:

@@ -675,10 +675,11 @@ class RobotExperiment(Experiment):
             with jaxslip.float64_mode():
                 jp = {k: jnp.asarray(v) for k, v in params.items()}
                 outs = _outputs_batch(prepared.builder, jp, jnp.asarray(ts), jnp.asarray(ys))
+                # Built in float64 too: kv = 2 sqrt(kp) traced in float32 would be rounded.
+                models = eqx.filter_vmap(prepared.builder.model)(jp)
             for name, v in outs.items():
                 data_vars[name] = (("member", "time"), np.asarray(v), {"units": units[name]})
             if prepared.error_dynamics:
-                models = eqx.filter_vmap(prepared.builder.model)(jp)
                 ed_ds = jaxslip.control.analysis.error_dynamics_dataset(models, ts, ys)
                 ed_figures = self._ed_figures(ed_ds, ts, ok_mask, cfg)
                 data_vars |= {k: ed_ds[k].variable for k in ed_ds.data_vars}

@@ -268,3 +268,25 @@ def test_loader_figures_pick_the_rides_of_one_road():
     assert fig.axes[0].get_xlabel() == "target speed (km/h)"
     with pytest.raises(ValueError, match="quantity must be 'liftoff' or 'speed_loss'"):
         loader.speed_sweep(table, "pitch")
+
+
+def test_tir_fits_have_one_legend_and_each_panel_its_rmse():
+    from jaxslip.identification.tire_fit import fit_tir
+    from jaxslip.plot import tir
+
+    res = fit_tir(
+        ["335_65R22_5_G275MSA_60psi"],
+        load_factors=[0.5, 1.0],
+        curves=["piecewise_linear", "magic_formula"],
+        num_slips=21,
+    )
+    fig = tir.fits(res)
+    assert isinstance(fig, Figure) and len(fig.legends) == 1
+    panels = [ax for ax in fig.axes if ax.get_visible()]
+    assert len(panels) == 2 and all(ax.get_legend() is None for ax in panels)
+    for ax, case in zip(panels, res.cases_of(res.files[0]), strict=True):
+        texts = [t.get_text() for t in ax.texts]
+        assert texts[-1] == "rmse x1e3"
+        assert texts[0] == f"{1e3 * case.fits['piecewise_linear'].rmse:.0f}"
+    assert panels[0].get_xlabel() == "braking slip s = -kappa (1)"
+    assert panels[0].get_ylabel() == "mu = -Fx0 / Fz (1)"

@@ -22,7 +22,8 @@ def _colors(curves: Sequence[str]) -> dict[str, str]:
 
 def fits(result: TirFitResult, files: Sequence[str] | None = None) -> Figure:
     """The ``.tir`` Magic Formula samples and the fitted curves: one row of panels per
-    file, one panel per load, each curve's rmse in the legend and its peak marked.
+    file, one panel per load, each curve's peak marked; one legend for the figure, and in
+    each panel the curves' rmse (in units of 1e-3 of mu) in the colours of the curves.
 
     Arguments:
         result: of :func:`jaxslip.identification.tire_fit.fit_tir`.
@@ -48,15 +49,21 @@ def fits(result: TirFitResult, files: Sequence[str] | None = None) -> Figure:
                 f = case.fits[c]
                 with float64_mode():
                     mu_dense = np.asarray(f.fit.curve(jnp.asarray(s_dense)))
-                ax.plot(s_dense, mu_dense, color=colors[c], lw=1.3,
-                        label=f"{c} (rmse {f.rmse:.3f})")  # fmt: skip
+                ax.plot(s_dense, mu_dense, color=colors[c], lw=1.3, label=c)
                 ax.plot(f.peak_slip, f.peak_mu, "o", color=colors[c], ms=3)
+            for k, c in enumerate(result.curves):  # the rmse of each curve, in its colour
+                ax.text(0.97, 0.05 + 0.075 * (len(result.curves) - 1 - k),
+                        f"{1e3 * case.fits[c].rmse:.0f}", color=colors[c], fontsize=8,
+                        ha="right", transform=ax.transAxes)  # fmt: skip
+            ax.text(0.97, 0.05 + 0.075 * len(result.curves), "rmse x1e3", fontsize=7,
+                    ha="right", transform=ax.transAxes, color="0.3")  # fmt: skip
             ax.set_title(f"{case.pressure_label}, Fz = {case.load_N:.0f} N ({case.load_label})",
                          fontsize=9)  # fmt: skip
             ax.set_xlabel("braking slip s = -kappa (1)")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=6, loc="lower right")
         axes[i, 0].set_ylabel("mu = -Fx0 / Fz (1)")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(labels), fontsize=10)
     return fig
 
 

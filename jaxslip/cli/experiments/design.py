@@ -49,7 +49,16 @@ PREDICTED_CSV = "predicted.csv"
 
 
 class LimitsConfig(StrictModel):
-    """The limits of the designed run (:class:`jaxslip.design.InputLimits`)."""
+    """The limits of the designed run (:class:`jaxslip.design.InputLimits`).
+
+    Attributes:
+        duration: length of the run, s.
+        sample_rate: samples per second of the input and the channels, Hz.
+        torque_max: the largest torque magnitude the rig may apply, N m.
+        torque_rate_max: the largest torque rate, N m/s.
+        n_knots: knots of the piecewise-linear input (equally spaced, the first at 0 N m).
+        speed_max: the largest wheel speed allowed, m/s; null: none.
+    """
 
     duration: Finite(gt=0, le=3600, unit="s") = 10.0
     sample_rate: Finite(gt=0, le=10_000, unit="Hz") = 100.0
@@ -73,7 +82,13 @@ class CandidateSpec(StrictModel):
 
 class CandidatesConfig(StrictModel):
     """Where the candidates come from: a diagnosis's ``summary.json``, or ``effects`` by
-    hand (``effect: none`` is the baseline itself)."""
+    hand (``effect: none`` is the baseline itself).
+
+    Attributes:
+        from_diagnosis: a diagnosis's summary.json (relative to the config).
+        finding: index into its named effects; null: the first ambiguous finding.
+        effects: candidates by hand, ``[{effect: NAME, values: {PARAM: VALUE}}, ...]``.
+    """
 
     from_diagnosis: ConfigFile("a diagnosis's summary.json") = None
     finding: int | None = Field(None, ge=0)
@@ -90,7 +105,18 @@ class CandidatesConfig(StrictModel):
 class DesignConfig(ExperimentConfig):
     """Config of the ``design`` experiment kind (see the module docstring). After
     validation, :attr:`built_candidates` and :attr:`input_limits` are the library's
-    objects."""
+    objects.
+
+    Attributes:
+        criterion: ``discriminate`` (separate the candidates) or ``d_optimal`` /
+            ``e_optimal`` (pin the parameters of one candidate).
+        prior_fit: a fit_dynamics summary.json of the runs the user has: a Fisher design
+            adds the new run's information to theirs.
+        starts: designs optimised together (vmapped); the first starts from a chirp.
+        steps: Adam steps.
+        check: refit each candidate to the others' predicted runs (nonlinear) to check
+            the separation found.
+    """
 
     plot_names: ClassVar[tuple[str, ...]] = ("torque", "predicted", "history")
     default_plots: ClassVar[tuple[str, ...]] = ("torque", "predicted", "history")

@@ -66,8 +66,10 @@ class LoaderMachineConfig(StrictModel):
         f1, f2: rolling-resistance factors of eq. (13) (paper 0.03).
         mu_max, s_kr: bi-parametric longitudinal adhesion curve, eq. (17)-(18).
         mu_max_lateral, s_kr_lateral: the same curve for the lateral slip, eq. (20).
-        ballast_mass: kg; ballast_x: its body-frame x, m.
-        wheel_inertia: ``J_a``, kg m^2; beta: ``J_theta / J_a`` (eq. (11)).
+        ballast_mass: ballast mass, kg.
+        ballast_x: the ballast's body-frame x, m.
+        wheel_inertia: ``J_a``, kg m^2.
+        beta: ``J_theta / J_a`` (eq. (11)).
     """
 
     c1: Finite(gt=0, unit="N/m") = 7.676e5
@@ -139,8 +141,13 @@ Payload = Finite(ge=0, le=4000, unit="kg")
 
 
 class RideSection(StrictModel):
-    """The ride: target ``speed_kmh`` (sets the gear ratio), fuel dose ``alpha`` (0.6 .. 1)
-    and the bucket loads ``payloads_kg``."""
+    """The ride.
+
+    Attributes:
+        speed_kmh: target speed, km/h (sets the gear ratio).
+        alpha: fuel dose (0.6 .. 1).
+        payloads_kg: bucket loads, kg: one ride each.
+    """
 
     speed_kmh: Speed = 20.0
     alpha: Finite(ge=0.6, le=1.0) = 1.0
@@ -148,7 +155,13 @@ class RideSection(StrictModel):
 
 
 class SweepRideSection(StrictModel):
-    """The sweep: target speeds (km/h), fuel dose, bucket loads (kg)."""
+    """The sweep.
+
+    Attributes:
+        speeds_kmh: target speeds, km/h.
+        alpha: fuel dose (0.6 .. 1).
+        payloads_kg: bucket loads, kg: rides at every speed for each.
+    """
 
     speeds_kmh: list[Speed] = Field(
         default_factory=lambda: [5.0, 10.0, 15.0, 20.0, 25.0, 30.0], min_length=1
@@ -182,8 +195,13 @@ class LoaderSweepConfig(_LoaderBase):
 
 
 class Bound(StrictModel):
-    """Search interval of one parameter, and optionally its start value (default: the
-    machine's value)."""
+    """Search interval of one parameter, and optionally its start value.
+
+    Attributes:
+        lower: the interval's lower end, in the parameter's unit.
+        upper: the interval's upper end.
+        initial: the start value; null: the machine's value.
+    """
 
     lower: Finite()
     upper: Finite()
@@ -197,7 +215,10 @@ class OptimiseSection(StrictModel):
         parameters: name -> ``{lower, upper, initial}``; names: c1, c2, delta,
             ballast_mass, ballast_x, speed_kmh, alpha.
         weights: ``{acc, pitch, liftoff, speed}`` of the objective.
-        optimizer: an optax optimiser name; learning_rate; steps (evaluations).
+        optimizer: an optax optimiser name.
+        learning_rate: the optimiser's step size (the parameters are scaled to their
+            intervals).
+        steps: evaluations of the objective and its gradient.
         gradient: ``reverse`` (adjoint) or ``forward`` (jacfwd).
         speed_kmh, alpha, payload_kg: the ride's operating point.
     """

@@ -256,7 +256,14 @@ class TuneSection(StrictModel):
 
 
 class GridAxis(StrictModel):
-    """One gain's axis of the comparison grid (log-spaced unless ``spacing: linear``)."""
+    """One gain's axis of the comparison grid.
+
+    Attributes:
+        low: the smallest gain (> 0).
+        high: the largest gain (> low).
+        n: the number of grid points.
+        spacing: ``log`` (geometric, the default) or ``linear``.
+    """
 
     low: Finite(gt=0)
     high: Finite(gt=0)

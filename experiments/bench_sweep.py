@@ -203,6 +203,11 @@ def jax_worker(solver: str, idx: np.ndarray, n_members: int, chunk: int, linear_
 
 
 def run_worker(args):
+    cores = os.environ.get("JAXSLIP_CPU_CORES")
+    if cores and cores != "all":  # before JAX starts (bench_cpu_cores.py sets it)
+        from jaxslip._cpu import use_cpu_cores
+
+        use_cpu_cores(int(cores))
     idx = np.array(json.loads(args.index), dtype=int)
     if args.worker.startswith("scipy-"):
         method = {"scipy-bdf": "BDF", "scipy-radau": "Radau", "scipy-lsoda": "LSODA"}[args.worker]

@@ -5,6 +5,7 @@ Type checkers and documentation tools read this file; at run time
 """
 
 from . import control, design, identification, io, plot, sensing, simulation, tires, vehicles
+from ._cpu import use_cpu_cores
 from ._precision import float64_mode
 from ._registry import Registry, UnknownNameError
 from .control import ClosedLoop
@@ -132,6 +133,7 @@ __all__ = [
     "tune_gains",
     "TuneResult",
     "UnknownNameError",
+    "use_cpu_cores",
     "VEHICLE_MODELS",
     "vehicles",
     "wheel_slip",

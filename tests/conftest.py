@@ -47,6 +47,20 @@ def _cheaper_xla_codegen():
 
 _cheaper_xla_codegen()
 
+
+def _one_core_per_worker():
+    """Each xdist worker computes on a core of its own (before JAX starts), as the CLI
+    does by default (jaxslip._cpu): XLA's threads on every core make the workers' small
+    steps wait on each other's time slices (experiments/bench_cpu_cores.py)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
+        return
+    cores = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cores[int(worker[2:]) % len(cores)]})
+
+
+_one_core_per_worker()
+
 import equinox as eqx  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402

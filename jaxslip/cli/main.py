@@ -123,6 +123,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     def add_out_options(p: argparse.ArgumentParser) -> None:
         add_cache_options(p)
+        p.add_argument(
+            "--cpu-cores",
+            type=_cpu_cores,
+            metavar="N",
+            default=_cpu_cores(os.environ.get("JAXSLIP_CPU_CORES", "1")),
+            help="compute on the N least busy CPU cores, or all (default 1, also: "
+            "$JAXSLIP_CPU_CORES): XLA splits jaxslip's many small steps over threads that "
+            "mostly wait on each other, so one core is as fast or faster and keeps its speed "
+            "beside a busy process (experiments/bench_cpu_cores.py); executors with worker "
+            "processes get every core back for their workers",
+        )
         group = p.add_mutually_exclusive_group()
         group.add_argument(
             "--force",
@@ -368,17 +379,40 @@ def _run(args: argparse.Namespace) -> int:
     return _run_command(args, data=args.data)
 
 
+def _cpu_cores(text: str) -> int | None:
+    """``--cpu-cores``: a positive integer, or ``all`` (``None``: XLA's default)."""
+    if text == "all":
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer or all, got {text!r}")
+    return n
+
+
 def _run_command(args: argparse.Namespace, **options) -> int:
     """``run_config`` with the options that ``run`` and ``diagnose`` share."""
+    from jaxslip._cpu import use_cpu_cores  # first: before anything starts JAX's backend
+
+    reporter_kw = dict(quiet=args.quiet, debug=args.debug, verbose=args.verbose)
+    cores = use_cpu_cores(args.cpu_cores, strict=False)  # None: JAX already runs here
     from jaxslip.cli.cache import enable
 
     enable(args.cache_dir, args.no_cache)
     from jaxslip.cli.runner import Reporter, run_config
 
+    reporter = Reporter(**reporter_kw)
+    if cores is not None:
+        reporter.info(
+            f"computing on CPU core{'s' * (len(cores) > 1)} {', '.join(map(str, cores))} "
+            "(--cpu-cores all: XLA's threads on every core)"
+        )
     return run_config(
         args.config,
         args.out,
-        Reporter(quiet=args.quiet, debug=args.debug, verbose=args.verbose),
+        reporter,
         executor=args.executor,
         force=args.force,
         resume=args.resume,

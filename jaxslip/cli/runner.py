@@ -542,6 +542,11 @@ def run_config(
     started = _now()
     t_start = time.perf_counter()
     plan, prepared = load_plan(config_path, reporter, data, executor, overrides)
+    ex = getattr(plan.config, "executor", None)
+    if ex is not None and ex.kind != "in_process":
+        from jaxslip._cpu import release
+
+        release()  # worker processes inherit the affinity mask: give them every core
     out = prepare_out_dir(out_dir)
     with lock_out_dir(out):
         try:

@@ -4,7 +4,8 @@
   (:func:`jaxslip.cli.reference.config_reference`);
 * ``reference/cli.md``: the help page of every command (the argparse parser itself);
 * ``reference/api/*.md``: one page per subpackage, every public module (mkdocstrings);
-* ``changelog.md``: ``CHANGELOG.md``.
+* ``changelog.md``: ``CHANGELOG.md``;
+* ``assets/results/*``: the figures under ``experiments/results``.
 """
 
 from __future__ import annotations
@@ -94,6 +95,10 @@ def on_files(files, config):
     }
     for uri, content in pages.items():
         files.append(File.generated(config, uri, content=content))
+    # The figures the experiments wrote (experiments/results), for the pages that show them.
+    for png in sorted((ROOT / "experiments" / "results").rglob("*.png")):
+        rel = png.relative_to(ROOT / "experiments" / "results").as_posix()
+        files.append(File.generated(config, f"assets/results/{rel}", content=png.read_bytes()))
     return files
 
 

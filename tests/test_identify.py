@@ -84,6 +84,18 @@ def test_single_wheel_recovers_traction(wheel_data, method):
         )  # fmt: skip
         assert identify.TRACE_COUNTS["lm"] == n
         assert short.num_steps == 1 and not short.success, short.status
+        # Watching a fit: a line per step (a host callback, so its own program), the same fit.
+        said = []
+        watched = fit_dynamics(
+            start, ts, data, params=PARAMS, sigma=sigma, config=CFG, max_steps=3,
+            progress=said.append,
+        )  # fmt: skip
+        assert len(said) == watched.num_steps == 3
+        assert said[0].startswith("Levenberg-Marquardt step 1/3: cost ")
+        costs = [float(m.split("cost ")[1].split(",")[0]) for m in said]
+        # the first step evaluates the start; the last reports the fit's cost
+        assert costs[0] == pytest.approx(watched.initial_cost, rel=1e-5)
+        assert costs[-1] == pytest.approx(watched.cost, rel=1e-5)
     if method == "multiple":
         assert fit.n_segments == 8 and fit.continuity_defect < 1e-2
     record = fit.to_dict(start=start)  # plain JSON, NaN/inf as null

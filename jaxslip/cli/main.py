@@ -116,9 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
             "--verbose",
             "-v",
             action="store_true",
-            help="a progress line for every item of a loop and a still-running line every 5 s "
-            "(default: a bar on a terminal, else a line every 5 s; a silent stage says it is "
-            "still running every 30 s)",
+            help="a progress line for every item of a loop, every Levenberg-Marquardt step of "
+            "a dynamics fit (whose program is then compiled without the cache) and a "
+            "still-running line every 5 s (default: a bar on a terminal, else a line every "
+            "5 s; a silent stage says it is still running every 30 s)",
         )
 
     def add_out_options(p: argparse.ArgumentParser) -> None:

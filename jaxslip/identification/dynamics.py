@@ -71,8 +71,9 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import equinox as eqx
@@ -682,6 +683,9 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
     solver: optx.AbstractLeastSquaresSolver
     budget: jax.Array
     stall: jax.Array
+    # Called on the host as ``report(step, cost)`` after each step (a host callback: such a
+    # program is not kept in JAX's persistent cache, so only when progress is asked for).
+    report: Any = eqx.field(static=True, default=None)
 
     @property
     def rtol(self):
@@ -716,6 +720,8 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
             # The first step evaluates the start (and accepts it): its residuals are the
             # start's, so the fit's initial cost needs no solve of its own.
             r0 = jax.tree.map(lambda a, b: jnp.where(k == 0, a, b), r, r0)
+            if self.report is not None:
+                jax.debug.callback(self.report, k + 1, 0.5 * jnp.sum(jnp.square(r)))
         return y, (inner, k + 1, stalled, r0), aux
 
     def terminate(self, fn, y, args, options, state, tags):
@@ -731,7 +737,7 @@ class _Budgeted(optx.AbstractLeastSquaresSolver):
         return self.solver.postprocess(fn, y, aux, args, options, state[0], tags, result)
 
 
-def _lm_solver(rtol, atol, stall_chi2=None) -> _Budgeted:
+def _lm_solver(rtol, atol, stall_chi2=None, report=None) -> _Budgeted:
     """Levenberg-Marquardt with its tolerances, step budget and stall test as arrays
     (traced): a loose screening fit and a converged refit share one compiled program. The
     budget is set by :func:`_lm_core`."""
@@ -743,7 +749,7 @@ def _lm_solver(rtol, atol, stall_chi2=None) -> _Budgeted:
             raise ValueError(f"{name} must be a positive finite number, got {v!r}")
     lm = optx.LevenbergMarquardt(rtol=jnp.asarray(float(rtol)), atol=jnp.asarray(float(atol)))
     stall = -math.inf if stall_chi2 is None else float(stall_chi2)
-    return _Budgeted(lm, jnp.zeros((), jnp.int32), jnp.asarray(stall))
+    return _Budgeted(lm, jnp.zeros((), jnp.int32), jnp.asarray(stall), report)
 
 
 def _lm_core(problem, z0, solver, max_steps, jac_mode):
@@ -1197,6 +1203,7 @@ def fit_dynamics(
     rtol: float = 1e-8,
     atol: float = 1e-8,
     stall_chi2: float | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> DynamicsFit:
     """Fit model parameters to measured time series through the ODE solve.
 
@@ -1233,6 +1240,10 @@ def fit_dynamics(
             chi-square (twice the cost) by less than this, by the Gauss-Newton model
             (default: never); such a fit counts as converged. A traced value: fits that
             differ only in it share one compiled program.
+        progress: called on the host with a line after each Levenberg-Marquardt step
+            (step, cost, wall time), e.g. ``print``. Its program has a host callback,
+            which JAX does not keep in the persistent compilation cache, and each call
+            with a new ``progress`` compiles anew: for watching a long fit, not for loops.
 
     Returns:
         A :class:`DynamicsFit`; it does not raise when the optimiser fails: check
@@ -1245,10 +1256,28 @@ def fit_dynamics(
     problem = prep.problem
     ns = problem.y0.shape[1]
     z0 = jnp.asarray(np.concatenate([prep.z0_theta, np.zeros((prep.n_seg - 1) * ns)]))
-    solver = _lm_solver(rtol, atol, stall_chi2)
+    solver = _lm_solver(rtol, atol, stall_chi2, _step_reporter(progress, max_steps))
     jac_mode = "fwd" if problem.forward_jac() else "bwd"
     out = _lm_solve(problem, z0, solver, jnp.asarray(max_steps), jac_mode)
     return _finish(prep, problem, *out)
+
+
+def _step_reporter(progress: Callable[[str], None] | None, max_steps: int):
+    """``report(step, cost)`` for :class:`_Budgeted` that tells ``progress`` the step, its
+    cost and the wall time since the first step (the first includes compilation)."""
+    if progress is None:
+        return None
+    start: list[float] = []
+
+    def report(step, cost) -> None:
+        now = time.perf_counter()
+        start[:] = start or [now]
+        progress(
+            f"Levenberg-Marquardt step {int(step)}/{max_steps}: cost {float(cost):.6g}, "
+            f"{now - start[0]:.1f} s since the first step"
+        )
+
+    return report
 
 
 @float64_entry

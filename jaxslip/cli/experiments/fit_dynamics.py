@@ -623,6 +623,7 @@ class FitDynamicsExperiment(Experiment):
                         max_steps=cfg.max_steps,
                         rtol=cfg.rtol,
                         atol=cfg.atol,
+                        progress=reporter.info if reporter.verbose else None,
                     )
                 except ValueError as e:
                     fit, err = None, str(e)

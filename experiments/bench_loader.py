@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -98,7 +99,9 @@ class Rows(list):
     def append(self, row):
         super().append(row)
         info = {"machine": platform.processor() or platform.machine(), "jax": jax.__version__,
-                "backend": jax.default_backend(), "cpus": jax.local_device_count()}  # fmt: skip
+                "backend": jax.default_backend(), "cpus": jax.local_device_count(),
+                "cpu_affinity": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                else None}  # fmt: skip
         tmp = OUT / f"{self.name}.tmp"
         tmp.write_text(json.dumps({"info": info, "rows": list(self)}, indent=1))
         tmp.replace(OUT / self.name)
@@ -106,6 +109,8 @@ class Rows(list):
 
 
 def main(args):
+    if args.cpu_cores != "all":  # before the first JAX computation; SciPy's loop is unaffected
+        jaxslip.use_cpu_cores(int(args.cpu_cores))
     OUT.mkdir(parents=True, exist_ok=True)
     rows = Rows(args.out)
     ride = ride_models([20.0], [0.0], "D", [0], smooth=False)
@@ -165,4 +170,8 @@ if __name__ == "__main__":
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--payloads", type=float, nargs="+", default=[0.0])
     ap.add_argument("--out", default="bench.json", help="file name in experiments/results/loader")
+    ap.add_argument(
+        "--cpu-cores", default="1",
+        help="cores jaxslip computes on (jaxslip.use_cpu_cores; the CLI's default 1), or all",
+    )  # fmt: skip
     main(ap.parse_args())

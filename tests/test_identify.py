@@ -96,6 +96,24 @@ def test_single_wheel_recovers_traction(wheel_data, method):
         # the first step evaluates the start; the last reports the fit's cost
         assert costs[0] == pytest.approx(watched.initial_cost, rel=1e-5)
         assert costs[-1] == pytest.approx(watched.cost, rel=1e-5)
+    if method == "single":
+        # The fit as a dataset (a notebook's view of it, and the CLI's trajectories.zarr).
+        y0 = np.asarray(start.default_initial_state())
+        ds = identify.fits_dataset([start], [fit], ts, data, [y0], config=CFG)
+        assert ds["data_v"].attrs["units"] == "m/s" and ds["v"].dims == ("member", "time")
+        assert ds["slip"].attrs["units"] == start.trajectory_units()["slip"]
+        assert float(ds["value_curve_mu_peak"][0]) == pytest.approx(
+            float(fit.values["curve.mu_peak"])
+        )
+        assert ds["value_curve_mu_peak"].attrs["path"] == "curve.mu_peak"
+        assert int(ds["status"][0]) == 0
+        np.testing.assert_allclose(
+            ds["v"].values[0], identify.fitted_runs(start, fit, ts, y0, config=CFG)["fit"]["v"]
+        )
+        # a fit that raised: NaN trajectories, status 1, the others kept
+        two = identify.fits_dataset([start, start], [fit, None], ts, data, [y0, y0], config=CFG)
+        assert list(two["status"].values) == [0, 1]
+        assert np.isnan(two["v"].values[1]).all() and np.isfinite(two["start_v"].values[1]).all()
     if method == "multiple":
         assert fit.n_segments == 8 and fit.continuity_defect < 1e-2
     record = fit.to_dict(start=start)  # plain JSON, NaN/inf as null

@@ -101,6 +101,7 @@ from jaxslip.vehicles.base import AbstractVehicleModel
 __all__ = [
     "fit_dynamics",
     "fitted_runs",
+    "fits_dataset",
     "param_problems",
     "fit_nested",
     "fit_multistart",
@@ -412,16 +413,11 @@ def _check_ts(ts) -> np.ndarray:
     return t
 
 
-def _output_names(model, t0, y0) -> tuple[str, ...]:
-    shapes = jax.eval_shape(model.outputs, jnp.asarray(t0), jnp.asarray(y0))
-    return tuple(shapes)
-
-
 def _resolve_data(model, ts, data, sigma, y0):
     if not isinstance(data, Mapping) or not data:
         raise ValueError("data must be a non-empty dict {channel: (n,) array}")
     states = tuple(model.state_names)
-    outputs = _output_names(model, ts[0], y0)
+    outputs = model.output_names()
     chans, arrays = [], []
     for c, x in data.items():
         if c not in states and c not in outputs:
@@ -1564,3 +1560,78 @@ def fitted_runs(
         run.update({k: np.asarray(v)[i] for k, v in outs.items()})
         out[which] = run
     return out
+
+
+def fits_dataset(
+    starts: Sequence[AbstractVehicleModel],
+    fits: Sequence[DynamicsFit | None],
+    ts: Any,
+    data: Mapping[str, Any],
+    y0s: Sequence[Any],
+    *,
+    inputs: Mapping[str, Any] | None = None,
+    runs: Sequence[Mapping[str, Any]] | None = None,
+    config: SolverConfig | None = None,
+):
+    """Fits of one run (one per start, e.g. a sweep over start values) as an xarray
+    Dataset, with units as attributes.
+
+    Arguments:
+        starts: each fit's start model (one structure: the same vehicle and states).
+        fits: of :func:`fit_dynamics`, one per start (``None``: a fit that raised).
+        ts: the run's sample times, s, shape ``(n,)``.
+        data: ``{channel: (n,) array}``, the measured channels.
+        y0s: each fit's initial state, shape ``(num_states,)``.
+        inputs: ``{target: (n,) array}``: the input signals' samples (``torques.0``, N m).
+        runs: :func:`fitted_runs` of each fit, if computed already (else solved here).
+        config: the solve of the trajectories (default :data:`DEFAULT_CONFIG`).
+
+    Returns:
+        Dims ``(member, time)``: ``data_CHANNEL`` (time only), ``start_NAME`` and ``NAME``
+        (the start model's and the fitted model's trajectories, every state and output),
+        ``input_TARGET``, a ``status`` per member (0: the fit succeeded), and per fitted
+        scalar parameter ``value_PATH`` and ``standard_error_PATH`` (member; the path's
+        dots as underscores, the path in the ``path`` attribute).
+    """
+    import xarray as xr
+
+    ts = np.asarray(ts, dtype=np.float64)
+    n, nt = len(starts), ts.shape[0]
+    if runs is None:
+        runs = [
+            fitted_runs(s, f, ts, y, config=config)
+            for s, f, y in zip(starts, fits, y0s, strict=True)
+        ]
+    units = starts[0].trajectory_units()
+    data_vars: dict[str, Any] = {}
+    for c, v in data.items():
+        data_vars[f"data_{c}"] = (("time",), np.asarray(v), {"units": units.get(c, "")})
+    for target, values in (inputs or {}).items():
+        attrs = {"long_name": f"input {target}"}
+        data_vars["input_" + target.replace(".", "_")] = (("time",), np.asarray(values), attrs)
+    for which in ("start", "fit"):
+        for name in units:
+            arr = np.full((n, nt), np.nan)
+            for k, r in enumerate(runs):
+                if r[which] is not None:
+                    arr[k] = r[which][name]
+            key = name if which == "fit" else f"start_{name}"
+            data_vars[key] = (("member", "time"), arr, {"units": units[name]})
+    data_vars["status"] = (
+        ("member",),
+        np.asarray([0 if f is not None and f.success else 1 for f in fits], np.int16),
+        {"long_name": "0 = the fit succeeded"},
+    )
+    for f in fits:
+        for p in [] if f is None else f.param_names:
+            key = p.replace(".", "_")
+            if np.ndim(f.values[p]) or f"value_{key}" in data_vars:
+                continue
+            vals = [np.nan if g is None else float(g.values[p]) for g in fits]
+            ses = [np.nan if g is None else float(g.standard_errors[p]) for g in fits]
+            attrs = {"long_name": f"fitted {p}", "path": p}
+            data_vars[f"value_{key}"] = (("member",), np.asarray(vals), attrs)
+            attrs = {"long_name": f"standard error of {p} (Gauss-Newton)", "path": p}
+            data_vars[f"standard_error_{key}"] = (("member",), np.asarray(ses), attrs)
+    coords = {"member": ("member", np.arange(n)), "time": ("time", ts, {"units": "s"})}
+    return xr.Dataset(data_vars, coords=coords)

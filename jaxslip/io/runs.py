@@ -48,7 +48,6 @@ __all__ = [
     "input_targets",
     "node_at",
     "noise_levels",
-    "output_names",
     "path_text",
     "place_inputs",
     "read_columns",
@@ -115,17 +114,6 @@ def input_targets(model: Any) -> list[str]:
     is_signal = lambda x: isinstance(x, AbstractSignal)  # noqa: E731
     flat = jtu.tree_flatten_with_path(model, is_leaf=is_signal)[0]
     return [path_text(path) for path, leaf in flat if is_signal(leaf)]
-
-
-def output_names(model: Any) -> tuple[str, ...]:
-    """Names of ``model.outputs`` (traced on shapes only, nothing evaluated)."""
-    import jax
-
-    from jaxslip._precision import float64_mode
-
-    with float64_mode():
-        y = jax.ShapeDtypeStruct((model.num_states,), np.float64)
-        return tuple(jax.eval_shape(lambda y: model.outputs(0.0, y), y))
 
 
 # ---------------------------------------------------------------------------------------
@@ -307,7 +295,7 @@ def place_inputs(model: Any, signals: Mapping[str, AbstractSignal], keys=None) -
 def channel_problems(model: Any, channels: Sequence[str], *, auto: bool = False, path=None):
     """A :class:`RunProblem` for every channel that is neither a state nor an output."""
     states = tuple(model.state_names)
-    outputs = output_names(model)
+    outputs = model.output_names()
     what = _vehicle_label(model)
     out = []
     for ch in channels:

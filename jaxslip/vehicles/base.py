@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, ArrayLike, Float, PyTree
 
 from jaxslip._compiled import compiled
+from jaxslip._precision import float64_mode
 from jaxslip._registry import Registry
 
 __all__ = ["AbstractVehicleModel", "VEHICLE_MODELS"]
@@ -48,6 +49,20 @@ class AbstractVehicleModel(eqx.Module):
     def output_units(self) -> dict[str, str]:
         """Units of the signals of :meth:`outputs`."""
         return {}
+
+    def output_names(self) -> tuple[str, ...]:
+        """Names of the signals of :meth:`outputs` (traced on shapes only: nothing is
+        evaluated)."""
+        with float64_mode():
+            y = jax.ShapeDtypeStruct((self.num_states,), jnp.float64)
+            return tuple(jax.eval_shape(lambda y: self.outputs(0.0, y), y))
+
+    def trajectory_units(self) -> dict[str, str]:
+        """Unit of every state and output, by name (``""`` where an output has none)."""
+        units = dict(zip(self.state_names, self.state_units, strict=True))
+        known = self.output_units()
+        units.update({k: known.get(k, "") for k in self.output_names()})
+        return units
 
     def breakpoints(self) -> Float[Array, " k"]:
         """Times (s) at which the inputs are not smooth. Default: none."""

@@ -365,14 +365,6 @@ class FitDynamicsSolverSection(SolverSection):
         return data
 
 
-def _units(model: Any) -> dict[str, str]:
-    """Unit of every state and output of ``model``, by name."""
-    units = dict(zip(model.state_names, model.state_units, strict=True))
-    known = model.output_units()
-    units.update({k: known.get(k, "") for k in runs_io.output_names(model)})
-    return units
-
-
 def _input_var(target: str) -> str:
     """Dataset variable of an input signal: ``torques.0`` -> ``input_torques_0``."""
     return "input_" + target.replace(".", "_")
@@ -567,7 +559,7 @@ class FitDynamicsExperiment(Experiment):
     }
 
     def reserved_names(self, config: Any) -> set[str]:
-        channels = set(_units(config.plant))
+        channels = set(config.plant.trajectory_units())
         prefixed = {f"{p}_{c}" for p in ("data", "start") for c in channels}
         inputs = {_input_var(t) for t in config.data.input_columns()}
         return {*super().reserved_names(config), *channels, *prefixed, *inputs}
@@ -576,7 +568,7 @@ class FitDynamicsExperiment(Experiment):
         # The members' runs share one dataset: the same vehicle and states for all.
         first = plan.members[0].config
         for m in plan.members[1:]:
-            if _units(m.config.plant) != _units(first.plant):
+            if m.config.plant.trajectory_units() != first.plant.trajectory_units():
                 raise plan.error(
                     [
                         Problem(
@@ -593,7 +585,6 @@ class FitDynamicsExperiment(Experiment):
         return _DynPrepared(data.times, data.series(), inputs)
 
     def run(self, plan: Plan, prepared: _DynPrepared, reporter: Any) -> RunResult:
-        import xarray as xr
 
         ts = prepared.ts
         n = len(plan.members)
@@ -678,34 +669,23 @@ class FitDynamicsExperiment(Experiment):
                 }
             )
 
-        nt = ts.shape[0]
-        data_vars: dict[str, Any] = {}
-        units = _units(plan.members[0].config.plant)
-        for c in chans:
-            data_vars[f"data_{c}"] = (("time",), prepared.series[c], {"units": units.get(c, "")})
-        for target, values in prepared.inputs.items():
-            col = plan.config.data.input_columns()[target][0]
-            attrs = {"long_name": f"input {target} (data column {col})"}
-            data_vars[_input_var(target)] = (("time",), values, attrs)
-        for which in ("start", "fit"):
-            for name in units:
-                arr = np.full((n, nt), np.nan)
-                for k, r in enumerate(runs):
-                    if r[which] is not None:
-                        arr[k] = r[which][name]
-                key = name if which == "fit" else f"start_{name}"
-                data_vars[key] = (("member", "time"), arr, {"units": units[name]})
-        data_vars["status"] = (
-            ("member",),
-            np.asarray([0 if st.ok else 1 for st in statuses], np.int16),
-            {"long_name": "0 = the fit succeeded"},
+        ds = jaxslip.identification.dynamics.fits_dataset(
+            [m.config.plant for m in plan.members],
+            fits,
+            ts,
+            prepared.series,
+            [m.config.y0 for m in plan.members],
+            inputs=prepared.inputs,
+            runs=runs,
         )
-        coords = {
-            "member": ("member", np.arange(n)),
-            "time": ("time", ts, {"units": "s"}),
-            **plan.sweep_coords(),
-        }
-        ds = xr.Dataset(data_vars, coords=coords)
+        columns = plan.config.data.input_columns()
+        for target in prepared.inputs:
+            ds[_input_var(target)].attrs["long_name"] = (
+                f"input {target} (data column {columns[target][0]})"
+            )
+        # the CLI's own status: a fit that raised or did not succeed, as in summary.json
+        ds["status"].values[:] = [0 if st.ok else 1 for st in statuses]
+        ds = ds.assign_coords(plan.sweep_coords())
         cfg = plan.config
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model=cfg.vehicle)
         return RunResult(

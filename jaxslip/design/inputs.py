@@ -29,6 +29,9 @@ class InputLimits(eqx.Module):
             (>= 3); the first is zero (the run starts at rest, unloaded).
         speed_max: largest ``|v|`` any candidate may reach, m/s (``None``: no limit), kept by
             a penalty in the criterion and checked on the result.
+        slip_max: largest ``|slip|`` (the model's ``slip`` output, dimensionless, in
+            ``(0, 1]``) any candidate may reach (``None``: no limit), e.g. to spare a test
+            surface; kept and checked as the speed is.
     """
 
     duration: float = eqx.field(static=True)
@@ -37,6 +40,7 @@ class InputLimits(eqx.Module):
     torque_rate_max: float = eqx.field(static=True)
     n_knots: int = eqx.field(default=21, static=True)
     speed_max: float | None = eqx.field(default=None, static=True)
+    slip_max: float | None = eqx.field(default=None, static=True)
 
     def __check_init__(self):
         for name in ("duration", "sample_rate", "torque_max", "torque_rate_max"):
@@ -50,6 +54,12 @@ class InputLimits(eqx.Module):
         ):
             raise ValueError(
                 f"InputLimits.speed_max must be > 0 m/s or None, got {self.speed_max!r}"
+            )
+        if self.slip_max is not None and not (
+            isinstance(self.slip_max, int | float) and 0 < self.slip_max <= 1
+        ):
+            raise ValueError(
+                f"InputLimits.slip_max must be in (0, 1] or None, got {self.slip_max!r}"
             )
         if self.num_samples < 3:
             raise ValueError(

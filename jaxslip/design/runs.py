@@ -53,7 +53,7 @@ INSEPARABLE_CHI2 = 1e-2
 """A pair of candidates whose refit chi-square stays below this on every probe run (a
 hundredth of one noise variance over the whole run) counts as inseparable by this rig."""
 _RIDGE = 1e-12  # relative ridge of the refit's normal equations (scaled columns)
-_SPEED_PENALTY = 100.0
+_LIMIT_PENALTY = 100.0
 
 
 class Candidate(eqx.Module):
@@ -152,15 +152,16 @@ def _stack(pred: Mapping[str, Array], sigma: Mapping[str, float], channels) -> A
 
 
 def _predicted(c: Candidate, knots, limits, channels, sigma, config, theta=None):
-    """Normalised channels ``y / sigma`` stacked, shape ``(C n,)``, and ``|v|`` (for the
-    speed limit), of candidate ``c`` under the knots (free values ``theta``)."""
+    """Normalised channels ``y / sigma`` stacked, shape ``(C n,)``, and the limited signals
+    (``{"v": ..., "slip": ...}``, those with a limit), of candidate ``c`` under the knots
+    (free values ``theta``)."""
     model = c.with_input(knot_input(knots, limits))
     if theta is not None and c.free:
         model = _place(model, list(c.free), [theta[i] for i in range(len(c.free))])
     ts, sol = _solve(model, limits, config)
-    pred = _channels(model, ts, sol.ys, channels)
-    speed = sol.ys[:, list(model.state_names).index("v")] if "v" in model.state_names else None
-    return _stack(pred, sigma, channels), speed
+    watched = _limited_channels(c, limits)
+    pred = _channels(model, ts, sol.ys, [*channels, *(w for w in watched if w not in channels)])
+    return _stack(pred, sigma, channels), {w: pred[w] for w in watched}
 
 
 def _with_sensitivities(c: Candidate, knots, limits, channels, sigma, config):
@@ -169,14 +170,14 @@ def _with_sensitivities(c: Candidate, knots, limits, channels, sigma, config):
     th0 = c.free_values()
 
     def y(th):
-        yn, speed = _predicted(c, knots, limits, channels, sigma, config, th)
-        return yn, (yn, speed)
+        yn, watched = _predicted(c, knots, limits, channels, sigma, config, th)
+        return yn, (yn, watched)
 
     if not c.free:
-        yn, speed = y(th0)[1]
-        return yn, jnp.zeros((yn.shape[0], 0)), speed
-    J, (yn, speed) = jax.jacfwd(y, has_aux=True)(th0)
-    return yn, J, speed
+        yn, watched = y(th0)[1]
+        return yn, jnp.zeros((yn.shape[0], 0)), watched
+    J, (yn, watched) = jax.jacfwd(y, has_aux=True)(th0)
+    return yn, J, watched
 
 
 def _refit_chi2(r: Array, J: Array) -> Array:
@@ -196,44 +197,47 @@ def _refit_chi2(r: Array, J: Array) -> Array:
 
 def _discrimination(cands, knots, limits, channels, sigma, config):
     """Chi-square matrix ``D[a, b]``: what ``b``, refitted, leaves on ``a``'s prediction
-    (diagonal 0), and the speed-limit penalty. One solve per candidate, its sensitivities
-    carried along: the refit of ``b`` to every other candidate's run uses them."""
+    (diagonal 0), and the speed and slip limits' penalty. One solve per candidate, its
+    sensitivities carried along: the refit of ``b`` to every other candidate's run uses
+    them."""
     sol = [_with_sensitivities(c, knots, limits, channels, sigma, config) for c in cands]
     n = len(cands)
     D = jnp.stack([jnp.stack([jnp.zeros(()) if a == b else _refit_chi2(sol[a][0] - sol[b][0],
                                                                         sol[b][1])
                               for b in range(n)]) for a in range(n)])  # fmt: skip
-    return D, _speed_penalty([p[2] for p in sol], limits)
+    return D, _limit_penalty([p[2] for p in sol], limits)
 
 
-def _speed_penalty(speeds, limits: InputLimits):
-    if limits.speed_max is None:
-        return jnp.zeros(())
-    pen = [jnp.mean(jax.nn.relu(jnp.abs(s) / limits.speed_max - 1.0) ** 2)
-           for s in speeds if s is not None]  # fmt: skip
-    return sum(pen, jnp.zeros(()))
+def _limit_penalty(watched: Sequence[Mapping[str, Array]], limits: InputLimits):
+    """The mean squared relative excess of ``|v|`` over ``speed_max`` and of ``|slip|``
+    over ``slip_max``, summed over the candidates (0 where the limits are met)."""
+    pen = jnp.zeros(())
+    for w in watched:
+        for name, top in (("v", limits.speed_max), ("slip", limits.slip_max)):
+            if top is not None and name in w:
+                pen = pen + jnp.mean(jax.nn.relu(jnp.abs(w[name]) / top - 1.0) ** 2)
+    return pen
 
 
 def _fisher(c: Candidate, knots, limits, channels, sigma, config):
     """Fisher information of ``c.free``, relative (each sensitivity times the parameter's
-    value; an absent parameter, 0, uses 1), shape ``(p, p)``, and the speed penalty."""
+    value; an absent parameter, 0, uses 1), shape ``(p, p)``, and the limits' penalty."""
     th0 = c.free_values()
     scale = jnp.where(th0 == 0, 1.0, jnp.abs(th0))
 
     def y(th):
-        yn, speed = _predicted(c, knots, limits, channels, sigma, config, th)
-        return yn, speed
+        return _predicted(c, knots, limits, channels, sigma, config, th)
 
-    J, speed = jax.jacfwd(y, has_aux=True)(th0)
+    J, watched = jax.jacfwd(y, has_aux=True)(th0)
     J = J * scale
-    return J.T @ J, _speed_penalty([speed], limits)
+    return J.T @ J, _limit_penalty([watched], limits)
 
 
 def _criterion(z, cands, limits, channels, sigma, config, kind, pairs=None, prior=None):
     """The design's objective (to maximise) at unconstrained knots ``z`` (units of
     ``torque_max``): the log of the smallest refit chi-square, or the log-determinant /
-    log smallest eigenvalue of the relative Fisher information; minus the speed
-    penalty."""
+    log smallest eigenvalue of the relative Fisher information; minus the penalty of the
+    speed and slip limits."""
     knots = project_knots(z * limits.torque_max, limits)
     if kind == "discriminate":
         D, pen = _discrimination(cands, knots, limits, channels, sigma, config)
@@ -250,7 +254,7 @@ def _criterion(z, cands, limits, channels, sigma, config, kind, pairs=None, prio
             val = jnp.linalg.slogdet(F)[1]
         else:
             val = jnp.log(jnp.linalg.eigvalsh(F)[0])
-    return val - _SPEED_PENALTY * pen
+    return val - _LIMIT_PENALTY * pen
 
 
 @eqx.filter_jit
@@ -610,9 +614,18 @@ def design_input(
     t1 = time.perf_counter()
     i = int(np.argmax(best_v))
     knots = np.asarray(project_knots(best_z[i] * limits.torque_max, limits))
+    knots, factor = _into_state_limits(cands, knots, limits, config)
     status, message = "successful", ""
+    if factor < 1.0:  # the value at the knots the design returns
+        vals, _ = _value_and_grad(jnp.asarray(knots / limits.torque_max)[None], cands, limits,
+                                  channels, sig, config, criterion, pairs, prior)  # fmt: skip
+        best_v[i] = float(np.asarray(vals)[0])
+        message = (
+            f"the optimum's torque was scaled by {factor:.2f} to keep the speed and "
+            "slip limits (the criterion's penalty keeps them only approximately)"
+        )
     if inseparable:
-        message = _inseparable_text(inseparable, cands)
+        message = (message + "; " if message else "") + _inseparable_text(inseparable, cands)
     if one_way:
         message += (" " if message else "") + "; ".join(
             f"{g} refitted reproduces every run of {sp} (it holds {sp} as a special case): "
@@ -633,8 +646,7 @@ def design_input(
             "after": _relative_se(fish + F0, cands[0]),
             "after_reference": _relative_se(ref_fish + F0, cands[0]),
         }
-    predicted = {c.name: predict(c, knots, limits, channels + _speed_channel(c), config=config)
-                 for c in cands}  # fmt: skip
+    predicted = _predict_all(cands, knots, limits, channels, config)
     report = _limit_report(knots, limits, predicted)
     ok = all(v <= 1e-9 for v in report.values())
     timings["evaluate"] = time.perf_counter() - t1
@@ -711,8 +723,7 @@ def _inseparable_text(pairs, cands) -> str:
 
 
 def _inseparable_result(cands, limits, ref, D, inseparable, criterion, channels, config, t0):
-    predicted = {c.name: predict(c, ref, limits, channels + _speed_channel(c), config=config)
-                 for c in cands}  # fmt: skip
+    predicted = _predict_all(cands, ref, limits, channels, config)
     return DesignResult(
         criterion=criterion, knot_times=limits.knot_times(), knots=np.asarray(ref),
         signal=knot_input(ref, limits), value=-math.inf, reference_value=-math.inf,
@@ -732,12 +743,43 @@ def _holds(general: Candidate, special: Candidate) -> bool:
     return special.effect in fx.EFFECTS[general.effect].special_cases
 
 
-def _speed_channel(c: Candidate) -> tuple[str, ...]:
-    return ("v",) if "v" in c.model.state_names else ()
+def _into_state_limits(cands, knots, limits: InputLimits, config) -> tuple[np.ndarray, float]:
+    """``knots`` scaled towards zero, by the largest factor of 1, 0.95, ..., 0.05 under which
+    every candidate keeps the speed and slip limits, and the factor (1 when they hold, or
+    when no factor does: the limit report then says by how much). Scaling keeps the torque
+    and rate limits and the zero first knot: the result stays feasible for those too."""
+    if limits.speed_max is None and limits.slip_max is None:
+        return knots, 1.0
+    for factor in np.linspace(1.0, 0.05, 20):
+        trial = knots * factor
+        report = _limit_report(trial, limits, _predict_all(cands, trial, limits, [], config))
+        if report.get("speed_over_max_m_s", 0.0) <= 0 and report.get("slip_over_max", 0.0) <= 0:
+            return trial, float(factor)
+    return knots, 1.0
+
+
+def _predict_all(cands, knots, limits, channels, config) -> dict[str, dict[str, np.ndarray]]:
+    """Each candidate's channels and limited signals under ``knots`` (:func:`predict`)."""
+    return {
+        c.name: predict(c, knots, limits, [*channels, *_limited_channels(c, limits)], config=config)
+        for c in cands
+    }
+
+
+def _limited_channels(c: Candidate, limits: InputLimits) -> tuple[str, ...]:
+    """The signals a limit applies to that ``c``'s model has: ``v`` (a state) under
+    ``speed_max``, ``slip`` (an output) under ``slip_max``."""
+    out = ()
+    if limits.speed_max is not None and "v" in c.model.state_names:
+        out += ("v",)
+    if limits.slip_max is not None and "slip" in c.model.output_names():
+        out += ("slip",)
+    return out
 
 
 def _limit_report(knots, limits: InputLimits, predicted) -> dict[str, float]:
-    """Excess over each limit (0 where it is met): amplitude N m, rate N m/s, speed m/s."""
+    """Excess over each limit (0 where it is met): amplitude N m, rate N m/s, speed m/s,
+    slip (1)."""
     rate = np.abs(np.diff(knots)) / limits.knot_spacing
     out = {
         "torque_over_max_N_m": float(max(np.max(np.abs(knots)) - limits.torque_max, 0.0)),
@@ -747,6 +789,9 @@ def _limit_report(knots, limits: InputLimits, predicted) -> dict[str, float]:
     if limits.speed_max is not None:
         v = max(float(np.max(np.abs(p["v"]))) for p in predicted.values() if "v" in p)
         out["speed_over_max_m_s"] = max(v - limits.speed_max, 0.0)
+    if limits.slip_max is not None:
+        s = max(float(np.max(np.abs(p["slip"]))) for p in predicted.values() if "slip" in p)
+        out["slip_over_max"] = max(s - limits.slip_max, 0.0)
     return out
 
 

@@ -10,7 +10,7 @@ pins parameters (:func:`jaxslip.design.design_input`)::
     params: [curve.mu_peak]        # baseline parameters refitted with every candidate
     criterion: discriminate        # discriminate | d_optimal | e_optimal (one candidate)
     limits: {duration: 10.0, sample_rate: 100.0, torque_max: 9.0, torque_rate_max: 30.0,
-             n_knots: 41, speed_max: null}     # s, Hz, N m, N m/s, -, m/s
+             n_knots: 41, speed_max: null, slip_max: null}   # s, Hz, N m, N m/s, -, m/s, 1
     sigma: {v: 0.01, thetadot: 0.03}           # noise sd of the measured channels
     prior_fit: null                # a fit_dynamics summary.json of the runs the user has: a
                                    # Fisher design adds the new run's information to theirs
@@ -57,7 +57,8 @@ class LimitsConfig(StrictModel):
         torque_max: the largest torque magnitude the rig may apply, N m.
         torque_rate_max: the largest torque rate, N m/s.
         n_knots: knots of the piecewise-linear input (equally spaced, the first at 0 N m).
-        speed_max: the largest wheel speed allowed, m/s; null: none.
+        speed_max: the largest speed allowed, m/s; null: none.
+        slip_max: the largest slip allowed (0 < slip_max <= 1); null: none.
     """
 
     duration: Finite(gt=0, le=3600, unit="s") = 10.0
@@ -66,6 +67,7 @@ class LimitsConfig(StrictModel):
     torque_rate_max: Finite(gt=0, unit="N m/s")
     n_knots: Integer(ge=3, le=1000) = 41
     speed_max: Finite(gt=0, unit="m/s", optional=True) = None
+    slip_max: Finite(gt=0, le=1, optional=True) = None
 
     def module(self):
         from jaxslip.design import InputLimits

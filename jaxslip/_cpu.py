@@ -20,7 +20,7 @@ import os
 import sys
 import time
 
-__all__ = ["use_cpu_cores", "release"]
+__all__ = ["every_core", "pin_worker", "release", "use_cpu_cores"]
 
 _ALL: set[int] | None = None  # the affinity before use_cpu_cores, to give back
 
@@ -118,3 +118,23 @@ def release() -> None:
     (the pools already sized stay as they are; processes started later size theirs)."""
     if _ALL is not None and hasattr(os, "sched_setaffinity"):
         _set_all_threads(_ALL)
+
+
+def every_core() -> list[int]:
+    """The cores the process may use, as before :func:`use_cpu_cores` (empty where the
+    platform has no CPU affinity)."""
+    if not hasattr(os, "sched_getaffinity"):
+        return []
+    return sorted(_ALL if _ALL is not None else os.sched_getaffinity(0))
+
+
+def pin_worker(counter, cores: list[int]) -> None:
+    """Initializer of a worker process: the ``k``-th worker started computes on
+    ``cores[k % len(cores)]`` alone (``counter``: a shared ``multiprocessing.Value``), so
+    workers neither share a core nor spread XLA's threads over each other's."""
+    if not cores or not hasattr(os, "sched_setaffinity"):
+        return
+    with counter.get_lock():
+        k = counter.value
+        counter.value += 1
+    os.sched_setaffinity(0, {cores[k % len(cores)]})

@@ -61,3 +61,22 @@ def test_cpu_cores_on_the_command_line(capsys, tmp_path):
     assert "--cpu-cores: must be a positive integer or all, got '0'" in capsys.readouterr().err
     assert main(["run", "--help"]) == 0
     assert "--cpu-cores N" in capsys.readouterr().out
+
+
+def _affinity(_):
+    import time
+
+    time.sleep(0.3)  # long enough that both workers take tasks
+    return os.getpid(), tuple(sorted(os.sched_getaffinity(0)))
+
+
+def test_process_workers_compute_on_cores_of_their_own():
+    from jaxslip._cpu import every_core
+    from jaxslip.simulation.sweeps import ProcessExecutor
+
+    cores = every_core()
+    with ProcessExecutor(2) as ex:
+        seen = dict(a for _, a in ex.map(_affinity, range(6)))
+    assert all(len(a) == 1 and a[0] in cores for a in seen.values()), seen
+    if len(cores) >= 2 and len(seen) == 2:  # two workers: two different cores
+        assert len(set(seen.values())) == 2, seen

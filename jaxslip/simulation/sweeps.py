@@ -209,7 +209,8 @@ class InProcessExecutor(AbstractExecutor):
 
 
 class ProcessExecutor(AbstractExecutor):
-    """Runs chunks in ``workers`` local processes (spawned), to use several CPU cores.
+    """Runs chunks in ``workers`` local processes (spawned), to use several CPU cores: the
+    ``k``-th worker computes on the ``k``-th core the process may use (round robin).
 
     Each worker compiles the chunk solve once and then serves chunks; results come back to
     the calling process, which alone writes the store (so writes never collide). The
@@ -233,7 +234,17 @@ class ProcessExecutor(AbstractExecutor):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        return ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"))
+        from jaxslip import _cpu
+
+        ctx = multiprocessing.get_context("spawn")
+        # Each worker on a core of its own (jaxslip._cpu: XLA's threads spread over the
+        # cores wait on each other's time slices).
+        return ProcessPoolExecutor(
+            self.workers,
+            mp_context=ctx,
+            initializer=_cpu.pin_worker,
+            initargs=(ctx.Value("i", 0), _cpu.every_core()),
+        )
 
     def __enter__(self) -> ProcessExecutor:
         if self._pool is None:

@@ -45,14 +45,13 @@ import uuid
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import xarray as xr
 from jaxtyping import ArrayLike
 
 from jaxslip._precision import float64_mode, float64_solve_entry
@@ -63,6 +62,9 @@ from jaxslip.simulation.integrate import (
     _save_times,
     _solve_one,
 )
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 __all__ = [
     "Grid",
@@ -585,6 +587,8 @@ class SweepResult:
 
     def to_grid(self, name: str) -> xr.DataArray:
         """A per-member variable reshaped onto the grid, dims named after the parameters."""
+        import xarray as xr
+
         if not isinstance(self.grid, Grid):
             raise TypeError("to_grid needs a product Grid, not a MemberList")
         v = self.dataset[name].values
@@ -675,6 +679,8 @@ def _local_devices(n: int) -> list[Any]:
 
 def open_sweep(store: str | os.PathLike) -> xr.Dataset:
     """Open a sweep store (read-only, loaded into memory)."""
+    import xarray as xr
+
     return xr.open_zarr(store, consolidated=False).load()
 
 
@@ -927,6 +933,8 @@ class _ChunkJob:
 
 
 def _template(grid, members, metric_names, n, n_chunks, keep, save_ts, n_state, state_names):
+    import xarray as xr
+
     data = {name: ("member", np.full(n, np.nan)) for name in metric_names}
     data["status"] = ("member", np.full(n, _NOT_RUN, dtype=np.int16))
     data["num_steps"] = ("member", np.zeros(n, dtype=np.int64))
@@ -954,6 +962,8 @@ def _template(grid, members, metric_names, n, n_chunks, keep, save_ts, n_state, 
 
 def _open_or_create(path, fp, grid, members, metric_names, n, n_chunks, chunk_size, keep,
                     save_ts, n_state, state_names):  # fmt: skip
+    import xarray as xr
+
     if path is not None and (path / "zarr.json").exists():
         existing = xr.open_zarr(path, consolidated=False)
         if existing.attrs.get("fingerprint") != fp:
@@ -1014,6 +1024,8 @@ def _write_chunk(ds, path, i, lo, hi, part):
 
 def _write_region(path, i, lo, hi, part):
     """Chunk ``i``'s data into its own region of the store, then its done flag."""
+    import xarray as xr
+
     dims = {name: ("member", "time", "state") if name == "ys" else ("member",) for name in part}
     region_ds = xr.Dataset({name: (dims[name], v) for name, v in part.items()})
     region_ds.to_zarr(path, region={"member": slice(lo, hi)}, consolidated=False)
@@ -1028,6 +1040,8 @@ def _write_region(path, i, lo, hi, part):
 def _write_failure(ds, path, i, lo, hi, message):
     """Mark chunk ``i`` failed: its members' status, its error message (not its done flag,
     so a resumed sweep tries it again)."""
+    import xarray as xr
+
     status = np.full(hi - lo, _CHUNK_FAILED, dtype=np.int16)
     if path is not None:
         xr.Dataset({"status": ("member", status)}).to_zarr(

@@ -109,3 +109,25 @@ def test_steps_lower_the_objective_and_a_second_run_does_not_recompile():
     )
     assert simulation.TRACE_COUNTS["simulate_batch"] == before
     assert res2.initial_params["c2"] == 1.0e6 and np.isfinite(res2.loss)
+
+
+def test_rides_as_a_dataset_carry_units_and_the_rides_coordinates():
+    import types
+
+    from jaxslip.identification.loader_opt import ride_models
+
+    batch = ride_models([10.0, 20.0], [0.0], "D", [0], smooth=True)  # 4 rides, nothing solved
+    n, nt = len(batch.index), 5
+    names = type(batch.models).state_names
+    sol = types.SimpleNamespace(
+        ts=np.tile(np.linspace(0.0, 1.0, nt), (n, 1)),
+        ys=np.zeros((n, nt, len(names))),
+        result_codes=lambda: np.zeros(n, dtype=np.int8),
+    )
+    ds = batch.to_xarray(sol, {"p2": np.ones((n, nt)), "forward_speed": np.ones((n, nt))})
+    assert dict(ds.sizes) == {"ride": n, "time": nt}
+    assert ds["p2"].attrs["units"] == "1" and ds["forward_speed"].attrs["units"] == "m/s"
+    assert all(ds[s].attrs["units"] for s in names)  # every state with its unit
+    assert list(ds["speed_kmh"].values) == [r["speed_kmh"] for r in batch.index]
+    assert list(ds["realisation"].values) == [0, -1, 0, -1]
+    assert ds["time"].attrs["units"] == "s" and ds["status"].dtype == np.int16

@@ -132,6 +132,7 @@ def test_tiny_rides_run(tmp_path, text, plots):
     ds = xr.open_zarr(out / TRAJECTORIES)
     assert dict(ds.sizes) == {"ride": 4, "time": 7}
     assert {"p1", "p2", "p3", "p4", "forward_speed", "seat_acc_z"} <= set(ds.data_vars)
+    assert ds["forward_speed"].attrs["units"] == "m/s" and ds["p2"].attrs["units"] == "1"
     for p in plots:
         assert (out / f"{p}.png").read_bytes()[:8] == PNG_MAGIC
     assert json.dumps(summary)  # serialisable

@@ -77,6 +77,38 @@ class RideBatch:
     def members(self, **match) -> list[int]:
         return [i for i, r in enumerate(self.index) if all(r[k] == v for k, v in match.items())]
 
+    def to_xarray(self, sol, outputs: dict[str, Any] | None = None):
+        """The rides' states and ``outputs`` (e.g. the second value of
+        :func:`ride_metrics`), dims ``(ride, time)``, units as attributes, a ``status`` per
+        ride (diffrax's result code, 0: successful) and the rides' ``speed_kmh``,
+        ``payload_kg`` and ``realisation`` (-1: the smooth road) as coordinates."""
+        import xarray as xr
+
+        model = type(self.models)  # the classes' units; outputs' units from one member
+        one = jax.tree.map(lambda x: x[0] if eqx.is_array(x) else x, self.models)
+        units = dict(zip(model.state_names, model.state_units, strict=True))
+        units |= one.output_units()
+        ys = np.asarray(sol.ys)
+        data = {n: (("ride", "time"), ys[..., i], {"units": units[n]})
+                for i, n in enumerate(model.state_names)}  # fmt: skip
+        for k, v in (outputs or {}).items():
+            data[k] = (("ride", "time"), np.asarray(v), {"units": units.get(k, "")})
+        data["status"] = (
+            ("ride",),
+            np.asarray(sol.result_codes()).astype(np.int16),
+            {"long_name": "diffrax result code (0: successful)"},
+        )
+        coords = {
+            "ride": np.arange(len(self.index)),
+            "time": ("time", np.asarray(sol.ts[0]), {"units": "s"}),
+            "speed_kmh": ("ride", np.asarray([r["speed_kmh"] for r in self.index]),
+                          {"units": "km/h"}),
+            "payload_kg": ("ride", np.asarray([r["payload_kg"] for r in self.index]),
+                           {"units": "kg"}),
+            "realisation": ("ride", np.asarray([r["realisation"] for r in self.index])),
+        }  # fmt: skip
+        return xr.Dataset(data, coords=coords)
+
 
 def _loader(speed_kmh, payload, road, alpha, params):
     v = speed_kmh / 3.6

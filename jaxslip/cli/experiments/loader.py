@@ -270,22 +270,7 @@ class _Prepared:
 
 
 def _dataset(batch, sol, out, rows, name, kind):
-    import xarray as xr
-
-    ts = np.asarray(sol.ts[0])
-    ys = np.asarray(sol.ys)
-    data = {n: (("ride", "time"), ys[..., i]) for i, n in enumerate(sol.state_names)}
-    for k, v in out.items():
-        data[k] = (("ride", "time"), np.asarray(v))
-    data["status"] = (("ride",), np.asarray(sol.result_codes()).astype(np.int16))
-    coords = {
-        "ride": np.arange(len(batch.index)),
-        "time": ("time", ts, {"units": "s"}),
-        "speed_kmh": ("ride", np.asarray([r["speed_kmh"] for r in batch.index])),
-        "payload_kg": ("ride", np.asarray([r["payload_kg"] for r in batch.index])),
-        "realisation": ("ride", np.asarray([r["realisation"] for r in batch.index])),
-    }
-    ds = xr.Dataset(data, coords=coords)
+    ds = batch.to_xarray(sol, out)
     ds.attrs.update(name=name, experiment=kind, vehicle_model="backhoe_loader")
     return ds
 

@@ -567,19 +567,18 @@ class LoaderOptimiseExperiment(Experiment):
                 rows, out = ride_metrics(b, s)
                 batches[label] = (b, s, rows, out)
         b, s, _, out_b = batches["before"]
-        _, s_a, _, out_a = batches["after"]
-        data = {}
-        for key in ("p1", "p2", "p3", "p4", "seat_acc_z", "pitch_acc", "forward_speed"):
-            data[f"{key}_before"] = (("ride", "time"), out_b[key])
-            data[f"{key}_after"] = (("ride", "time"), out_a[key])
-        data["status"] = (("ride",), np.asarray(s_a.result_codes()).astype(np.int16))
-        ds = xr.Dataset(
-            data,
-            coords={
-                "ride": np.arange(len(b.index)),
-                "time": np.asarray(s.ts[0]),
-                "realisation": ("ride", np.asarray([r["realisation"] for r in b.index])),
-            },
+        b_a, s_a, _, out_a = batches["after"]
+        keys = ("p1", "p2", "p3", "p4", "seat_acc_z", "pitch_acc", "forward_speed")
+        parts = []
+        for label, (bb, ss, out) in (("before", (b, s, out_b)), ("after", (b_a, s_a, out_a))):
+            d = bb.to_xarray(ss, {k: out[k] for k in keys})[list(keys)]
+            # (the speed may be an optimised parameter: the two rides' speeds differ)
+            d = d.drop_vars(["speed_kmh", "payload_kg"])
+            parts.append(d.rename({k: f"{k}_{label}" for k in keys}))
+        ds = xr.merge(
+            [*parts, b_a.to_xarray(s_a)[["status"]].drop_vars(["speed_kmh", "payload_kg"])],
+            compat="no_conflicts",
+            join="exact",
         )
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model="backhoe_loader")
         st = _status(s_a)

@@ -20,7 +20,7 @@ import os
 import sys
 import time
 
-__all__ = ["every_core", "pin_worker", "release", "use_cpu_cores"]
+__all__ = ["every_core", "pin", "pin_worker", "release", "use_cpu_cores"]
 
 _ALL: set[int] | None = None  # the affinity before use_cpu_cores, to give back
 
@@ -132,9 +132,13 @@ def pin_worker(counter, cores: list[int]) -> None:
     """Initializer of a worker process: the ``k``-th worker started computes on
     ``cores[k % len(cores)]`` alone (``counter``: a shared ``multiprocessing.Value``), so
     workers neither share a core nor spread XLA's threads over each other's."""
-    if not cores or not hasattr(os, "sched_setaffinity"):
-        return
     with counter.get_lock():
         k = counter.value
         counter.value += 1
-    os.sched_setaffinity(0, {cores[k % len(cores)]})
+    pin(k, cores)
+
+
+def pin(k: int, cores: list[int]) -> None:
+    """Compute on ``cores[k % len(cores)]`` alone (nothing where there is no affinity)."""
+    if cores and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {cores[k % len(cores)]})

@@ -53,10 +53,10 @@ def _one_core_per_worker():
     does by default (jaxslip._cpu): XLA's threads on every core make the workers' small
     steps wait on each other's time slices (experiments/bench_cpu_cores.py)."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
-        return
-    cores = sorted(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cores[int(worker[2:]) % len(cores)]})
+    if worker.startswith("gw"):
+        from jaxslip import _cpu  # (imports nothing of JAX)
+
+        _cpu.pin(int(worker[2:]), _cpu.every_core())
 
 
 _one_core_per_worker()

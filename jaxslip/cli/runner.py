@@ -656,7 +656,7 @@ def _run_locked(
         "wall_time_s": {},
     }
 
-    for key in ("description", "time", "sweep"):  # a kind without them writes no empty key
+    for key in ("description", "time", "solver", "sweep"):  # a kind without them: no empty key
         if summary[key] in (None, {}, ""):
             del summary[key]
 

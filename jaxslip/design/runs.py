@@ -616,7 +616,7 @@ def design_input(
     knots = np.asarray(project_knots(best_z[i] * limits.torque_max, limits))
     knots, factor = _into_state_limits(cands, knots, limits, config)
     status, message = "successful", ""
-    if factor < 1.0:  # the value at the knots the design returns
+    if factor < 1.0:  # the value at the knots returned (the optimiser's compiled program)
         vals, _ = _value_and_grad(jnp.asarray(knots / limits.torque_max)[None], cands, limits,
                                   channels, sig, config, criterion, pairs, prior)  # fmt: skip
         best_v[i] = float(np.asarray(vals)[0])

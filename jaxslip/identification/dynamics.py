@@ -102,6 +102,7 @@ __all__ = [
     "fit_dynamics",
     "fitted_runs",
     "fits_dataset",
+    "input_variable",
     "param_problems",
     "fit_nested",
     "fit_multistart",
@@ -1562,6 +1563,12 @@ def fitted_runs(
     return out
 
 
+def input_variable(target: str) -> str:
+    """The dataset variable of an input signal in :func:`fits_dataset`: ``torques.0`` ->
+    ``input_torques_0``."""
+    return "input_" + target.replace(".", "_")
+
+
 def fits_dataset(
     starts: Sequence[AbstractVehicleModel],
     fits: Sequence[DynamicsFit | None],
@@ -1608,7 +1615,7 @@ def fits_dataset(
         data_vars[f"data_{c}"] = (("time",), np.asarray(v), {"units": units.get(c, "")})
     for target, values in (inputs or {}).items():
         attrs = {"long_name": f"input {target}"}
-        data_vars["input_" + target.replace(".", "_")] = (("time",), np.asarray(values), attrs)
+        data_vars[input_variable(target)] = (("time",), np.asarray(values), attrs)
     for which in ("start", "fit"):
         for name in units:
             arr = np.full((n, nt), np.nan)

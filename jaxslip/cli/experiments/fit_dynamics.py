@@ -81,6 +81,7 @@ from jaxslip.cli.fields import (
     _got,
 )
 from jaxslip.cli.specs import ModuleSpec, RegistryRef
+from jaxslip.identification.dynamics import input_variable
 from jaxslip.io import runs as runs_io
 from jaxslip.io.tables import CsvText, Table
 
@@ -365,11 +366,6 @@ class FitDynamicsSolverSection(SolverSection):
         return data
 
 
-def _input_var(target: str) -> str:
-    """Dataset variable of an input signal: ``torques.0`` -> ``input_torques_0``."""
-    return "input_" + target.replace(".", "_")
-
-
 class FitDynamicsConfig(_FitConfig):
     """Config of the ``fit_dynamics`` experiment kind (see the module docstring).
 
@@ -561,7 +557,7 @@ class FitDynamicsExperiment(Experiment):
     def reserved_names(self, config: Any) -> set[str]:
         channels = set(config.plant.trajectory_units())
         prefixed = {f"{p}_{c}" for p in ("data", "start") for c in channels}
-        inputs = {_input_var(t) for t in config.data.input_columns()}
+        inputs = {input_variable(t) for t in config.data.input_columns()}
         return {*super().reserved_names(config), *channels, *prefixed, *inputs}
 
     def prepare(self, plan: Plan) -> _DynPrepared:
@@ -680,11 +676,9 @@ class FitDynamicsExperiment(Experiment):
         )
         columns = plan.config.data.input_columns()
         for target in prepared.inputs:
-            ds[_input_var(target)].attrs["long_name"] = (
+            ds[input_variable(target)].attrs["long_name"] = (
                 f"input {target} (data column {columns[target][0]})"
             )
-        # the CLI's own status: a fit that raised or did not succeed, as in summary.json
-        ds["status"].values[:] = [0 if st.ok else 1 for st in statuses]
         ds = ds.assign_coords(plan.sweep_coords())
         cfg = plan.config
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model=cfg.vehicle)

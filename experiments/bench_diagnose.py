@@ -148,7 +148,7 @@ def run_case(samples: int, runs: int, effect: str, seed: int, group_size: int = 
     t0 = time.perf_counter()
     # group_size 0: each round's candidate fits in one vmapped program; G: in groups of G,
     # one after another, through the program of the calibration and the refits (G = 1).
-    from jaxslip.simulation.sweeps import InProcessExecutor
+    from jaxslip.simulation.executors import InProcessExecutor
 
     grouped = {"executor": InProcessExecutor(), "group_size": group_size} if group_size else {}
     d = dg.diagnose(measured, params=["curve.mu_peak"], **grouped)

@@ -5,11 +5,11 @@ circle over a mu_peak x Kp grid, Rodas5 with ``linear_solver="inverse"``, rtol 1
 atol 1e-8, 201 saves, each member reduced to its maximum radial error; 1024 members in
 chunks of 256, into a zarr store (as the CLI runs it). Methods, each in its own process:
 
-* ``in-process``: :class:`jaxslip.simulation.sweeps.InProcessExecutor`, one device;
+* ``in-process``: :class:`jaxslip.simulation.executors.InProcessExecutor`, one device;
 * ``devices-1`` / ``devices-2``: the same in a process started with two fake CPU devices
   (``XLA_FLAGS=--xla_force_host_platform_device_count=2``), unsharded and with
   ``sweep(devices=2)`` (``shard_map``: each device solves half of every chunk);
-* ``dask-1`` / ``dask-2``: :class:`jaxslip.simulation.sweeps.DaskExecutor` on a local cluster of 1 or
+* ``dask-1`` / ``dask-2``: :class:`jaxslip.simulation.executors.DaskExecutor` on a local cluster of 1 or
   2 worker processes (one thread each), the workers writing their chunks into the store.
 
 Every method first compiles (one chunk in-process; for Dask a first full sweep, which
@@ -65,7 +65,8 @@ def _cpu_s(executor=None) -> float:
 
 def worker(method: str, n_members: int, chunk: int, repeat: int) -> dict:
     import jaxslip as js
-    from jaxslip.simulation.sweeps import DaskExecutor, MemberList
+    from jaxslip.simulation.executors import DaskExecutor
+    from jaxslip.simulation.sweeps import MemberList
 
     M, K, _, _ = bs.grid(n_members)
     members = MemberList.from_dict({"mu_peak": M, "kp": K})

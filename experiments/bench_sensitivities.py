@@ -38,6 +38,7 @@ import numpy as np  # noqa: E402
 
 import jaxslip as js  # noqa: E402
 from jaxslip.identification import diagnosis as dg  # noqa: E402
+from jaxslip.identification.diagnosis._superset import _setup  # noqa: E402
 
 CASE = {"wheel": "rolling_resistance", "robot": "viscous_bearing"}
 
@@ -56,7 +57,7 @@ def _timed(fn, x, repeats=7):
 
 def bench(vehicle: str, n_tangents: int) -> dict:
     runs = di.measured_runs(vehicle, CASE[vehicle], 2000, 1, 0)
-    setup = dg._setup(runs, di.PARAMS, None, None, 15)
+    setup = _setup(runs, di.PARAMS, None, None, 15)
     model = setup.models(setup.train)[0]
     y0 = setup.y0(runs[0], model)
     ts = np.asarray(runs[0].ts)

@@ -7,7 +7,7 @@ member to its maximum radial error (Table I's figure):
 
 * ``jaxslip``: :func:`jaxslip.sweep` with the Rodas5 Rosenbrock solver (``linear_solver=
   "inverse"``), vmapped in chunks; ``jaxslip-2proc``: the same over two worker processes
-  (:class:`jaxslip.simulation.sweeps.ProcessExecutor`, one per core);
+  (:class:`jaxslip.simulation.executors.ProcessExecutor`, one per core);
 * ``diffrax-kvaerno5``: the same vmapped chunks with diffrax's Kvaerno5 + Newton (what the
   shared notes measured before jaxslip);
 * ``diffrax-tsit5``: the same with an explicit solver;
@@ -150,8 +150,9 @@ def metrics(model, sol):
 def jax_worker(solver: str, idx: np.ndarray, n_members: int, chunk: int, linear_solver: str,
                workers: int = 1):  # fmt: skip
     import jaxslip as js
+    from jaxslip.simulation.executors import ProcessExecutor
     from jaxslip.simulation.integrate import TRACE_COUNTS
-    from jaxslip.simulation.sweeps import MemberList, ProcessExecutor
+    from jaxslip.simulation.sweeps import MemberList
 
     M, K, _, _ = grid(n_members)
     max_steps = 200_000 if solver == "Tsit5" else 16384

@@ -328,3 +328,95 @@ def test_zero_integral_gain_is_allowed():
     pid = CartesianPID(ki=0.0)
     np.testing.assert_array_equal(pid.ki, 0.0)
     CartesianPID(ki=[0.0, 0.1, 0.0])
+
+
+# ------------------------------------------------------------------- runs as data
+
+
+def test_runs_dataset_states_outputs_units_and_error_dynamics():
+    from jaxslip.control import analysis, runs
+
+    loops = [
+        ClosedLoop(OmniRobot(curve=js.PiecewiseLinear(mu_peak=mu), wheel_angles=False),
+                   ModelBased(kp=2.0, kv=kv), Circle(radius=2.0, period=20.0))
+        for mu, kv in ((0.8, 2.0), (0.2, 3.0))
+    ]  # fmt: skip
+    models = js.stack_models(loops)
+    sol = js.simulate_batch(models, t1=1.0, n_save=11, config=js.SolverConfig("Rodas5"))
+    ts, ys = np.asarray(sol.ts)[0], np.asarray(sol.ys)
+    ds = runs.runs_dataset(models, ts, ys, error_dynamics=True)
+    assert dict(ds.sizes) == {"member": 2, "time": 11}
+    assert ds["time"].attrs["units"] == "s"
+    np.testing.assert_array_equal(ds["X"].values, ys[..., 0])
+    units = {"X": "m", "psi": "rad", "V1": "m/s", "tau2": "N m", "radial_error": "m",
+             "x_ref": "m", "slip3": "1", "lyapunov_bound": analysis.ERROR_DYNAMICS_UNITS[
+                 "lyapunov_bound"], "f_d_psi": "rad/s^2"}  # fmt: skip
+    for name, unit in units.items():
+        assert ds[name].attrs["units"] == unit, name
+    for k, loop in enumerate(loops):
+        out = loop.evaluate_outputs(ts, ys[k])
+        for name in ("tau1", "radial_error", "slip2", "tracking_error"):
+            np.testing.assert_allclose(ds[name].values[k], out[name], rtol=1e-12, atol=1e-15)
+        ed = analysis.error_dynamics(loop, ts, ys[k])
+        np.testing.assert_allclose(ds["lyapunov_bound"].values[k], ed["lyapunov_bound"],
+                                   rtol=1e-10)  # fmt: skip
+    assert "lyapunov_bound" not in runs.runs_dataset(models, ts, ys)
+    with pytest.raises(ValueError, match="states"):
+        runs.runs_dataset(models, ts, ys[..., :5])
+    with pytest.raises(ValueError, match="shape"):
+        runs.runs_dataset(models, ts[:5], ys)
+
+
+def test_error_dynamics_figures_by_hand():
+    import xarray as xr
+
+    from jaxslip.control.analysis import ERROR_DYNAMICS_FIGURES, error_dynamics_figures
+
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    m1 = np.array([[0.5, -0.1, -0.2, 0.3], [0.5, 0.5, 0.5, 0.5]])  # negative over (0, 3)
+    ok_margin = np.full((2, 4), 0.9)
+    ed = xr.Dataset(
+        {"traction_margin1": (("member", "time"), m1),
+         "traction_margin2": (("member", "time"), ok_margin),
+         "traction_margin3": (("member", "time"), ok_margin),
+         "lyapunov_bound": (("member", "time"), [[1.0, 3.0, 2.0, 0.5], [1.0, 1.0, 1.0, 1.0]]),
+         "error_norm": (("member", "time"), [[0.1, 0.2, np.nan, 0.1], [0.0, 0.1, 0.2, 0.3]])},
+        coords={"time": t},
+    )  # fmt: skip
+    a, b = error_dynamics_figures(ed, ok=[True, False])
+    # Trapezoids of the indicator [0, 1, 1, 0]: 1/2 + 1 + 1/2 = 2 s of the 3 s.
+    assert a == {"max_lyapunov_bound": 3.0, "max_error_norm": None,
+                 "min_traction_margin": -0.2, "fraction_negative_margin": 2.0 / 3.0}  # fmt: skip
+    assert b == dict.fromkeys(ERROR_DYNAMICS_FIGURES)
+    (a,) = error_dynamics_figures(ed.isel(member=0), t0=0.0, t1=6.0)
+    assert a["fraction_negative_margin"] == pytest.approx(1.0 / 3.0)
+
+
+def test_effective_parameters_and_paper_comparison():
+    from jaxslip.control import runs
+
+    ref = Circle(radius=2.0, period=20.0)
+    pid = ClosedLoop(IdealOmniRobot(), CartesianPID(kp=[1.0, 2.0, 3.0], kv=2.0, ki=0.5), ref)
+    mb = ClosedLoop(OmniRobot(curve=js.PiecewiseLinear(mu_peak=0.3)), ModelBased(kp=4.0, kv=3.0),
+                    ref)  # fmt: skip
+    assert runs.effective_parameters(pid) == {"kp": [1.0, 2.0, 3.0], "kv": 2.0, "ki": 0.5}
+    eff = runs.effective_parameters(mb)
+    assert (eff["kp"], eff["kv"]) == (4.0, 3.0)
+    assert eff["wheel_loads_N"] == pytest.approx([MP * 9.80665 / 3] * 3, rel=1e-15)  # M g / 3
+    rows = runs.paper_comparison(
+        [pid, mb],
+        [{"max_radial_error_m": 0.1}, {"max_radial_error_m": None}],
+        {"max_radial_error_m": [0.15, 0.58]},
+        labels=["a", "b"],
+        parameters=[{"kp": 9.0}, {"kp": 4.0}],
+    )
+    assert rows == [
+        {"member": 0, "label": "a", "kp": 9.0, "kv": 2.0, "max_radial_error_m": 0.1,
+         "paper_max_radial_error_m": 0.15},
+        {"member": 1, "label": "b", "kp": 4.0, "mu_peak": 0.3, "kv": 3.0,
+         "max_radial_error_m": None, "paper_max_radial_error_m": 0.58},
+    ]  # fmt: skip
+    assert list(rows[1]) == ["member", "label", "kp", "mu_peak", "kv", "max_radial_error_m",
+                             "paper_max_radial_error_m"]  # fmt: skip
+    with pytest.raises(ValueError, match="2 runs"):
+        runs.paper_comparison([pid, mb], [{}, {}], {"max_radial_error_m": [0.15]})

@@ -72,7 +72,7 @@ def _affinity(_):
 
 def test_process_workers_compute_on_cores_of_their_own():
     from jaxslip._cpu import every_core
-    from jaxslip.simulation.sweeps import ProcessExecutor
+    from jaxslip.simulation.executors import ProcessExecutor
 
     cores = every_core()
     with ProcessExecutor(2) as ex:

@@ -8,6 +8,7 @@ import pytest
 
 import jaxslip as js
 from jaxslip import design
+from jaxslip.design import criteria as design_criteria
 from jaxslip.design import runs as design_runs
 from jaxslip.vehicles import effects as fx
 
@@ -71,10 +72,10 @@ def test_the_criterion_gradient_matches_finite_differences():
     cands = tuple(candidates())
     z = jnp.asarray(design.chirp_input(LIMITS) / LIMITS.torque_max * 0.8)
     with js.float64_mode():
-        cands_, _, sigma, config = design_runs._checked(cands, SIGMA, None, "discriminate")
-        vals, grads = design_runs._value_and_grad(z[None], cands_, LIMITS, tuple(SIGMA), sigma,
+        cands_, _, sigma, config = design_criteria._checked(cands, SIGMA, None, "discriminate")
+        vals, grads = design_criteria._value_and_grad(z[None], cands_, LIMITS, tuple(SIGMA), sigma,
                                                   config, "discriminate")  # fmt: skip
-        f = jax.jit(lambda x: design_runs._criterion(x, cands_, LIMITS, tuple(SIGMA), sigma,
+        f = jax.jit(lambda x: design_criteria._criterion(x, cands_, LIMITS, tuple(SIGMA), sigma,
                                                      config, "discriminate"))  # fmt: skip
         h = 1e-5
         for k in (2, 5):
@@ -83,13 +84,13 @@ def test_the_criterion_gradient_matches_finite_differences():
             assert float(grads[0, k]) == pytest.approx(float(fd), rel=2e-3, abs=1e-6)
     assert np.isfinite(vals[0])
     # Other values of the same structure (the candidates' sizes, the start): no retrace.
-    n = design_runs.TRACE_COUNTS["design_step"]
+    n = design_criteria.TRACE_COUNTS["design_step"]
     with js.float64_mode():
-        other, _, sigma, config = design_runs._checked(tuple(candidates(T_c=0.25, c_rr=0.02)),
+        other, _, sigma, config = design_criteria._checked(tuple(candidates(T_c=0.25, c_rr=0.02)),
                                                        SIGMA, None, "discriminate")  # fmt: skip
-        design_runs._value_and_grad(0.5 * z[None], other, LIMITS, tuple(SIGMA), sigma, config,
+        design_criteria._value_and_grad(0.5 * z[None], other, LIMITS, tuple(SIGMA), sigma, config,
                                     "discriminate")  # fmt: skip
-    assert design_runs.TRACE_COUNTS["design_step"] == n
+    assert design_criteria.TRACE_COUNTS["design_step"] == n
 
 
 @pytest.mark.slow
@@ -97,7 +98,7 @@ def test_the_designed_run_separates_what_a_gentle_step_cannot():
     cands = candidates()
     with js.float64_mode():
         res = design.design_input(cands, LIMITS, SIGMA, starts=3, steps=15)
-        n = design_runs.TRACE_COUNTS["design_step"]
+        n = design_criteria.TRACE_COUNTS["design_step"]
         step = design.steps_input(LIMITS, levels=(0.2, 0.0))  # a gentle step: no slip
         d_step = design.discrimination(cands, step, LIMITS, SIGMA)
         checked = design.check_separation(cands, res.knots, LIMITS, SIGMA)
@@ -110,7 +111,7 @@ def test_the_designed_run_separates_what_a_gentle_step_cannot():
     assert off(res.separation) > 20 * off(d_step)
     assert off(checked) > 0.5 * off(res.separation)  # the nonlinear refit agrees
     assert res.value >= res.reference_value  # the chirp is one of the starts
-    assert design_runs.TRACE_COUNTS["design_step"] == n
+    assert design_criteria.TRACE_COUNTS["design_step"] == n
 
 
 def test_errors_name_what_is_wrong():
@@ -125,9 +126,20 @@ def test_errors_name_what_is_wrong():
         design.design_input([a, b], LIMITS, SIGMA, criterion="a_optimal")
     with pytest.raises(ValueError, match="unknown parameter path 'effects.0.T_s'"):
         design.Candidate("x", a.model, ("effects.0.T_s",))
-    robot = js.OmniRobot()
-    with pytest.raises(ValueError, match="has 3 .*the omni robot's three torques are not designed"):
-        design.Candidate("robot", robot)
+    robot = design.Candidate("robot", js.OmniRobot())
+    with pytest.raises(
+        ValueError,
+        match=r"'robot' has 3 torque input\(s\) \(torques.0, torques.1, "
+        r"torques.2\) and the limits design 1 \(InputLimits.n_inputs\)",
+    ):
+        design.predict(robot, np.zeros(9), LIMITS, ["V1"])
+    with pytest.raises(ValueError, match="no torque input signal to design"):
+        design.Candidate("closed", js.ClosedLoop(js.OmniRobot(), js.ModelBased(), js.Circle()))
+    pose_limited = design.InputLimits(duration=4.0, sample_rate=25.0, torque_max=9.0,
+                                      torque_rate_max=30.0, n_knots=9,
+                                      position_max=1.0)  # fmt: skip
+    with pytest.raises(ValueError, match="has nothing for the limit position_max"):
+        design.predict(a, np.zeros(9), pose_limited, ["v"])
     with pytest.raises(ValueError, match="config.adjoint must be 'forward'"):
         design.design_input([a, b], LIMITS, SIGMA, steps=0, config=js.SolverConfig())
 
@@ -165,10 +177,10 @@ def test_speed_and_slip_limits_hold_on_the_designed_run():
     with js.float64_mode():
         held = design.design_input([c], capped, {"v": 0.01}, criterion="d_optimal", starts=1,
                                    steps=5)  # fmt: skip
-        chirp = design.chirp_input(capped)  # the design's first start
+        chirp = design.chirp_input(capped)  # the reference before it is scaled into the limits
         slip_start = np.max(np.abs(design.predict(c, chirp, capped, ["slip"])["slip"]))
     slip_held = np.max(np.abs(held.predicted["wheel"]["slip"]))
-    assert slip_start > 0.15  # the start passes the peak (0.15), and the limit
+    assert slip_start > 0.15  # the chirp passes the peak (0.15), and the limit
     # the penalty steers the optimisation; the result is scaled into the limits
     assert slip_held <= 0.1 and np.max(np.abs(held.predicted["wheel"]["v"])) <= 2.0
     assert held.limits_ok and held.limit_report["slip_over_max"] == 0.0
@@ -242,3 +254,77 @@ def test_the_fisher_information_from_a_fit_record_inverts_its_covariance():
     record["standard_errors"]["curve.lambda_peak"] = None
     with pytest.raises(ValueError, match=r"does not determine \['curve.lambda_peak'\]"):
         design.fisher_from_record(record, c)
+
+
+# The omni robot: three torques designed at once, within per-wheel limits and a pose limit.
+ROBOT_LIMITS = design.InputLimits(duration=2.0, sample_rate=10.0, torque_max=(20.0, 20.0, 10.0),
+                                  torque_rate_max=60.0, n_knots=5, n_inputs=3,
+                                  position_max=0.05)  # fmt: skip
+ROBOT_SIGMA = {"V1": 0.01, "V2": 0.01, "psidot": 0.01}
+
+
+def robot_candidates():
+    base = js.OmniRobot(curve=js.SmoothPiecewiseLinear(mu_peak=0.3), wheel_angles=False)
+    plain = design.Candidate("baseline", base, ("curve.mu_peak",))
+    drag = design.candidate_from_effect(
+        {"id": "linear_drag", "label": "linear_drag", "parameters": {"c_v": 20.0}},
+        base, ["curve.mu_peak"], channels=tuple(ROBOT_SIGMA),
+    )  # fmt: skip
+    return [plain, drag]
+
+
+def test_robot_inputs_and_the_pose_limit():
+    # The machinery of several inputs, without an optimisation: per-input amplitude and
+    # rate limits, three signals placed, the pose limit watched and kept by scaling.
+    cands = robot_candidates()
+    assert cands[1].num_inputs == 3 and cands[1].model.effects
+    ref = design.chirp_input(ROBOT_LIMITS)
+    assert ref.shape == (3, 5) and np.all(ref[:, 0] == 0)
+    assert np.all(np.max(np.abs(ref), axis=1) <= [20, 20, 10])
+    assert not np.allclose(ref[0], ref[1])  # shifted in phase: the robot is driven, not turned
+    rng = np.random.default_rng(1)
+    p = design.project_knots(rng.uniform(-80, 80, (3, 5)), ROBOT_LIMITS)
+    assert np.all(p[:, 0] == 0) and np.all(np.max(np.abs(p), axis=1) <= np.array([20, 20, 10]))
+    assert np.max(np.abs(np.diff(p, axis=1))) <= 60.0 * ROBOT_LIMITS.knot_spacing + 1e-12
+    np.testing.assert_array_equal(design.project_knots(np.asarray(p).ravel(), ROBOT_LIMITS),
+                                  np.asarray(p).ravel())  # fmt: skip
+    got = design.predict(cands[1], ref, ROBOT_LIMITS, ["X", "Y", "V1"], watched=True)
+    dist = np.hypot(got["X"] - got["X"][0], got["Y"] - got["Y"][0])
+    np.testing.assert_allclose(got["position"], dist, atol=1e-12)
+    assert dist.max() > 0.05  # the chirp leaves the 5 cm box...
+    config = design_criteria.DEFAULT_CONFIG
+    scaled, factor = design_runs._into_state_limits(cands, ref, ROBOT_LIMITS, config)
+    assert factor < 1.0  # ...so it is scaled into it
+    for c in cands:
+        q = design.predict(c, scaled, ROBOT_LIMITS, ["X", "Y"])
+        assert np.max(np.hypot(q["X"] - q["X"][0], q["Y"] - q["Y"][0])) <= 0.05
+
+
+@pytest.mark.slow
+def test_robot_design_three_torques_within_the_pose_limit():
+    # About 3 min on the 2-core CPU (the forward-mode gradient of 15 knots through two
+    # robot solves compiles once).
+    cands = robot_candidates()
+    limits = design.InputLimits(duration=2.0, sample_rate=10.0, torque_max=(20.0, 20.0, 10.0),
+                                torque_rate_max=60.0, n_knots=5, n_inputs=3,
+                                position_max=0.3)  # fmt: skip
+    res = design.design_input(cands, limits, ROBOT_SIGMA, starts=2, steps=3)
+    assert res.knots.shape == (3, 5) and res.status == "successful"
+    assert res.limits_ok, res.limit_report
+    for c in cands:
+        p = design.predict(c, res.knots, limits, ["X", "Y"])
+        assert np.max(np.hypot(p["X"] - p["X"][0], p["Y"] - p["Y"][0])) <= 0.3 + 1e-9
+    cols = res.input_columns(limits)
+    assert list(cols) == ["t", "tau1", "tau2", "tau3"]
+    np.testing.assert_allclose(cols["tau3"][[0, -1]], res.knots[2, [0, -1]])
+    assert np.max(np.abs(cols["tau3"])) <= 10.0 + 1e-12
+    assert res.value >= res.reference_value  # the chirp is start 0
+    assert res.smallest_separation() > res.smallest_separation(reference=True)
+    # the reference was scaled into the pose limit as the design was
+    for c in cands:
+        p = design.predict(c, res.reference_knots, limits, ["X", "Y"])
+        assert np.max(np.hypot(p["X"] - p["X"][0], p["Y"] - p["Y"][0])) <= 0.3 + 1e-9
+    from jaxslip.plot.design import torque
+
+    fig = torque(res, limits)
+    assert [ax.get_ylabel() for ax in fig.axes] == [f"wheel {i} torque (N m)" for i in (1, 2, 3)]

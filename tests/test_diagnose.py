@@ -103,6 +103,16 @@ def test_errors():
 # The workflow: several runs, greedy addition, held-out gap, windows, whiteness
 
 from jaxslip.identification import diagnosis as dg  # noqa: E402
+from jaxslip.identification.diagnosis import (  # noqa: E402
+    _candidates,
+    _decisions,
+    _fits,
+    _screening,
+    _sparse,
+    _statistics,
+    _superset,
+    _verdict,
+)
 
 pytestmark = pytest.mark.usefixtures("release_compiled_programs")
 
@@ -129,12 +139,12 @@ def test_residual_windows_find_a_planted_window_and_its_condition():
 def test_whiteness_test_tells_white_from_correlated():
     rng = np.random.default_rng(1)
     white = rng.standard_normal((2, 400, 3))
-    assert dg._ljung_box_p(white) > 1e-3
+    assert _statistics._ljung_box_p(white) > 1e-3
     ar = np.zeros((1, 400, 1))
     e = rng.standard_normal(400)
     for i in range(1, 400):
         ar[0, i, 0] = 0.6 * ar[0, i - 1, 0] + e[i]
-    assert dg._ljung_box_p(ar) < 1e-6
+    assert _statistics._ljung_box_p(ar) < 1e-6
 
 
 def test_whiteness_p_value_is_the_exact_chi_square_tail():
@@ -151,10 +161,10 @@ def test_whiteness_p_value_is_the_exact_chi_square_tail():
     for k in range(1, lags + 1):
         q += (sum(xc[i] * xc[i - k] for i in range(k, n)) / sum(xc * xc)) ** 2 / (n - k)
     q *= n * (n + 2)
-    p = dg._ljung_box_p(x[None, :, None])
+    p = _statistics._ljung_box_p(x[None, :, None])
     assert p == pytest.approx(chi2.sf(q, lags), rel=1e-9) and p < 1e-3
     # Bonferroni over series: two copies, twice the p.
-    assert dg._ljung_box_p(np.stack([x, x])[:, :, None]) == pytest.approx(2 * p, rel=1e-9)
+    assert _statistics._ljung_box_p(np.stack([x, x])[:, :, None]) == pytest.approx(2 * p, rel=1e-9)
 
 
 def test_condition_correlations_rank_ties_at_their_average():
@@ -258,21 +268,101 @@ def test_linear_term_elimination_keeps_the_terms_in_the_residual():
     U = np.stack([np.sin(2 * np.pi * (k + 1) * t) + 0.3 * t**k for k in range(8)], axis=1)
     noise = rng.standard_normal(n)
     r = -(U[:, 2] * 0.4 - U[:, 5] * 0.25 + 0.7 * B[:, 0]) + noise
-    active, tv, coef = dg._linear_elimination(r, B, U)
+    active, tv, coef = _sparse._linear_elimination(r, B, U)
     assert np.flatnonzero(active).tolist() == [2, 5], tv
     assert np.all(tv[active] > dg.SPARSE_T)
     np.testing.assert_allclose(coef[[2, 5]], [0.4, -0.25], atol=0.08)  # 3 SE (0.026)
     assert np.all(coef[~active] == 0.0)
-    active, _, coef = dg._linear_elimination(noise, B, U)
+    active, _, coef = _sparse._linear_elimination(noise, B, U)
     assert not active.any() and not coef.any()
     # The single-term prediction ranks a term in the residual first, at its coefficient.
-    gains, single = dg._single_term_gains(-U[:, 2] + 0.1 * noise, B, U)
+    gains, single = _sparse._single_term_gains(-U[:, 2] + 0.1 * noise, B, U)
     assert int(np.argmax(gains)) == 2 and single[2] == pytest.approx(1.0, abs=0.01)
 
 
 def _row(effect, delta_bic, gap):
     return dg.CandidateFit(effect, {}, {}, 100.0, 90, 100, 2, 0.0, delta_bic, 5.0, True, "ok",
                            gap={"v": gap})  # fmt: skip
+
+
+def test_a_diagnosis_as_plain_numbers_and_as_a_report():
+    # What summary.json, rounds.jsonl and report.md hold, from the library: a diagnosis
+    # put together here (every number known), numpy scalars and NaN among its values.
+    import json
+
+    zeros = {"v": np.zeros(TS.shape), "thetadot": np.zeros(TS.shape)}
+    sig = {"v": 0.01, "thetadot": 0.1}
+    runs = [dg.MeasuredRun("spin", start(), TS, zeros, sig),
+            dg.MeasuredRun("cruise", start(), TS, zeros, sig, role="validate")]  # fmt: skip
+    base = dataclasses.replace(_row("baseline", 0.0, 2.0), whiteness_p=float("nan"))
+    rr = dg.CandidateFit("rolling_resistance", {"base.curve.mu_peak": np.float64(0.8),
+                         "effects.0.c_rr": np.float32(0.03)}, {"effects.0.c_rr": np.asarray(1e-3)},
+                         90.0, 90, 100, 3, 0.0, -40.0, 0.0, True, "ok", whiteness_p=0.5,
+                         gap={"v": 1.1}, detectable={"effects.0.c_rr": 0.003})  # fmt: skip
+    s = dg.Screening(baseline=base, candidates=[rr], scores={"rolling_resistance": -35.0},
+                     alike=[("rolling_resistance", "quadratic_drag", 0.97)])  # fmt: skip
+    windows = {
+        "windows": [{"run": "spin", "t_start": 0.1 * k, "t_end": 0.1 * k + 0.05,
+                     "excess": 30.0 - k, "channel": "v",
+                     "conditions": {"speed": 1.0, "slip": 0.1, "torque": 2.0}}
+                    for k in range(25)],
+        "correlations": {"speed": 0.8}, "threshold": 1.5, "per_channel_rms": {"v": 2.0},
+        "moving": [np.ones(TS.shape)],
+    }  # fmt: skip
+    named = [{"id": "rolling_resistance", "label": "rolling_resistance", "description": "drag",
+              "parameters": {"c_rr": {"value": 0.03, "standard_error": 0.001}},
+              "excitation": "speed", "alternatives": []}]  # fmt: skip
+    lc = dg.LocalChange("spin", 0.4, 1.2, 1.8, {"factor": 0.01, "t_on": 0.02, "t_off": 0.03},
+                        4.4, 0.98, True, {}, fit=None)  # fmt: skip
+    gaps = {"v": 2.0, "thetadot": 1.5}, {"v": 1.1, "thetadot": np.float32(0.9)}
+    after = {**windows, "windows": []}
+    d = dg.Diagnosis(named, None, base, rr, [s], windows, after, "found it", "explained", *gaps,
+                     True, ["a note"], {"total": 12.5}, local_changes=[lc])  # fmt: skip
+
+    out = d.to_dict()
+    json.dumps(out, allow_nan=False)  # plain numbers, NaN as None
+    assert out["verdict"] == "found it" and out["diagnosis_status"] == "explained"
+    assert out["named_effects"] == named and out["gap_on"] == "held-out runs"
+    assert type(out["gap_after"]["thetadot"]) is float
+    assert out["gap_after"]["thetadot"] == pytest.approx(0.9)
+    assert out["noise_floor"] == {"chi2_z": 0.0, "whiteness_p": 0.5, "at_noise_floor": True}
+    before = out["residual_windows"]["before"]
+    assert "moving" not in before and len(before["windows"]) == 20
+    assert before["windows"][0]["excess"] == 30.0 and before["threshold"] == 1.5
+    assert out["local_changes"] == [{"run": "spin", "effect": "local_adhesion", "factor": 0.4,
+        "t_on_s": 1.2, "t_off_s": 1.8, "standard_errors": {"factor": 0.01, "t_on": 0.02,
+        "t_off": 0.03}, "training_gap_before": 4.4, "training_gap_after": 0.98,
+        "at_noise_floor": True, "formula": lc.formula}]  # fmt: skip
+    assert out["identifiability"] == ["a note"] and out["timings_s"] == {"total": 12.5}
+    (r1,) = out["rounds"]
+    assert r1 == s.to_dict(1) and r1["round"] == 1 and r1["verdict"] == s.verdict
+    assert r1["current"]["whiteness_p"] is None and r1["current"]["chi2_per_dof"] == 100 / 90
+    (row,) = r1["candidates"]
+    assert row["model"] == "rolling_resistance" and row["chi2_per_dof"] == 1.0
+    assert row["fitted"] == {"effects.0.c_rr": pytest.approx(0.03)}  # the effects' only
+    assert row["standard_errors"] == {"effects.0.c_rr": 0.001} and row["delta_bic"] == -40.0
+    assert r1["alike"] == [["rolling_resistance", "quadratic_drag", 0.97]]
+    assert r1["scores"] == {"rolling_resistance": -35.0}
+    assert dataclasses.replace(d, heldout=False).to_dict()["gap_on"].startswith("training runs")
+    assert d.ok and all(
+        not dataclasses.replace(d, status=st).ok for st in ("partial", "unexplained", "stopped")
+    )
+
+    text = dg.report(d, runs, name="wheel")
+    lines = text.splitlines()
+    assert text.startswith("# Diagnosis: wheel\n\n**Verdict:** found it.\n") and text.endswith(
+        "Wall time: 12.5 s.\n"
+    )
+    assert "Runs: spin (train, 126 samples), cruise (validate, 126 samples)" in lines
+    assert "| v | 2.000 | 1.100 |" in lines and "| thetadot | 1.500 | 0.900 |" in lines
+    assert "- **rolling_resistance** (drag): c_rr = 0.03 +- 0.001" in lines
+    assert f"- `{lc.formula}`: training gap 4.4 -> 0.98 (at the noise floor)" in lines
+    rows = [ln for ln in lines if ln.startswith("| spin |")]
+    assert len(rows) == 10 and rows[0] == "| spin | 0.00 | 0.05 | 30 | v | 1 | 0.1 | 2 |"
+    assert "Rank correlation of the residual energy with the conditions: speed +0.80" in lines
+    assert f"## Round 1: {s.verdict}" in lines and s.table() in text
+    assert "- a note" in lines and "- rolling_resistance: c_rr 0.003" in lines
+    assert "## Effects refused" not in text and "## Unnamed effect" not in text
 
 
 def test_a_candidate_that_worsens_the_heldout_gap_is_vetoed():
@@ -290,15 +380,15 @@ def test_a_candidate_that_worsens_the_heldout_gap_is_vetoed():
         polished.append(c.effect)
         return refit[c.effect], [c.effect]
 
-    (fit, effects), vetoed = dg._first_kept(s.contenders, polish, base)
+    (fit, effects), vetoed = _decisions._first_kept(s.contenders, polish, base)
     assert fit is refit["rolling_resistance"] and effects == ["rolling_resistance"]
     assert vetoed == [(refit["quadratic_drag"], "worsens the held-out gap")]
     assert polished == ["quadratic_drag", effects[0]]
-    kept, vetoed = dg._first_kept([worse], polish, base)
+    kept, vetoed = _decisions._first_kept([worse], polish, base)
     assert kept is None and [v for v, _ in vetoed] == [refit["quadratic_drag"]]
     # Out of time after the first refit: the others are not refitted.
     polished.clear()
-    kept, vetoed = dg._first_kept(s.contenders, polish, base, out_of_time=lambda: True)
+    kept, vetoed = _decisions._first_kept(s.contenders, polish, base, out_of_time=lambda: True)
     assert kept is None and polished == ["quadratic_drag"]
 
 
@@ -317,12 +407,12 @@ def test_a_refit_outside_the_effects_physical_range_is_vetoed():
     def polish(c):
         return c, [0 if c is fake else 1]
 
-    (fit, _), vetoed = dg._first_kept(
-        [fake, true], polish, base, lambda f, idx: dg._implausible(setup, f, idx)
+    (fit, _), vetoed = _decisions._first_kept(
+        [fake, true], polish, base, lambda f, idx: _decisions._implausible(setup, f, idx)
     )
     assert fit is true and [v for v, _ in vetoed] == [fake]
     assert vetoed[0][1].startswith("implausible: StribeckFriction.T_s = -3.4")
-    assert dg._implausible(setup, true, [1]) == []
+    assert _decisions._implausible(setup, true, [1]) == []
 
 
 def test_an_implausible_refit_is_restarted_from_the_effects_other_starts(monkeypatch):
@@ -346,9 +436,9 @@ def test_an_implausible_refit_is_restarted_from_the_effects_other_starts(monkeyp
         v = {**start.values, pre + "T_s": 0.12 if good else -0.5}
         return dataclasses.replace(start, values=v, bic=bad.bic + (5.0 if good else 1.0))
 
-    monkeypatch.setattr(dg, "_polish", polish)
-    monkeypatch.setattr(dg, "_num_free", lambda setup, k: 4)
-    got = dg._restarted(setup, [0], bad, 0.0)
+    monkeypatch.setattr(_decisions, "_polish", polish)
+    monkeypatch.setattr(_decisions, "_num_free", lambda setup, k: 4)
+    got = _decisions._restarted(setup, [0], bad, 0.0)
     assert [s_[pre + "w_s"] for s_ in starts] == [1.0, 10.0]
     assert starts[0][pre + "b"] == 0.0 and starts[0][pre + "T_s"] == 0.0  # projected
     assert starts[0][pre + "T_c"] == 0.044
@@ -356,9 +446,9 @@ def test_an_implausible_refit_is_restarted_from_the_effects_other_starts(monkeyp
     # A plausible refit is not restarted; an effect without restarts neither.
     starts.clear()
     fine = dataclasses.replace(bad, values={**bad.values, pre + "b": 0.001, pre + "T_s": 0.1})
-    assert dg._restarted(setup, [0], fine, 0.0) is fine and starts == []
+    assert _decisions._restarted(setup, [0], fine, 0.0) is fine and starts == []
     # Beside another contender of BIC `beat`, a restart that stays above it is not kept.
-    assert dg._restarted(setup, [0], bad, 0.0, beat=bad.bic + 4.0) is bad
+    assert _decisions._restarted(setup, [0], bad, 0.0, beat=bad.bic + 4.0) is bad
 
 
 def test_a_restart_is_given_up_after_a_chunk_that_is_unphysical_again_or_beaten(monkeypatch):
@@ -379,9 +469,9 @@ def test_a_restart_is_given_up_after_a_chunk_that_is_unphysical_again_or_beaten(
         hooks.append(give_up)
         return start
 
-    monkeypatch.setattr(dg, "_polish", polish)
-    monkeypatch.setattr(dg, "_num_free", lambda setup, k: 4)
-    dg._restarted(setup, [0], bad, 0.0, beat=1000.0)
+    monkeypatch.setattr(_decisions, "_polish", polish)
+    monkeypatch.setattr(_decisions, "_num_free", lambda setup, k: 4)
+    _decisions._restarted(setup, [0], bad, 0.0, beat=1000.0)
     assert len(hooks) == 2
 
     def chunk(cost, **values):
@@ -408,13 +498,13 @@ def test_an_effect_and_its_special_case_are_never_fitted_together():
         effects=tuple(cands), labels=labels, start_differs=lambda i: False
     )
     stri = labels.index("stribeck_friction")
-    got, _ = dg._finalists(setup, [stri], {}, None, 2)
+    got, _ = _screening._finalists(setup, [stri], {}, None, 2)
     assert sorted(labels[i] for i in got) == ["rolling_resistance", "stribeck_friction"]
-    got, _ = dg._finalists(setup, [labels.index("viscous_bearing_friction")], {}, None, 2)
+    got, _ = _screening._finalists(setup, [labels.index("viscous_bearing_friction")], {}, None, 2)
     assert "stribeck_friction" not in {labels[i] for i in got}
-    assert dg._generalises("stribeck_friction", "coulomb_drivetrain_friction")
-    assert not dg._generalises("coulomb_drivetrain_friction", "stribeck_friction")
-    assert dg._generalises("actuator_rate_limit", "actuator_lag")
+    assert _candidates._generalises("stribeck_friction", "coulomb_drivetrain_friction")
+    assert not _candidates._generalises("coulomb_drivetrain_friction", "stribeck_friction")
+    assert _candidates._generalises("actuator_rate_limit", "actuator_lag")
 
 
 def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
@@ -435,25 +525,29 @@ def test_effects_that_predict_the_runs_alike_are_one_ambiguous_finding():
     other = fitted("rolling_resistance", -700.0, 0.3)  # predicts differently: chi2 72
     weak = fitted("quadratic_drag", -5.0, 0.0)  # predicts alike but explains nothing
     rows = [chosen, twin, other, weak]
-    eq = dg._equivalents("coulomb_drivetrain_friction", rows)
+    eq = _decisions._equivalents("coulomb_drivetrain_friction", rows)
     assert [c.effect for c, _ in eq] == ["rolling_resistance_moment"]
     assert eq[0][1] == pytest.approx(800 * 1e-4)
     # Nor is an effect that holds the chosen one as a special case and fits as it does.
     visc = fitted("viscous_bearing_friction", -900.0, 0.0)
     stri = fitted("stribeck_friction", -899.0, 0.01)
-    assert dg._equivalents(visc.effect, [visc, stri]) == []
-    assert [c.effect for c, _ in dg._equivalents(stri.effect, [stri, visc])] == [visc.effect]
+    assert _decisions._equivalents(visc.effect, [visc, stri]) == []
+    assert [c.effect for c, _ in _decisions._equivalents(stri.effect, [stri, visc])] == [
+        visc.effect
+    ]
     # An alternative whose fit is not physical is none.
-    assert dg._equivalents(chosen.effect, rows, lambda c: ["no"] if c is twin else []) == []
-    assert dg._prediction_chi2(chosen, other) == pytest.approx(800 * 0.09)
+    assert _decisions._equivalents(chosen.effect, rows, lambda c: ["no"] if c is twin else []) == []
+    assert _decisions._prediction_chi2(chosen, other) == pytest.approx(800 * 0.09)
     # A BIC margin far beyond the evidence threshold does not separate alike predictions.
     far = fitted("rolling_resistance_moment", -300.0, 0.01)
-    assert [c.effect for c, _ in dg._equivalents(chosen.effect, [chosen, far])] == [far.effect]
+    assert [c.effect for c, _ in _decisions._equivalents(chosen.effect, [chosen, far])] == [
+        far.effect
+    ]
     named = [{"label": "coulomb_drivetrain_friction", "parameters": {"T_c": {"value": 0.176}},
               "excitation": "reversals", "alternatives": [{"label": "rolling_resistance_moment",
               "parameters": {"f": 0.0299}, "excitation": "several loads",
               "prediction_chi2": 0.08}]}]  # fmt: skip
-    v = dg._verdict("ambiguous", named, None, chosen, chosen, 1)
+    v = _verdict._verdict("ambiguous", named, None, chosen, chosen, 1)
     assert v.startswith("ambiguous")
     assert "coulomb_drivetrain_friction (T_c=0.176) or rolling_resistance_moment (f=0.0299)" in v
     assert "several loads" in v and "reversals" in v
@@ -473,15 +567,14 @@ def test_max_time_ends_the_diagnosis_after_the_calibration(tmp_path):
     assert "time budget ran out after 0 round(s)" in d.verdict
     assert not d.final.at_noise_floor and "round_1" not in d.timings
     # The command line's report and the figures of a diagnosis without a round.
-    from jaxslip.cli.experiments import diagnose as cli_diagnose
     from jaxslip.plot import diagnosis as plots
 
-    report = cli_diagnose.render_report("stopped", d, runs)
+    report = dg.report(d, runs, name="stopped")
     assert "## Round" not in report and "Wall time" in report
     assert "## Effects refused" not in report
     veto = {"round": 1, "effect": "stribeck_friction", "reason": "implausible: T_s < 0",
             "gap": 1.0, "current_gap": 2.0}  # fmt: skip
-    report = cli_diagnose.render_report("stopped", dataclasses.replace(d, vetoed=[veto]), runs)
+    report = dg.report(dataclasses.replace(d, vetoed=[veto]), runs, name="stopped")
     assert "- round 1: **stribeck_friction**: implausible: T_s < 0 (held-out gap 2 -> 1)" in report
     plots.ranking(d, runs).savefig(tmp_path / "ranking.png", dpi=40)
     assert (tmp_path / "ranking.png").stat().st_size > 0
@@ -504,24 +597,24 @@ def test_a_refit_looks_at_the_clock_between_chunks_and_is_cut_short(monkeypatch)
     # (each chunk starts from the last one's); out of time, no chunk after the first.
     run = measured([fx.RollingResistance(c_rr=0.03)])
     runs = [dg.MeasuredRun("train", start(), run.ts, run.data, run.sigma)]
-    setup = dg._setup(runs, PARAMS, pick(start(), "rolling_resistance", "quadratic_drag"),
+    setup = _superset._setup(runs, PARAMS, pick(start(), "rolling_resistance", "quadratic_drag"),
                       None, 100)  # fmt: skip
     i = setup.labels.index("rolling_resistance")
-    nf = dg._num_free(setup, 1)
+    nf = _superset._num_free(setup, 1)
     free = setup.base_paths + setup.cand_paths(i)
-    f0 = dg._fit_one(setup, free, setup.absent_values() | {f"effects.{i}.c_rr": 0.2}, nf, 1)
-    row = dg._record("rolling_resistance", f0, dg._gaps(setup, [f0])[0], None, setup)
-    whole = dg._polish(setup, [i], row, row.bic, nf)
+    f0 = _fits._fit_one(setup, free, setup.absent_values() | {f"effects.{i}.c_rr": 0.2}, nf, 1)
+    row = _fits._record("rolling_resistance", f0, _fits._gaps(setup, [f0])[0], None, setup)
+    whole = _fits._polish(setup, [i], row, row.bic, nf)
     calls = []
-    fit_one = dg._fit_one
-    monkeypatch.setattr(dg, "_fit_one", lambda *a: calls.append(a[4]) or fit_one(*a))
-    monkeypatch.setattr(dg, "POLISH_CHUNK", 2)
-    chunked = dg._polish(setup, [i], row, row.bic, nf)
+    fit_one = _fits._fit_one
+    monkeypatch.setattr(_fits, "_fit_one", lambda *a: calls.append(a[4]) or fit_one(*a))
+    monkeypatch.setattr(_fits, "POLISH_CHUNK", 2)
+    chunked = _fits._polish(setup, [i], row, row.bic, nf)
     assert len(calls) > 1 and calls[0] == 2
     assert abs(chunked.chi2 - whole.chi2) < dg.DECIDE_STALL  # both stopped at the stall
     calls.clear()
     cut = []
-    short = dg._polish(setup, [i], row, row.bic, nf, out_of_time=lambda: True, cut=cut)
+    short = _fits._polish(setup, [i], row, row.bic, nf, out_of_time=lambda: True, cut=cut)
     assert calls == [2] and cut == ["the refit of rolling_resistance to convergence (cut short)"]
     assert short.chi2 <= row.chi2
 
@@ -581,15 +674,19 @@ def test_a_killed_diagnosis_resumes_from_its_checkpoint_to_the_same_result(tmp_p
 
 def test_partial_verdict_says_what_is_explained_and_that_it_is_not_named():
     base, part = _row("baseline", 0.0, 50.0), _row("actuator_lag", -900.0, 15.0)
-    v = dg._verdict("partial", [{"label": "actuator_lag"}], None, part, base, 1)
+    v = _verdict._verdict("partial", [{"label": "actuator_lag"}], None, part, base, 1)
     assert v.startswith("partial: actuator_lag explains part of the misfit (held-out gap 50 -> 15)")
     assert "not named" in v and "above the noise floor" in v
     two = [{"label": "actuator_lag"}, {"label": "rolling_resistance"}]
-    assert "rolling_resistance explain part" in dg._verdict("partial", two, None, part, base, 2)
+    assert "rolling_resistance explain part" in _verdict._verdict(
+        "partial", two, None, part, base, 2
+    )
 
 
 def test_first_round_candidates_start_from_the_calibration_unless_it_ran_to_an_extreme():
-    from jaxslip.identification.diagnosis import MeasuredRun, _pushed_away, _setup
+    from jaxslip.identification.diagnosis import MeasuredRun
+    from jaxslip.identification.diagnosis._fits import _pushed_away
+    from jaxslip.identification.diagnosis._superset import _setup
 
     run = measured([])
     m = start()  # mu_peak 1.0, lambda_peak 0.2
@@ -605,7 +702,8 @@ def test_first_round_candidates_start_from_the_calibration_unless_it_ran_to_an_e
 def test_residuals_of_the_noise_size_but_correlated_are_not_a_partial_finding():
     # Quantised encoders: the chi-square test passes, the whiteness test fails. Nothing is
     # left to explain in size, so the verdict names nothing and says why the test failed.
-    from jaxslip.identification.diagnosis import CandidateFit, _correlated_at_floor, _verdict
+    from jaxslip.identification.diagnosis import CandidateFit
+    from jaxslip.identification.diagnosis._verdict import _correlated_at_floor, _verdict
 
     def fit(z, p):
         return CandidateFit("baseline", {}, {}, 1.0, 1, 1, 1, 1.0, 0.0, z, True, "ok",
@@ -626,21 +724,21 @@ def test_finalists_take_a_forced_start_candidate_only_when_its_prediction_ranks(
 
     run = measured([])
     cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
-    setup = dg._setup([dg.MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS,
+    setup = _superset._setup([dg.MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS,
                       cands, None, 5)  # fmt: skip
     lab = setup.labels.index
     rr, qd, lag, lim = (lab(n) for n in ("rolling_resistance", "quadratic_drag",
                                          "actuator_lag", "torque_limit"))  # fmt: skip
-    monkeypatch.setattr(dg, "_scores", lambda *a: ({rr: -50.0, qd: -10.0}, 100.0, 252))
+    monkeypatch.setattr(_screening, "_scores", lambda *a: ({rr: -50.0, qd: -10.0}, 100.0, 252))
     probed = {lag: -60.0, lim: -20.0}
-    monkeypatch.setattr(dg, "_probe_scores", lambda s, c, v, nf, todo, chi2, n: {
+    monkeypatch.setattr(_screening, "_probe_scores", lambda s, c, v, nf, todo, chi2, n: {
         i: probed[i] for i in todo})  # fmt: skip
-    picks, scores = dg._finalists(setup, [], {}, 1, 5)
+    picks, scores = _screening._finalists(setup, [], {}, 1, 5)
     assert picks == [lag, rr] and scores[lim] == -20.0  # the limit ranks below the bar
     probed[lag] = -40.0
-    assert dg._finalists(setup, [], {}, 1, 5)[0] == [rr]
+    assert _screening._finalists(setup, [], {}, 1, 5)[0] == [rr]
     probed[lim] = -55.0
-    assert dg._finalists(setup, [lag], {}, 1, 5)[0] == [lim, rr]  # (lag is in the model)
+    assert _screening._finalists(setup, [lag], {}, 1, 5)[0] == [lim, rr]  # (lag is in the model)
 
 
 @pytest.mark.slow  # 20-30 s (its own superset); the rule: the test above
@@ -648,13 +746,10 @@ def test_a_lag_or_limit_is_fitted_only_when_its_prediction_from_its_start_ranks(
     # Candidates that start away from absent have no score test; one evaluation at their
     # start predicts their Gauss-Newton optimum, and they join the prescreened only if it
     # ranks among them. Against a hidden rolling resistance neither the lag nor the limit does.
-    from jaxslip.identification.diagnosis import (
-        MeasuredRun,
-        _calibrate,
-        _finalists,
-        _num_free,
-        _setup,
-    )
+    from jaxslip.identification.diagnosis import MeasuredRun
+    from jaxslip.identification.diagnosis._fits import _calibrate
+    from jaxslip.identification.diagnosis._screening import _finalists
+    from jaxslip.identification.diagnosis._superset import _num_free, _setup
 
     run = measured([fx.RollingResistance(c_rr=0.03)])
     cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
@@ -670,7 +765,9 @@ def test_a_lag_or_limit_is_fitted_only_when_its_prediction_from_its_start_ranks(
 
 
 def test_a_spent_budget_skips_the_local_change_fits():
-    from jaxslip.identification.diagnosis import MeasuredRun, _local_changes, _setup
+    from jaxslip.identification.diagnosis import MeasuredRun
+    from jaxslip.identification.diagnosis._local import _local_changes
+    from jaxslip.identification.diagnosis._superset import _setup
 
     run = measured([])
     setup = _setup([MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS, [], None, 5)
@@ -692,21 +789,18 @@ def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
     # then a sensor bias: with the bias in, Coulomb friction (the truth) and the moment form
     # of rolling resistance (at one load, the same torque) predict the runs as Stribeck
     # does, and are its alternatives; a swap that fits much better replaces it.
-    from jaxslip.identification.diagnosis import (
-        MeasuredRun,
-        Screening,
-        _fit_one,
-        _gaps,
-        _num_free,
-        _record,
-    )
+    from jaxslip.identification.diagnosis import MeasuredRun, Screening
+    from jaxslip.identification.diagnosis._fits import _fit_one, _gaps, _record
+    from jaxslip.identification.diagnosis._superset import _num_free
 
     run = measured([fx.CoulombDrivetrainFriction(T_c=0.3), fx.SensorBias(bias=0.05, channel="v")])
     m = start()
     ids = ("coulomb_drivetrain_friction", "stribeck_friction", "rolling_resistance_moment",
            "sensor_bias")  # fmt: skip
     cands = [c for c in pick(m, *ids) if dg.candidate_label(c) != "sensor_bias:thetadot"]
-    setup = dg._setup([MeasuredRun("a", m, run.ts, run.data, run.sigma)], PARAMS, cands, None, 5)
+    setup = _superset._setup(
+        [MeasuredRun("a", m, run.ts, run.data, run.sigma)], PARAMS, cands, None, 5
+    )
     lab = setup.labels.index
     cou, stri, mom, bias = (lab(n) for n in ("coulomb_drivetrain_friction", "stribeck_friction",
                             "rolling_resistance_moment", "sensor_bias:v"))  # fmt: skip
@@ -727,7 +821,7 @@ def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
 
     final = fitted([stri, bias], 200)
     current = [stri, bias]
-    same, alts = dg._swaps(setup, current, final, rounds, {"stribeck_friction": 0})
+    same, alts = _decisions._swaps(setup, current, final, rounds, {"stribeck_friction": 0})
     print({k: [(c.effect, d2) for c, d2 in v] for k, v in alts.items()})
     assert current == [stri, bias] and same is final  # no swap fits much better
     got = dict((c.effect, d2) for c, d2 in alts["stribeck_friction"])
@@ -738,7 +832,7 @@ def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
     # lower) fits much better beside the bias and takes its place.
     early = fitted([stri, bias], 2)
     current = [stri, bias]
-    new, alts = dg._swaps(setup, current, early, rounds, {"stribeck_friction": 0})
+    new, alts = _decisions._swaps(setup, current, early, rounds, {"stribeck_friction": 0})
     assert current[1] == bias and current[0] in (cou, mom)
     assert new.bic < early.bic - dg.BIC_EVIDENCE
     named, other = setup.labels[current[0]], setup.labels[({cou, mom} - {current[0]}).pop()]
@@ -749,12 +843,12 @@ def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
 def test_a_first_contender_is_paired_only_after_a_heldout_veto():
     first = _row("actuator_lag", -90.0, 2.6)
     worsens = [(first, "worsens the held-out gap")]
-    assert dg._pairs_first(worsens, first, 0, 2)
-    assert not dg._pairs_first(worsens, first, 1, 2)  # no room for two more effects
-    assert not dg._pairs_first([(first, "implausible: ActuatorLag.T = -0.2")], first, 0, 2)
+    assert _decisions._pairs_first(worsens, first, 0, 2)
+    assert not _decisions._pairs_first(worsens, first, 1, 2)  # no room for two more effects
+    assert not _decisions._pairs_first([(first, "implausible: ActuatorLag.T = -0.2")], first, 0, 2)
     other = _row("quadratic_drag", -80.0, 2.7)
-    assert not dg._pairs_first([(other, "worsens the held-out gap")], first, 0, 2)
-    assert not dg._pairs_first([], first, 0, 2)
+    assert not _decisions._pairs_first([(other, "worsens the held-out gap")], first, 0, 2)
+    assert not _decisions._pairs_first([], first, 0, 2)
 
 
 def test_partners_are_ranked_by_the_score_test_beside_the_first(monkeypatch):
@@ -763,7 +857,7 @@ def test_partners_are_ranked_by_the_score_test_beside_the_first(monkeypatch):
     # starts away from absent is ranked by its predicted optimum from there.
     run = measured([])
     cands = pick(start(), "rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
-    setup = dg._setup([dg.MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS,
+    setup = _superset._setup([dg.MeasuredRun("a", start(), run.ts, run.data, run.sigma)], PARAMS,
                       cands, None, 5)  # fmt: skip
     ids = ("rolling_resistance", "quadratic_drag", "actuator_lag", "torque_limit")
     rr, qd, lag, lim = (setup.labels.index(n) for n in ids)
@@ -773,12 +867,14 @@ def test_partners_are_ranked_by_the_score_test_beside_the_first(monkeypatch):
         seen["current"], seen["values"] = list(current), dict(values)
         return {rr: -50.0, qd: -70.0}, 100.0, 252
 
-    monkeypatch.setattr(dg, "_scores", scores)
-    monkeypatch.setattr(dg, "_probe_scores", lambda s, c, v, nf, todo, chi2, n: {
+    monkeypatch.setattr(_decisions, "_scores", scores)
+    monkeypatch.setattr(_decisions, "_probe_scores", lambda s, c, v, nf, todo, chi2, n: {
         i: -60.0 for i in todo})  # fmt: skip
     first = _row("actuator_lag", -90.0, 2.6)
     first = dataclasses.replace(first, values={f"effects.{lag}.T": 0.15})
-    order = dg._partner_order(setup, [], lag, first, 5, dg.Screening(baseline=first, candidates=[]))
+    order = _decisions._partner_order(
+        setup, [], lag, first, 5, dg.Screening(baseline=first, candidates=[])
+    )
     assert order == [qd, lim, rr]
     assert seen["current"] == [lag] and seen["values"][f"effects.{lag}.T"] == 0.15
 
@@ -787,15 +883,14 @@ def test_partners_are_ranked_by_the_score_test_beside_the_first(monkeypatch):
 def test_the_second_hidden_effect_ranks_first_beside_the_first():
     # A lag and rolling resistance hidden: against the baseline the lag explains most and
     # takes the resistance's place; beside the fitted lag, the resistance is what is left.
-    from jaxslip.identification.diagnosis import (
+    from jaxslip.identification.diagnosis._decisions import _partner_order
+    from jaxslip.identification.diagnosis._fits import (
         _calibrate,
         _candidate_start,
         _fit_one,
-        _num_free,
-        _partner_order,
         _record,
-        _setup,
     )
+    from jaxslip.identification.diagnosis._superset import _num_free, _setup
 
     runs = _runs([fx.ActuatorLag(T=0.15), fx.RollingResistance(c_rr=0.03)], n=1)
     cands = _cands("actuator_lag", "rolling_resistance", "stribeck_friction",
@@ -817,12 +912,12 @@ def test_an_alternative_that_holds_another_alternative_is_not_listed(monkeypatch
     # Named: the rolling moment; alike: Coulomb friction and a Stribeck friction. The
     # Stribeck friction holds the Coulomb friction as a special case: it is that friction.
     d2 = {"coulomb_drivetrain_friction": 0.01, "stribeck_friction": 0.02, "quadratic_drag": 50.0}
-    monkeypatch.setattr(dg, "_prediction_chi2", lambda ref, c: d2[c.effect])
+    monkeypatch.setattr(_decisions, "_prediction_chi2", lambda ref, c: d2[c.effect])
     rows = [dataclasses.replace(_row(e, -90.0, 1.0), fit=object()) for e in (
         "rolling_resistance_moment", "coulomb_drivetrain_friction", "stribeck_friction",
         "quadratic_drag")]  # fmt: skip
-    alts = dg._equivalents("rolling_resistance_moment", rows)
+    alts = _decisions._equivalents("rolling_resistance_moment", rows)
     assert [c.effect for c, _ in alts] == ["coulomb_drivetrain_friction"]
     # Without the Coulomb friction in the set, the Stribeck friction is an alternative.
-    alts = dg._equivalents("rolling_resistance_moment", [rows[0], rows[2]])
+    alts = _decisions._equivalents("rolling_resistance_moment", [rows[0], rows[2]])
     assert [c.effect for c, _ in alts] == ["stribeck_friction"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import jaxslip as js
-from jaxslip.simulation.sweeps import InProcessExecutor, ProcessExecutor
+from jaxslip.simulation.executors import InProcessExecutor, ProcessExecutor
 
 
 def build(p):

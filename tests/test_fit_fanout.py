@@ -10,7 +10,12 @@ import pytest
 
 import jaxslip as js
 from jaxslip.identification import dynamics as identify
-from jaxslip.simulation.sweeps import ChunkFailed, DaskExecutor, InProcessExecutor, ProcessExecutor
+from jaxslip.simulation.executors import (
+    ChunkFailed,
+    DaskExecutor,
+    InProcessExecutor,
+    ProcessExecutor,
+)
 from jaxslip.vehicles import SingleWheel
 
 CFG = js.SolverConfig(solver="Rodas4", rtol=1e-8, atol=1e-10, adjoint="forward")
@@ -125,7 +130,7 @@ def test_map_shared_reports_failed_tasks_and_ships_fn_once():
     assert isinstance(got[2], ChunkFailed) and "three is poisoned" in got[2].message
     # Unpickled twice in one process (two tasks reaching one worker): one shared object,
     # so a jitted function inside it would be compiled once.
-    from jaxslip.simulation.sweeps import _SharedTask
+    from jaxslip.simulation.executors import _SharedTask
 
     blob = pickle.dumps(_SharedTask(identify._NestedGroup(None, None, 1, "fwd"), [0, 1]))
     assert pickle.loads(blob).fn is pickle.loads(blob).fn

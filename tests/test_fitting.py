@@ -10,12 +10,15 @@ import numpy as np
 import pytest
 
 from jaxslip.identification.curves import (
+    METRICS,
     TRACE_COUNTS,
     CurveFit,
     IdentifiabilityWarning,
     ParameterAtBoundWarning,
     fit_curve,
+    fits_dataset,
     fittable_parameters,
+    metric_table,
 )
 from jaxslip.tires.traction import (
     BiParametric,
@@ -127,6 +130,48 @@ def test_force_load_form_matches_mu_form():
         for n in a.values:
             assert fit.values[n] == pytest.approx(a.values[n], rel=1e-8)
             assert fit.standard_errors[n] == pytest.approx(a.standard_errors[n], rel=1e-6)
+
+
+def test_fits_as_a_dataset_and_a_metric_table():
+    # Two fits of the same samples, given as force and load, freeing different parameters,
+    # and a member that raised: the dataset and the metric rows the fit_curve kind writes.
+    true = BiParametric(0.7, 0.12)
+    load = np.linspace(800.0, 1500.0, SLIP.shape[0])  # N
+    mu = np.asarray(true(SLIP)) + NOISE * np.random.default_rng(5).standard_normal(SLIP.shape)
+    both = fit_curve(BiParametric(0.45, 0.17), SLIP, force=mu * load, load=load)
+    one = fit_curve(BiParametric(0.45, 0.12), SLIP, force=mu * load, load=load, params=["mu_max"])
+    force = mu * load  # N
+    ds = fits_dataset([both, one, None], SLIP, force=force, load=load, params=["s_kr", "mu_max"])
+    assert dict(ds.sizes) == {"member": 3, "sample": SLIP.shape[0], "param": 2}
+    assert list(ds["param"].values) == ["s_kr", "mu_max"]
+    np.testing.assert_allclose(ds["mu"].values, mu, rtol=1e-12)
+    assert ds["load"].attrs["units"] == "N" and ds["mu_fit"].attrs["units"] == "1"
+    np.testing.assert_allclose(ds["mu_fit"].values[0], np.asarray(both.curve(SLIP)), atol=1e-12)
+    np.testing.assert_allclose(ds["residual"].values[1], one.residuals, atol=1e-12)
+    assert ds["value"].values[0].tolist() == [both.values["s_kr"], both.values["mu_max"]]
+    assert np.isnan(ds["value"].values[1, 0]) and ds["value"].values[1, 1] == one.values["mu_max"]
+    assert ds["standard_error"].values[0, 1] == both.standard_errors["mu_max"]
+    assert np.isnan(ds["mu_fit"].values[2]).all() and ds["status"].values.tolist() == [0, 0, 1]
+    assert "force" not in fits_dataset([both], SLIP, mu)
+    with pytest.raises(ValueError, match="give mu, or both force and load"):
+        fits_dataset([both], SLIP, force=mu)
+
+    rows, defs = metric_table([None, both, one])
+    assert list(rows[0]) == list(METRICS) and set(rows[0].values()) == {None}
+    m = rows[1]
+    assert m["rmse"] == both.rmse and m["max_abs_error"] == np.max(np.abs(both.residuals))
+    assert m["cost"] == both.cost and m["num_steps"] == float(both.num_steps)
+    assert (m["peak_slip"], m["peak_mu"]) == pytest.approx((0.12, 0.7), rel=0.05)
+    assert m["s_kr"] == both.values["s_kr"] and m["s_kr_se"] == both.standard_errors["s_kr"]
+    assert "s_kr" not in rows[2] and rows[2]["mu_max"] == one.values["mu_max"]
+    assert list(defs) == [*METRICS, "mu_max", "mu_max_se", "s_kr", "s_kr_se"]
+    assert defs["s_kr_se"] == "standard error of s_kr (Gauss-Newton)"
+    # the fitted curve as a config section: builds the same curve again
+    spec = both.curve_spec()
+    json.dumps(spec, allow_nan=False)
+    assert spec["model"] == "bi_parametric" and spec["mu_max"] == both.values["mu_max"]
+    rebuilt = BiParametric(**{k: v for k, v in spec.items() if k != "model"})
+    np.testing.assert_allclose(np.asarray(rebuilt(SLIP)), np.asarray(both.curve(SLIP)))
 
 
 def test_weights_exclude_outliers():

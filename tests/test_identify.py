@@ -114,6 +114,27 @@ def test_single_wheel_recovers_traction(wheel_data, method):
         two = identify.fits_dataset([start, start], [fit, None], ts, data, [y0, y0], config=CFG)
         assert list(two["status"].values) == [0, 1]
         assert np.isnan(two["v"].values[1]).all() and np.isfinite(two["start_v"].values[1]).all()
+        # the input samples, named after the data column they came from (no solve: runs given)
+        runs = [identify.fitted_runs(start, fit, ts, y0, config=CFG)]
+        tq = np.asarray(TORQUE(ts))
+        ds = identify.fits_dataset([start], [fit], ts, data, [y0], inputs={"torque": tq},
+                                   input_columns={"torque": "tau"}, runs=runs)  # fmt: skip
+        assert ds["input_torque"].attrs["long_name"] == "input torque (data column tau)"
+        np.testing.assert_array_equal(ds["input_torque"].values, tq)
+        ds = identify.fits_dataset([start], [fit], ts, data, [y0], inputs={"torque": tq}, runs=runs)
+        assert ds["input_torque"].attrs["long_name"] == "input torque"
+        # the key figures, one row per fit (a fit that raised: every name so far, None)
+        rows, defs = identify.metric_table([None, fit], list(data))
+        assert list(rows[0]) == [*identify.METRICS, "rmse_v", "rmse_thetadot"]
+        assert set(rows[0].values()) == {None}
+        m = rows[1]
+        assert m["cost"] == fit.cost and m["num_steps"] == float(fit.num_steps)
+        assert m["rmse_v"] == fit.rmse["v"] and m["continuity_defect"] == 0.0
+        assert m["curve.lambda_peak"] == fit.values["curve.lambda_peak"]
+        assert m["curve.mu_peak_se"] == fit.standard_errors["curve.mu_peak"] > 0
+        assert list(defs)[-4:] == ["curve.mu_peak", "curve.mu_peak_se", "curve.lambda_peak",
+                                   "curve.lambda_peak_se"]  # fmt: skip
+        assert defs["rmse_thetadot"].startswith("rms of fitted run - data for channel thetadot")
     if method == "multiple":
         assert fit.n_segments == 8 and fit.continuity_defect < 1e-2
     record = fit.to_dict(start=start)  # plain JSON, NaN/inf as null

@@ -78,3 +78,12 @@ def test_an_import_cycle_inside_a_package_is_caught(tmp_path):
     assert p.returncode == 1, p.stdout + p.stderr
     assert "No cycles are allowed in jaxslip.cli." in p.stdout, p.stdout
     assert ".plan -> .config" in p.stdout or ".config -> .plan" in p.stdout, p.stdout
+
+
+def test_no_module_is_over_800_lines():
+    # A module a newcomer can read: longer ones are split into a package of private
+    # submodules (the diagnosis, the dynamics fits, the effects, ...).
+    lengths = {str(p.relative_to(ROOT)): len(p.read_text().splitlines())
+               for p in (ROOT / "jaxslip").rglob("*.py")}  # fmt: skip
+    assert len(lengths) > 100
+    assert {p: n for p, n in lengths.items() if n > 800} == {}

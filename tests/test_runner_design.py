@@ -29,10 +29,33 @@ def write(tmp_path, text):
     return p
 
 
-def test_the_shipped_config_validates(capsys):
-    code, out, err = run_cli(capsys, "validate", CONFIGS / "design_wheel.yaml")
+@pytest.mark.parametrize("name", ["design_wheel", "design_robot"])
+def test_the_shipped_configs_validate(capsys, name):
+    code, out, err = run_cli(capsys, "validate", CONFIGS / f"{name}.yaml")
     assert code == 0, err
     assert "experiment design" in out
+
+
+def test_the_robot_config_builds_three_inputs(tmp_path, capsys):
+    from jaxslip.cli.runner import Reporter, load_plan
+
+    plan, _ = load_plan(CONFIGS / "design_robot.yaml", Reporter(quiet=True))
+    limits = plan.config.input_limits
+    assert limits.n_inputs == 3 and limits.knot_shape == (3, 7)
+    np.testing.assert_array_equal(limits.torque_maxes(), [20.0, 20.0, 10.0])
+    assert limits.position_max == 1.0
+    assert [c.num_inputs for c in plan.config.built_candidates] == [3, 3]
+    text = (CONFIGS / "design_robot.yaml").read_text()
+    for old, new, part in [
+        ("torque_max: [20.0, 20.0, 10.0]", "torque_max: [20.0, 10.0]",
+         "torque_max must be one number or one per input (3), got 2"),
+        ("torque_max: [20.0, 20.0, 10.0]", "torque_max: [20.0, -1, 10.0]",
+         "limits.torque_max: must be a finite number > 0 N m, or a list of them"),
+        ("position_max: 1.0", "position_max: 0", "limits.position_max"),
+    ]:  # fmt: skip
+        assert old in text
+        code, _, err = run_cli(capsys, "validate", write(tmp_path, text.replace(old, new)))
+        assert code != 0 and part in err, err
 
 
 @pytest.mark.parametrize(

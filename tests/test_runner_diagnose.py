@@ -118,7 +118,7 @@ def test_diagnose_command_refuses_other_kinds(capsys, tmp_path):
 def test_diagnose_takes_an_executor(tmp_path):
     """The candidate fits can run through an executor (``executor:`` or ``--executor``)."""
     from jaxslip.cli.runner import load_plan
-    from jaxslip.simulation.sweeps import ProcessExecutor
+    from jaxslip.simulation.executors import ProcessExecutor
 
     cfg = setup_dir(tmp_path)
     plan, _ = load_plan(cfg, executor="processes:2")

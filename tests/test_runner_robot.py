@@ -302,7 +302,7 @@ def test_summary_and_table1(table1_run):
         kp = m["parameters"]["kp"]
         assert m["effective_parameters"]["kv"] == pytest.approx(2.0 * np.sqrt(kp), rel=1e-15)
         ed = m["error_dynamics"]
-        assert set(ed) == set(robot.ERROR_DYNAMICS_DEFINITIONS)
+        assert set(ed) == set(jaxslip.control.analysis.ERROR_DYNAMICS_FIGURES)
         assert ed["max_lyapunov_bound"] > 0 and 0.0 <= ed["fraction_negative_margin"] <= 1.0
     table = s["table1"]
     assert [(r["mu_peak"], r["kp"]) for r in table] == [(0.8, 2.0), (0.2, 1.0), (0.08, 2.0)]

@@ -17,6 +17,7 @@ from jaxslip.cli import main
 from jaxslip.cli.experiments import single_wheel
 from jaxslip.io import store
 from jaxslip.io.store import RESOLVED, SUMMARY, TRAJECTORIES
+from jaxslip.simulation.metrics import WHEEL_METRIC_DEFINITIONS
 
 # Short and coarse, with an explicit solver: cheap to compile and to solve.
 CONFIG = """\
@@ -135,7 +136,7 @@ def test_summary(run_dir):
     assert all(m["ok"] and m["num_steps"] > 0 for m in members)
     assert members[0]["effective_parameters"]["inertia_kg_m2"] == pytest.approx(0.09)
     assert members[0]["effective_parameters"]["normal_load_N"] == pytest.approx(2 * 9.80665)
-    assert set(members[0]["metrics"]) == set(single_wheel.METRIC_DEFINITIONS)
+    assert set(members[0]["metrics"]) == set(WHEEL_METRIC_DEFINITIONS)
 
 
 def test_summary_metrics_match_the_data(run_dir):

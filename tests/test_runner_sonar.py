@@ -146,9 +146,11 @@ def test_tiny_rates_run(tmp_path):
     assert (out / "rates.png").read_bytes()[:8] == PNG_MAGIC
     assert "EERUF errors" in (out / "rates.md").read_text()
     ds = xr.open_zarr(out / TRAJECTORIES)
-    assert dict(ds.sizes) == {"member": 1, "schedule": 2, "rate": 2, "trial": 4}
+    # RATES: 1 seed x 24 rooms, 20 periods of which the first 2 are dropped, 24 sensors.
+    assert dict(ds.sizes) == {"member": 1, "schedule": 2, "rate": 2, "trial": 24}
     assert np.allclose(ds["T_p"].values, [0.5, 0.05])
-    assert float(ds["firings"].values[0, 0, 0]) == (6 - 2) * 24
+    assert float(ds["firings"].values[0, 0, 0]) == (20 - 2) * 24
+    assert list(ds["seed"].values) == [0] * 24 and ds["firing_rate"].attrs["units"] == "Hz"
     # The resolved config is accepted as it is.
     code = main(["validate", str(out / RESOLVED)])
     assert code == 0

@@ -28,8 +28,9 @@ import pytest
 import xarray as xr
 
 import jaxslip as js
+from jaxslip.simulation.executors import AbstractExecutor, DaskExecutor, InProcessExecutor
 from jaxslip.simulation.integrate import TRACE_COUNTS
-from jaxslip.simulation.sweeps import AbstractExecutor, DaskExecutor, InProcessExecutor, open_sweep
+from jaxslip.simulation.sweeps import open_sweep
 
 CONFIG = js.SolverConfig("Tsit5", rtol=1e-8, atol=1e-10, max_steps=4096)
 T1, N_SAVE, CHUNK = 2.0, 21, 2
@@ -220,7 +221,7 @@ sys.path.insert(0, {tests!r})
 import jax
 jax.config.update("jax_enable_x64", True)
 from test_scaleout import Builder, run
-from jaxslip.simulation.sweeps import DaskExecutor
+from jaxslip.simulation.executors import DaskExecutor
 
 def progress(done, total):
     print("done", done, flush=True)
@@ -390,7 +391,7 @@ def test_cli_executor_section_errors(capsys, tmp_path, section, expected):
 
 def test_cli_executor_section_makes_executors():
     from jaxslip.cli.config import ExecutorConfig
-    from jaxslip.simulation.sweeps import ProcessExecutor
+    from jaxslip.simulation.executors import ProcessExecutor
 
     assert ExecutorConfig.model_validate({}).make() is None
     p = ExecutorConfig.model_validate({"kind": "processes", "workers": 3}).make()

@@ -245,3 +245,36 @@ def test_outputs_and_validation():
     for field in ("mass", "radius", "inertia", "slip_eps"):
         with pytest.raises(ValueError, match=rf"SingleWheel\.{field}"):
             SingleWheel(**{field: -1.0})
+
+
+def test_wheel_run_metrics_against_the_trajectories():
+    # Fig. 4's figures of two members, each recomputed here from the saved trajectories
+    # (a different route: the reference solver's slip, not the model's outputs).
+    from jaxslip import simulate_batch, stack_models
+    from jaxslip.simulation.metrics import WHEEL_METRIC_DEFINITIONS, wheel_run_metrics
+
+    models = [wheel(0.1), wheel(0.8)]
+    sol = simulate_batch(stack_models(models), np.zeros((2, 4)), t0=0.0, t1=T_END,
+                         n_save=601, config=TIGHT)  # fmt: skip
+    got = wheel_run_metrics(sol, stack_models(models))
+    assert [set(g) for g in got] == [set(WHEEL_METRIC_DEFINITIONS)] * 2
+    ys = np.asarray(sol.ys)
+    for k, mu_peak in enumerate((0.1, 0.8)):
+        x, v, _, w = ys[k].T
+        d = np.maximum(np.abs(w), np.abs(v / R))
+        slip = (w - v / R) / np.sqrt(d**2 + EPS**2)  # eq. (1), regularised
+        assert got[k]["final_x_m"] == pytest.approx(x[-1])
+        assert got[k]["final_v_over_r_thetadot"] == pytest.approx(v[-1] / R / w[-1])
+        assert got[k]["max_deviation_from_rolling_rad_s"] == pytest.approx(
+            np.max(np.abs(w - v / R))
+        )
+        assert got[k]["peak_abs_slip"] == pytest.approx(np.max(np.abs(slip)), rel=1e-2)
+        assert got[k]["curve_peak_mu"] == pytest.approx(mu_peak, rel=1e-6)
+    # the low-adhesion wheel spins beyond the curve's peak longer than the high one
+    assert got[0]["time_beyond_peak_s"] > got[1]["time_beyond_peak_s"]
+    failed = simulate_batch(stack_models(models), np.zeros((2, 4)), t0=0.0, t1=T_END,
+                            n_save=11, config=SolverConfig(max_steps=4))  # fmt: skip
+    assert (
+        wheel_run_metrics(failed, stack_models(models))
+        == [dict.fromkeys(WHEEL_METRIC_DEFINITIONS)] * 2
+    )

@@ -274,3 +274,193 @@ def test_course_eeruf_reaches_goal():
                      jnp.zeros(3), 0.05, 25.0)  # fmt: skip
     assert int(np.max(np.asarray(r.result))) == 0
     assert np.hypot(float(r.pose[-1, 0]) - 15.0, float(r.pose[-1, 1])) < 0.3
+
+
+# --------------------------------------------------------------------------------------
+# The rate sweep's dataset, table and key figures (hand counts)
+
+
+def _hand_sweep(conv_errors, eeruf_errors, firings=100.0, seed=None):
+    """Two periods (0.5 s, 0.1 s) x two trials, every count but ``errors`` fixed."""
+
+    def stats(errors):
+        e = np.asarray(errors, dtype=float)
+        f = np.full_like(e, firings)
+        return S.TrialStats(f, 2 * e, e, f - e, f / 2, e / 2, e, 0 * e, 0 * e)
+
+    T_p = np.array([0.5, 0.1])
+    return S.RateSweep(T_p, {"conventional": stats(conv_errors), "eeruf": stats(eeruf_errors)},
+                       seed=seed)  # fmt: skip
+
+
+def test_rate_sweep_dataset_table_and_key_figures():
+    sweep = _hand_sweep([[2, 4], [10, 20]], [[0, 0], [1, 1]], seed=np.array([5, 6]))
+    p, se = sweep.rates()["conventional"]["error_rate"]
+    np.testing.assert_allclose(p, [0.03, 0.15], rtol=1e-12)
+    # Cluster SE at T_p = 0.5 s: residuals n - p d = (-1, 1), sqrt(2 / 1 * 2) / 200.
+    assert se[0] == pytest.approx(0.01, rel=1e-12)
+    assert sweep.ok and sweep.status == "successful"
+
+    ds = sweep.to_xarray()
+    assert dict(ds.sizes) == {"member": 1, "schedule": 2, "rate": 2, "trial": 2}
+    assert list(ds["schedule"].values) == ["conventional", "eeruf"]
+    np.testing.assert_allclose(ds["error_rate"].values, [[0.03, 0.15], [0.0, 0.01]], rtol=1e-12)
+    np.testing.assert_allclose(ds["error_rate_se"].values[0, 0], 0.01, rtol=1e-12)
+    np.testing.assert_array_equal(ds["errors"].values[0], [[2, 4], [10, 20]])
+    np.testing.assert_allclose(ds["firing_rate"].values, [2.0, 10.0])
+    assert ds["T_p"].attrs["units"] == "s" and ds["firing_rate"].attrs["units"] == "Hz"
+    assert all(ds[v].attrs["units"] == "1" for v in ds.data_vars if v != "status")
+    assert list(ds["seed"].values) == [5, 6] and int(ds["status"].values[0]) == 0
+
+    table = S.rate_table(sweep)
+    assert [r["T_p_s"] for r in table] == [0.5, 0.1]
+    assert table[1]["eeruf_error_rate"] == pytest.approx(0.01)
+    assert table[0]["error_ratio_conventional_over_eeruf"] is None  # EERUF passed on none
+    assert table[1]["error_ratio_conventional_over_eeruf"] == pytest.approx(15.0)
+    assert len(table[0]) == 3 + 2 * 2 * len(S.RATE_QUANTITIES)
+
+    m, defs = S.rate_metrics(sweep)
+    assert set(m) == set(defs)
+    assert m["conventional_error_rate_Tp_0.1s"] == pytest.approx(0.15)
+    assert m["error_ratio_conventional_over_eeruf_Tp_0.5s"] is None
+    # EERUF at 10 Hz is below conventional firing's 3 % at the slowest 2 Hz: 5x faster.
+    assert m["eeruf_speedup_at_conventional_slowest_error"] == pytest.approx(5.0)
+    # Conventional at 10 Hz (15 %) is beyond 1.5 x its 3 %: only 2 Hz qualifies.
+    assert m["conventional_max_rate_within_1.5x_of_slowest_error_hz"] == pytest.approx(2.0)
+
+    idle = _hand_sweep([[0, 0], [0, 0]], [[0, 0], [0, 0]], firings=0.0)
+    assert not idle.ok and idle.status == "no_firings_or_non_finite_counts"
+    assert int(idle.to_xarray()["status"].values[0]) == 1 and "seed" not in idle.to_xarray()
+
+
+def test_crosstalk_free_period_is_the_conventional_period_in_numpy():
+    ring = S.SonarRing()
+    T = S.crosstalk_free_period(ring)
+    assert isinstance(T, float)
+    assert T == pytest.approx(float(S.conventional_period(ring)), rel=1e-12)
+    # A threshold so high that no echo outlasts the window: T_idle = 0.
+    loud = S.SonarRing(echo_threshold=1.0)
+    assert S.crosstalk_free_period(loud) == pytest.approx(24 * 6.0 / C, rel=1e-12)
+
+
+def test_pooled_rate_sweep_pools_the_seeds_trials(sweeps):
+    seen = []
+
+    def progress(seeds):
+        seen.append(list(seeds))
+        return seeds
+
+    pooled = S.pooled_rate_sweep([11, 12], S.SonarRing(), S.NoiseModel(), [1.0, 0.05], 24, 20,
+                                 progress=progress)  # fmt: skip
+    assert seen == [[11, 12]]
+    assert list(pooled.seed) == [11] * 24 + [12] * 24
+    for sched in ("conventional", "eeruf"):
+        for f in ("errors", "missed", "firings"):
+            want = np.concatenate([np.asarray(getattr(s.stats[sched], f)) for s in sweeps], 1)
+            np.testing.assert_array_equal(np.asarray(getattr(pooled.stats[sched], f)), want)
+    assert list(pooled.to_xarray()["seed"].values) == list(pooled.seed)
+
+
+# --------------------------------------------------------------------------------------
+# Many course runs: dataset, figures, statuses (hand trajectories)
+
+
+def _hand_runs():
+    """Two robots x two course seeds x three 0.5-s steps, one set-up: robot 0 drives along
+    x at 1 m/s and reaches the goal (2, 0) on seed 0; robot 1's second step failed."""
+    from jaxslip.sensing import avoidance as A
+
+    B, Sd, K = 2, 2, 3
+    t = np.broadcast_to(np.array([0.5, 1.0, 1.5]), (B, Sd, K))
+    x = np.broadcast_to(np.array([0.5, 1.0, 1.5]), (B, Sd, K)).copy()
+    x[0, 0, 2] = 2.0  # robot 0, seed 0: at the goal at t = 1.5 s
+    y = np.zeros((B, Sd, K))
+    y[1, :, 1] = -0.4  # robot 1 swerves
+    pose = np.stack([x, y, np.zeros((B, Sd, K))], axis=-1)
+    ones = np.ones((B, Sd, K))
+    result = np.zeros((B, Sd, K))
+    result[1, 0, 1] = 1  # max_steps_reached
+    contacts = np.zeros((B, Sd, K))
+    contacts[1, 1, 2] = 2.0
+    run = A.CourseResult(t, pose, ones, 0.3 * ones, ones, 24 * ones, 0.1 * ones, result, contacts)
+    return A, run
+
+
+def test_courses_dataset_figures_and_statuses():
+    A, run = _hand_runs()
+    ds = A.courses_dataset({"eeruf": run}, {"eeruf": 0.05}, [3, 4], start=[0.0, 0.0],
+                           goal=[2.0, 0.0], goal_tolerance=0.1)  # fmt: skip
+    assert dict(ds.sizes) == {"member": 2, "setup": 1, "seed": 2, "step": 3}
+    assert ds["X"].attrs["units"] == "m" and ds["time_to_goal_s"].attrs["units"] == "s"
+    assert ds["time"].attrs["units"] == "s" and float(ds["T_p"].values[0]) == 0.05
+    tg = ds["time_to_goal_s"].values[:, 0]
+    assert tg[0, 0] == 1.5 and np.isnan(tg[0, 1]) and np.all(np.isnan(tg[1]))
+    np.testing.assert_allclose(ds["path_length_m"].values[0, 0], [2.0, 1.5])
+    np.testing.assert_allclose(ds["path_length_m"].values[1, 0, 0], 0.5 + 2 * np.hypot(0.5, 0.4))
+    np.testing.assert_allclose(ds["max_lateral_deviation_m"].values[1, 0], 0.4)
+    np.testing.assert_allclose(ds["accepted_erroneous_readings"].values, 3.0)
+    assert list(ds["status"].values) == [0, 1]
+
+    metrics, defs = A.course_metrics(ds)
+    assert set(metrics[0]) == {f"eeruf.{k}" for k in A.COURSE_METRICS} == set(defs)
+    assert "T_p = 0.05 s" in defs["eeruf.time_to_goal_s"]
+    assert metrics[0]["eeruf.time_to_goal_s"] == 1.5  # the mean over the seeds that reached it
+    assert metrics[0]["eeruf.reached_goal_fraction"] == 0.5
+    assert metrics[1]["eeruf.time_to_goal_s"] is None
+    assert metrics[1]["eeruf.poles_touched"] == 1.0  # 0 and 2 over the two seeds
+    assert metrics[1]["eeruf.min_clearance_m"] == pytest.approx(0.3)
+    assert metrics[0]["eeruf.max_abs_slip"] == pytest.approx(0.1)
+
+    runs = A.course_runs(ds)
+    assert runs[0]["eeruf"]["time_to_goal_s"] == [1.5, None]
+    assert runs[1]["eeruf"]["poles_touched"] == [0.0, 2.0] and runs[1]["eeruf"]["T_p_s"] == 0.05
+
+    ok, bad = A.course_statuses(ds)
+    assert ok == {"ok": True, "result": "successful", "message": "",
+                  "stats": {"failed_steps": 0, "steps": 6}}  # fmt: skip
+    assert not bad["ok"] and bad["result"] == "max_steps_reached"
+    assert bad["stats"]["failed_steps"] == 1 and "1 control step" in bad["message"]
+
+
+def test_course_paths_draw_the_first_seed_of_each_setup():
+    from jaxslip.plot import sonar as draw
+
+    A, run = _hand_runs()
+    ds = A.courses_dataset({"a": run, "b": run}, {"a": 0.05, "b": 1.0}, [3, 4], start=[0.0, 0.0],
+                           goal=[2.0, 0.0], goal_tolerance=0.1)  # fmt: skip
+    world = S.World(circles=[[1.0, 1.0, 0.004]])
+    fig = draw.course_paths(ds, world, member_labels=["mu 0.8", "mu 0.1"], body_radius=0.6)
+    assert [ax.get_title() for ax in fig.axes] == [
+        "a (T_p = 0.05 s), course seed 3; body radius 0.6 m",
+        "b (T_p = 1 s), course seed 3; body radius 0.6 m",
+    ]
+    lines = fig.axes[0].lines
+    assert [ln.get_label() for ln in lines[1:3]] == ["mu 0.8 (0 poles touched)",
+                                                     "mu 0.1 (0 poles touched)"]  # fmt: skip
+    np.testing.assert_allclose(lines[1].get_xdata(), [0.5, 1.0, 2.0])  # seed 3 reached (2, 0)
+    np.testing.assert_allclose(lines[2].get_ydata(), [0.0, -0.4, 0.0])
+
+
+def test_run_courses_is_run_course_for_every_robot_and_seed():
+    import jaxslip
+    from jaxslip.sensing import avoidance as A
+    from jaxslip.simulation.integrate import SolverConfig
+    from jaxslip.tires.traction import SmoothPiecewiseLinear
+    from jaxslip.vehicles import OmniRobot
+
+    robots = [OmniRobot(curve=SmoothPiecewiseLinear(mu_peak=m), wheel_angles=False)
+              for m in (0.8, 0.3)]  # fmt: skip
+    worlds = [A.pole_course(jax.random.key(100 + s), rows=1) for s in (0, 1)]
+    stacked = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *worlds)
+    ring, noise = S.SonarRing(), S.NoiseModel()
+    sch, law = S.EERUFSchedule.default(0.05), A.AvoidanceLaw(goal=jnp.array([3.0, 0.0]))
+    solver = SolverConfig(solver="Tsit5", rtol=1e-4, atol=1e-6, max_steps=4096)
+    args = (ring, sch, noise, law, [0.0, 0.0, 0.0], 0.05, 0.1)
+    runs = A.run_courses(jaxslip.stack_models(robots), stacked, [0, 1], *args, solver=solver)
+    assert np.asarray(runs.pose).shape == (2, 2, 2, 3) and isinstance(runs.pose, np.ndarray)
+    one = A.run_course(jax.random.key(1), robots[1], ring, sch, noise, worlds[1], law,
+                       jnp.zeros(3), 0.05, 0.1, solver=solver)  # fmt: skip
+    for f in ("pose", "speed", "errors", "fired", "slip", "result"):
+        np.testing.assert_allclose(getattr(runs, f)[1, 1], np.asarray(getattr(one, f)),
+                                   rtol=1e-9, atol=1e-12, err_msg=f)  # fmt: skip
+    assert float(runs.pose[0, 0, -1, 0]) > 0.0  # it set off toward the goal

@@ -13,14 +13,9 @@ import pytest
 import jaxslip as js
 from jaxslip import Circle, ClosedLoop, ModelBased, OmniRobot, PiecewiseLinear
 from jaxslip.control.metrics import tracking_metrics
+from jaxslip.simulation.executors import AbstractExecutor, InProcessExecutor
 from jaxslip.simulation.integrate import TRACE_COUNTS
-from jaxslip.simulation.sweeps import (
-    AbstractExecutor,
-    Grid,
-    InProcessExecutor,
-    MemberList,
-    open_sweep,
-)
+from jaxslip.simulation.sweeps import Grid, MemberList, open_sweep
 
 # Shared with test_omni_robot and test_analysis (one compiled closed-loop solve).
 CONFIG = js.SolverConfig(solver="Rodas4", rtol=1e-9, atol=1e-11, max_steps=4096)

@@ -5,6 +5,7 @@ equations (Pacejka, Tire and Vehicle Dynamics, 2nd ed. 2006, Sec. 4.3.2, MF 5.2 
 the 60 psi file's coefficients typed in by hand (so the reader is checked too).
 """
 
+import dataclasses
 import math
 import os
 import pathlib
@@ -13,6 +14,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 
 from jaxslip.tires.tir import (
@@ -62,7 +64,7 @@ ACTIVE = dict(
     RBY1=7.0, RBY2=2.5, RBY3=0.02, RBY4=3.0, RCY1=1.05, REY1=-0.2, REY2=0.1, RHY1=0.01,
     RHY2=0.005, RVY1=0.05, RVY2=0.01, RVY3=0.2, RVY4=10.0, RVY5=1.9, RVY6=8.0,
 )  # fmt: skip
-EPS = 1e-6  # the MF codes' epsilon in B = K / (C D + eps), N (jaxslip.tires.tir._EPS)
+EPS = 1e-6  # the MF codes' epsilon in B = K / (C D + eps), N (jaxslip.tires.tir._mf52._EPS)
 
 
 def sgn(x):
@@ -656,3 +658,51 @@ def test_load_rule_gradients(mf60):
             assert z > 0 or all(x == 0.0 for x in leaves)
             if z == 1.0:
                 assert float(d_m.FZMIN) != 0.0
+
+
+def test_a_tir_fit_as_data_tables_and_figures():
+    # The .tir fit's dataset, key figures and report (what the fit_tir kind writes): one
+    # file at two loads (the second clipped to FZMAX), two curves.
+    from jaxslip.identification.tire_fit import fit_tir
+
+    stem = "335_65R22_5_G275MSA_60psi"
+    res = fit_tir([stem], load_factors=[1.0, 1.5], curves=["piecewise_linear", "magic_formula"],
+                  num_slips=21)  # fmt: skip
+    ds = res.to_xarray()
+    assert dict(ds.sizes) == {"case": 2, "curve": 2, "sample": 21}
+    assert list(ds["curve"].values) == ["piecewise_linear", "magic_formula"]
+    assert ds["load_N"].attrs["units"] == "N" and ds["mu_fit"].attrs["units"] == "1"
+    assert ds["load_N"].values[0] == pytest.approx(21674.0)
+    assert ds["load_N"].values[1] == pytest.approx(read_tir(builtin_tir(stem)).number("FZMAX"))
+    assert ds["pressure_psi"].values.tolist() == [60.0, 60.0]
+    case = res.cases[1]
+    pwl = case.fits["piecewise_linear"]
+    np.testing.assert_allclose(ds["mu"].values[1], case.mu)
+    np.testing.assert_allclose(ds["mu_fit"].values[1, 0], np.asarray(pwl.fit.curve(case.slip)),
+                               atol=1e-12)  # fmt: skip
+    assert ds["rmse"].values[1, 0] == pwl.rmse and ds["mf_peak_mu"].values[1] == case.mf_peak_mu
+    # at a fixed load the MF 5.2 Fx0 is a 4-parameter Magic Formula: fitted exactly
+    assert ds["rmse"].values[:, 1].max() < 1e-8
+
+    metrics, defs = res.metrics(), res.metric_definitions()
+    assert list(metrics) == list(defs) and len(metrics) == 2 * 7
+    mean = np.mean([c.fits["piecewise_linear"].rmse for c in res.cases])
+    assert metrics["piecewise_linear.mean_rmse"] == pytest.approx(mean, rel=1e-12)
+    assert metrics["magic_formula.n_not_successful"] == 0.0
+    assert defs["piecewise_linear.max_rmse"] == (
+        "max rmse of curve piecewise_linear over the 2 file x load cases (dimensionless)"
+    )
+    assert res.success and res.failures() == []
+    report = res.markdown_report("tir_test", "two loads")
+    assert report.startswith("# tir_test: traction curves fitted to .tir Magic Formula Fx0")
+    assert "\n\ntwo loads\n\n" in report and "(21 points), at Fz = 1, 1.5 x FNOMIN" in report
+    assert "60 psi: 21674, 30578 (1.5 FNOMIN -> FZMAX)" in report
+    assert res.markdown_wide() in report and res.markdown_long() in report
+    # a fit whose solver gave up: the result is not a success, and its line says which
+    failed = dataclasses.replace(pwl.fit, result=optx.RESULTS.nonlinear_max_steps_reached)
+    fits = {**case.fits, "piecewise_linear": dataclasses.replace(pwl, fit=failed)}
+    worse = dataclasses.replace(res, cases=(res.cases[0], dataclasses.replace(case, fits=fits)))
+    assert not worse.success
+    (line,) = worse.failures()
+    assert line.startswith("60 psi 30578 N piecewise_linear: nonlinear_max_steps_reached;")
+    assert line in worse.issues()

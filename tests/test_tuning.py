@@ -8,6 +8,8 @@ import pytest
 
 import jaxslip as js
 from jaxslip.identification import tuning
+from jaxslip.identification.dynamics._paths import _place
+from jaxslip.identification.tuning._optimize import _step
 
 MU = "plant.curve.mu_peak"
 
@@ -110,7 +112,7 @@ def _fd_check(curve_cls, gains=(1.0, 2.0), adjoint="forward"):
     prob = tuning.make_problem(m, scenarios=scen, y0=rest, config=cfg, **RUN)
     opt = tuning.make_optimizer("adam")
     z = jnp.zeros(2)
-    _, _, info = tuning._step(prob, opt, z, opt.init(z), jnp.asarray(0.1))
+    _, _, info = _step(prob, opt, z, opt.init(z), jnp.asarray(0.1))
     g = np.asarray(info["grad"])
     assert bool(info["good"]) and np.all(np.isfinite(g))
     # Central differences in log gain of rtol-1e-11 solves (forward only).
@@ -180,6 +182,129 @@ def test_second_call_does_not_recompile(tuned):
     assert r.history["gains"]["controller.kp"][0] == pytest.approx(0.7)
 
 
+def test_tune_result_to_dict_is_plain_numbers(tuned):
+    import json
+
+    d = tuned.to_dict()
+    assert list(d) == [
+        "status", "message", "tuned_gains", "initial_gains", "loss", "initial_loss",
+        "loss_reduction", "best_evaluation", "evaluations", "num_simulations",
+        "scenario_members", "scenarios", "risk", "wall_time_s", "history",
+    ]  # fmt: skip
+    assert json.loads(json.dumps(d)) == d
+    assert d["tuned_gains"] == {n: float(v) for n, v in tuned.gains.items()}
+    assert d["initial_gains"] == {"controller.kp": 0.5, "controller.kv": 5.0}
+    assert d["loss_reduction"] == pytest.approx(1 - tuned.loss / tuned.initial_loss)
+    assert d["best_evaluation"] == tuned.best_iteration + 1 and d["evaluations"] == 6
+    assert (d["scenario_members"], d["scenarios"]) == (2, {MU: [0.15, 0.3]})
+    assert d["risk"] == "mean" and 0 < d["wall_time_s"] < 3600
+    assert d["history"]["loss"] == tuned.history["loss"].tolist()
+    assert d["history"]["gains"]["controller.kv"][0] == 5.0
+
+
+def test_compare_runs_and_grid_search_reproduce_the_tuning_losses(tuned):
+    # Three paths to the same numbers: the tuning's own loss, the before/after runs (one
+    # simulate_batch) and the grid search (vmapped forward solves) at the same gains.
+    m = closed_loop(controller=js.ModelBased(kp=0.5, kv=5.0))
+    prob = tuning.make_problem(m, scenarios={MU: [0.15, 0.3]}, y0=rest, **RUN)
+    runs = tuning.compare_runs(prob, tuned)
+    assert dict(runs.sizes) == {"run": 4, "time": 61}
+    assert list(runs["gains"].values) == ["initial", "initial", "tuned", "tuned"]
+    np.testing.assert_array_equal(runs["mu_peak"].values, [0.15, 0.3, 0.15, 0.3])
+    assert (runs["x"].attrs["units"], runs["psi"].attrs["units"]) == ("m", "rad")
+    assert runs["time"].attrs["units"] == "s" and runs["radial_error"].attrs["units"] == "m"
+    assert list(runs["status"].values) == ["successful"] * 4
+    np.testing.assert_allclose(runs["x"].values[:, 0], 2.0)  # at rest at the circle's start
+    np.testing.assert_array_equal(
+        runs["max_radial_error_m"].values, runs["radial_error"].values.max(axis=1)
+    )
+    loss = runs["loss"].values
+    assert loss[:2].mean() == pytest.approx(tuned.initial_loss, rel=1e-6)
+    assert loss[2:].mean() == pytest.approx(tuned.loss, rel=1e-6)
+    rows = tuning.run_table(runs)
+    assert rows[3] == {
+        "run": 3, "gains": "tuned", "scenario": 1, "mu_peak": 0.3, "status": "successful",
+        **{k: float(runs[k].values[3]) for k in tuning.RUN_METRICS},
+    }  # fmt: skip
+
+    from jaxslip.plot.tuning import compared_paths
+
+    fig = compared_paths(runs)
+    assert [ax.get_title() for ax in fig.axes] == ["mu_peak 0.15", "mu_peak 0.3"]
+    tuned_line = [ln for ln in fig.axes[1].lines if ln.get_label() == "tuned gains"][0]
+    np.testing.assert_array_equal(tuned_line.get_ydata(), runs["y"].values[3])
+
+    kp, kv = tuned.gains["controller.kp"], tuned.gains["controller.kv"]
+    axes = {"controller.kv": [5.0, kv], "controller.kp": [0.5, kp]}  # in problem.names order
+    grid = tuning.grid_search(prob, axes, tuned=tuned, chunk_size=4)
+    assert grid.names == ("controller.kp", "controller.kv") and grid.losses.shape == (2, 2)
+    assert grid.losses[0, 0] == pytest.approx(tuned.initial_loss, rel=1e-6)
+    assert grid.losses[1, 1] == pytest.approx(tuned.loss, rel=1e-6)
+    i, j = np.unravel_index(np.argmin(grid.losses), (2, 2))
+    assert grid.best_index == (i, j) and grid.status == "successful"
+    d = grid.to_dict()
+    assert d["axes"] == {"kp": [0.5, kp], "kv": [5.0, kv]}
+    assert d["best_gains"] == {"controller.kp": [0.5, kp][i], "controller.kv": [5.0, kv][j]}
+    assert (d["num_points"], d["num_simulations"], d["num_failed_solves"]) == (4, 8, 0)
+    assert d["tuned_over_grid_best"] == pytest.approx(tuned.loss / grid.losses.min())
+    assert d["simulation_ratio"] == 12 / 8
+    with pytest.raises(ValueError, match="one axis per tuned gain"):
+        tuning.grid_search(prob, {"controller.kp": [1.0]})
+
+
+def _grid(losses, tuned=None):
+    losses = np.asarray(losses, dtype=np.float64)
+    axes = {"controller.kp": np.array([1.0, 2.0]), "controller.kv": np.array([3.0, 4.0])}
+    failed = np.where(np.isnan(losses), 2, 0)
+    return tuning.GridSearch(tuple(axes), axes, losses, failed, 2, 1.5, tuned)
+
+
+def test_grid_search_result_by_hand():
+    res = tuning.TuneResult(None, {}, {}, 0.62, 3.0, {"loss": np.zeros(3)}, "max_steps", "",
+                            6, 2, (), ())  # fmt: skip
+    g = _grid([[0.8, np.nan], [0.6, 2.0]], res)
+    assert g.best_index == (1, 0) and g.best_loss == 0.6
+    assert g.best_gains == {"controller.kp": 2.0, "controller.kv": 3.0}
+    d = g.to_dict()
+    assert (d["num_points"], d["num_simulations"], d["num_failed_solves"]) == (4, 8, 2)
+    assert d["tuned_over_grid_best"] == pytest.approx(0.62 / 0.6)
+    assert d["within_5_percent"] is True and d["simulation_ratio"] == 6 / 8
+    assert g.summary() == (
+        "grid best loss 0.6 with 8 solves; gradient tuning 0.62 with 6 solves "
+        "(loss ratio 1.0333, simulation ratio 0.750)"
+    )
+    assert _grid([[0.8, 0.7], [0.5, 2.0]], res).to_dict()["within_5_percent"] is False
+    none = _grid(np.full((2, 2), np.nan), res)
+    assert none.status == "failed" and none.best_gains is None
+    d = none.to_dict()
+    assert d["best_loss"] is None and d["tuned_over_grid_best"] is None
+    assert d["tuned_loss"] == 0.62
+    assert none.summary() == "grid search: every member failed at all 4 points"
+    alone = _grid([[0.8, 0.7], [0.5, 2.0]]).to_dict()
+    assert alone["tuned_loss"] is None and alone["simulation_ratio"] is None
+
+
+def test_run_table_marks_failed_runs():
+    import xarray as xr
+
+    nan = np.nan
+    ds = xr.Dataset(
+        {
+            "status": ("run", np.array(["successful", "max_steps_reached"])),
+            **{k: ("run", [0.5 + i, nan]) for i, k in enumerate(tuning.RUN_METRICS)},
+        },
+        coords={"run": [0, 1], "gains": ("run", ["initial", "tuned"]),
+                "scenario": ("run", [0, 0]), "mu_peak": ("run", [0.2, 0.2])},
+    )  # fmt: skip
+    a, b = tuning.run_table(ds)
+    assert a == {"run": 0, "gains": "initial", "scenario": 0, "mu_peak": 0.2,
+                 "status": "successful", "loss": 0.5, "mse_m2": 1.5,
+                 "smooth_max_radial_error_m": 2.5, "max_radial_error_m": 3.5,
+                 "effort_N2m2": 4.5}  # fmt: skip
+    assert b["status"] == "max_steps_reached" and b["gains"] == "tuned"
+    assert all(b[k] is None for k in tuning.RUN_METRICS)
+
+
 @pytest.mark.slow
 def test_pid_per_axis_cvar():
     pid = js.CartesianPID(kp=5.0, kv=3.0, ki=0.1)
@@ -208,7 +333,7 @@ def test_failed_member_is_masked_and_named():
     # Give the solve a step budget that the easy member fits in and the hard one does not.
     m = closed_loop(controller=js.ModelBased(kp=1.0, kv=2.0))
     mus = [0.8, 0.1]
-    models = [tuning._identify._place(m, [MU], [np.asarray(v)]) for v in mus]
+    models = [_place(m, [MU], [np.asarray(v)]) for v in mus]
     cfg = tuning.DEFAULT_CONFIG
     steps = []
     for mm in models:

@@ -539,10 +539,11 @@ class ExecutorConfig(StrictModel):
 
     Attributes:
         kind: ``in_process`` (one chunk after another in this process), ``processes``
-            (``workers`` local processes, :class:`jaxslip.simulation.sweeps.ProcessExecutor`) or
+            (``workers`` local processes, :class:`jaxslip.simulation.executors.ProcessExecutor`) or
             ``dask`` (tasks of a ``dask.distributed`` cluster, whose workers write a
             sweep's chunks into the store themselves,
-            :class:`jaxslip.simulation.sweeps.DaskExecutor`; needs ``pip install "jaxslip[dask]"``).
+            :class:`jaxslip.simulation.executors.DaskExecutor`; needs
+            ``pip install "jaxslip[dask]"``).
         address: ``dask`` only: ``local`` (start a local cluster of ``workers`` worker
             processes; the default) or a scheduler address such as ``tcp://10.0.0.5:8786``
             (its workers must see the output directory).
@@ -566,12 +567,12 @@ class ExecutorConfig(StrictModel):
             return self
         raise _fail_at("executor", [(("address",), why, a)])
 
-    def make(self) -> jaxslip.simulation.sweeps.AbstractExecutor | None:
+    def make(self) -> jaxslip.simulation.executors.AbstractExecutor | None:
         """The executor (``None``: the sweep's in-process default)."""
         if self.kind == "processes":
-            return jaxslip.simulation.sweeps.ProcessExecutor(self.workers)
+            return jaxslip.simulation.executors.ProcessExecutor(self.workers)
         if self.kind == "dask":
-            return jaxslip.simulation.sweeps.DaskExecutor(
+            return jaxslip.simulation.executors.DaskExecutor(
                 self.address or "local", n_workers=self.workers
             )
         return None

@@ -24,17 +24,28 @@ the run, as in the paper.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, ArrayLike, Bool, Float
 
 from jaxslip._precision import float64_entry
 from jaxslip.control.closed_loop import ClosedLoop
 from jaxslip.control.laws import ModelBased
 from jaxslip.vehicles.omni_robot import OmniRobot, rotation
 
-__all__ = ["error_dynamics", "error_dynamics_dataset", "ERROR_DYNAMICS_UNITS"]
+if TYPE_CHECKING:
+    import xarray as xr
+
+__all__ = [
+    "ERROR_DYNAMICS_FIGURES",
+    "ERROR_DYNAMICS_UNITS",
+    "error_dynamics",
+    "error_dynamics_dataset",
+    "error_dynamics_figures",
+]
 
 
 def _one(model: ClosedLoop, t, y):
@@ -173,3 +184,73 @@ def error_dynamics_dataset(model: ClosedLoop, ts, ys):
         data[f"f_d_{axis}"] = (dims, ed["f_d"][..., i], {"units": u[f"f_d_{axis}"],
                                                          "equation": "(17)"})  # fmt: skip
     return xr.Dataset(data, coords={"time": ("time", np.asarray(ts), {"units": "s"})})
+
+
+ERROR_DYNAMICS_FIGURES = {
+    "max_lyapunov_bound": (
+        "max over time of ||[A]^-1 D|| = ||K_p^-1 f_d|| (eq. (21)); ||Y|| decreases while "
+        "it is above this bound (mixed units of (E, Edot), as in the paper)"
+    ),
+    "max_error_norm": "max over time of ||Y|| = ||(E, Edot)|| (eq. (19))",
+    "min_traction_margin": (
+        "min over wheels and time of 1 - |F_req| / (mu_peak N_i), F_req the traction for zero "
+        "disturbance (eq. (22)); negative: the ground cannot give it"
+    ),
+    "fraction_negative_margin": (
+        "fraction of [t0, t1] during which some wheel's traction margin is negative "
+        "(trapezoidal rule on the save grid)"
+    ),
+}
+"""The figures of one run that :func:`error_dynamics_figures` gives, by name."""
+
+
+def error_dynamics_figures(
+    ed: xr.Dataset,
+    *,
+    ok: Bool[ArrayLike, " b"] | None = None,
+    t0: float | None = None,
+    t1: float | None = None,
+) -> list[dict[str, float | None]]:
+    """The figures of :data:`ERROR_DYNAMICS_FIGURES` for each run of an error-dynamics
+    Dataset (plain numbers, ``None`` where not finite).
+
+    Arguments:
+        ed: :func:`error_dynamics_dataset` of the runs, dims ``(member, time)`` (or
+            ``(time,)`` for one run), or a Dataset holding its variables.
+        ok: which runs succeeded, shape ``(members,)`` (default all); a failed run's
+            figures are all ``None``.
+        t0, t1: the span the negative-margin fraction is of, s (default the first and the
+            last save time).
+
+    Returns:
+        One dict per run: ``max_lyapunov_bound``, ``max_error_norm`` (mixed units of
+        ``(E, Edot)``), ``min_traction_margin`` (dimensionless) and
+        ``fraction_negative_margin`` (of ``[t0, t1]``).
+    """
+    import numpy as np
+
+    if "member" not in ed.dims:
+        ed = ed.expand_dims("member")
+    ts = np.asarray(ed["time"].values, dtype=np.float64)
+    t0 = float(ts[0]) if t0 is None else t0
+    t1 = float(ts[-1]) if t1 is None else t1
+    span = float(t1 - t0)
+    n = ed.sizes["member"]
+    ok = np.ones(n, dtype=bool) if ok is None else np.asarray(ok, dtype=bool)
+    margins = np.stack([ed[f"traction_margin{i}"].values for i in (1, 2, 3)], axis=-1)
+    out = []
+    for k in range(n):
+        if not ok[k]:
+            out.append(dict.fromkeys(ERROR_DYNAMICS_FIGURES))
+            continue
+        margin = margins[k]
+        neg = np.any(margin < 0, axis=-1).astype(np.float64)
+        frac = float(np.sum(0.5 * (neg[1:] + neg[:-1]) * np.diff(ts))) / span
+        figs = {
+            "max_lyapunov_bound": float(np.max(ed["lyapunov_bound"].values[k])),
+            "max_error_norm": float(np.max(ed["error_norm"].values[k])),
+            "min_traction_margin": float(np.min(margin)),
+            "fraction_negative_margin": frac,
+        }
+        out.append({name: (v if np.isfinite(v) else None) for name, v in figs.items()})
+    return out

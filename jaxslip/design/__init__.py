@@ -35,6 +35,14 @@ from jaxslip.design.candidates import (
     candidates_from_diagnosis,
     candidates_from_findings,
 )
+from jaxslip.design.criteria import (
+    INSEPARABLE_CHI2,
+    Candidate,
+    check_design,
+    discrimination,
+    fisher_information,
+    predict,
+)
 from jaxslip.design.inputs import (
     InputLimits,
     chirp_input,
@@ -43,21 +51,17 @@ from jaxslip.design.inputs import (
     steps_input,
 )
 from jaxslip.design.runs import (
-    INSEPARABLE_CHI2,
-    Candidate,
+    METRIC_DEFINITIONS,
     DesignResult,
-    check_design,
     check_separation,
     design_input,
-    discrimination,
     fisher_from_fit,
     fisher_from_record,
-    fisher_information,
-    predict,
 )
 
 __all__ = [
     "INSEPARABLE_CHI2",
+    "METRIC_DEFINITIONS",
     "Candidate",
     "candidate_from_effect",
     "candidates_from_diagnosis",

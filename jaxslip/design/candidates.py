@@ -7,11 +7,12 @@ from typing import Any
 
 import numpy as np
 
-from jaxslip.design.runs import Candidate
+from jaxslip.design.criteria import Candidate
 from jaxslip.identification.diagnosis import Diagnosis, candidate_effects
 from jaxslip.identification.dynamics import _place
 from jaxslip.vehicles import effects as fx
-from jaxslip.vehicles.augmented import AugmentedWheel
+from jaxslip.vehicles.augmented import AugmentedOmniRobot, AugmentedWheel
+from jaxslip.vehicles.omni_robot import OmniRobot
 from jaxslip.vehicles.single_wheel import SingleWheel
 
 __all__ = ["candidate_from_effect", "candidates_from_diagnosis", "candidates_from_findings"]
@@ -19,7 +20,7 @@ __all__ = ["candidate_from_effect", "candidates_from_diagnosis", "candidates_fro
 
 def candidates_from_diagnosis(
     diagnosis: Diagnosis,
-    model: SingleWheel,
+    model: SingleWheel | OmniRobot,
     params: Sequence[str] = (),
     *,
     channels: Sequence[str] = ("v", "thetadot"),
@@ -59,7 +60,7 @@ def candidates_from_diagnosis(
 
 def candidates_from_findings(
     named: Sequence[dict[str, Any]],
-    model: SingleWheel,
+    model: SingleWheel | OmniRobot,
     params: Sequence[str] = (),
     *,
     channels: Sequence[str] = ("v", "thetadot"),
@@ -95,7 +96,7 @@ def candidates_from_findings(
 
 def candidate_from_effect(
     record: dict[str, Any],
-    model: SingleWheel,
+    model: SingleWheel | OmniRobot,
     params: Sequence[str] = (),
     *,
     channels: Sequence[str] = ("v", "thetadot"),
@@ -107,7 +108,7 @@ def candidate_from_effect(
         record: ``{"id", "label", "parameters": {name: value or {"value": value}}}`` (a
             diagnosis's named effect or alternative, or written by hand; the label of a
             sensor effect names its channel, ``"sensor_bias:v"``).
-        model: the baseline wheel, with its values.
+        model: the baseline wheel or omni robot (open loop), with its values.
         params: baseline parameters refitted with the candidate.
         beside: effects the model has besides this one (other named findings).
     """
@@ -118,7 +119,8 @@ def candidate_from_effect(
     k = len(beside)
     free = tuple(f"effects.{k}.{p}" for p in type(e).fitted_parameters())
     free += tuple(f"base.{p}" for p in params)
-    return Candidate(record["label"], AugmentedWheel(model, (*beside, e)), free,
+    wrap = AugmentedOmniRobot if isinstance(model, OmniRobot) else AugmentedWheel
+    return Candidate(record["label"], wrap(model, (*beside, e)), free,
                      effect=record["id"])  # fmt: skip
 
 

@@ -479,16 +479,20 @@ class TirFitResult:
 
     def issues(self) -> list[str]:
         """One line per fit that did not succeed, is flagged or carries notes."""
-        out = []
-        for case in self.cases:
-            for c in self.curves:
-                f = case.fits[c]
-                if not f.fit.success or f.flagged or f.fit.notes:
-                    out.append(
-                        f"{case.pressure_label} {case.load_N:.0f} N {c}: {f.fit.status}; "
-                        f"not identifiable {f.not_identifiable}; at bound {f.at_bound}; "
-                        f"notes {list(f.fit.notes)}"
-                    )
+        return [x for case in self.cases for x in self._issue_lines(case) if x is not None]
+
+    def _issue_lines(self, case: TirLoadCase) -> list[str | None]:
+        """Per curve of ``case``, its line of :meth:`issues` (``None``: no issue)."""
+        out: list[str | None] = []
+        for c in self.curves:
+            f = case.fits[c]
+            out.append(
+                f"{case.pressure_label} {case.load_N:.0f} N {c}: {f.fit.status}; "
+                f"not identifiable {f.not_identifiable}; at bound {f.at_bound}; "
+                f"notes {list(f.fit.notes)}"
+                if not f.fit.success or f.flagged or f.fit.notes
+                else None
+            )
         return out
 
     def record(self, samples: bool = True) -> dict[str, Any]:
@@ -501,6 +505,122 @@ class TirFitResult:
             "curve_summary": self.curve_summary(),
             "cases": [c.record(samples) for c in self.cases],
         }
+
+    @property
+    def success(self) -> bool:
+        """Whether every fit's solver succeeded."""
+        return all(f.fit.success for c in self.cases for f in c.fits.values())
+
+    def failures(self) -> list[str]:
+        """The lines of :meth:`issues` of the fits whose solver did not succeed."""
+        return [
+            line
+            for case in self.cases
+            for c, line in zip(self.curves, self._issue_lines(case), strict=True)
+            if line is not None and not case.fits[c].fit.success
+        ]
+
+    def metrics(self) -> dict[str, float]:
+        """:meth:`curve_summary` flattened to ``{"CURVE.FIGURE": value}``, dimensionless
+        (counts as floats)."""
+        summary = self.curve_summary()
+        return {f"{c}.{k}": float(v) for c, s in summary.items() for k, v in s.items()}
+
+    def metric_definitions(self) -> dict[str, str]:
+        """What each key of :meth:`metrics` is."""
+        n = len(self.cases)
+        return {
+            f"{c}.{k}": f"{k.replace('_', ' ')} of curve {c} over the {n} file x load "
+            "cases (dimensionless)"
+            for c, s in self.curve_summary().items()
+            for k in s
+        }
+
+    def markdown_report(self, name: str, description: str = "") -> str:
+        """The tables of every fit as one markdown page: a heading after ``name``, the
+        ``description``, what the data are, then :meth:`markdown_wide`,
+        :meth:`markdown_summary` and :meth:`markdown_long` with their legends."""
+        loads = "; ".join(
+            f"{cs[0].pressure_label}: "
+            + ", ".join(
+                f"{c.load_N:.0f}" + (f" ({c.load_label})" if c.load_clipped else "") for c in cs
+            )
+            for cs in (self.cases_of(f) for f in self.files)
+        )
+        s_max = ", ".join(sorted({f"{c.slip[-1]:g}" for c in self.cases}))
+        num_slips = self.cases[0].slip.shape[0] if self.cases else 0
+        factors = ", ".join(f"{x:g}" for x in self.load_factors)
+        return "\n\n".join(
+            [
+                f"# {name}: traction curves fitted to .tir Magic Formula Fx0 (braking, mirrored)",
+                *([description.strip()] if description.strip() else []),
+                f"Data: `-Fx0(-s, Fz) / Fz` of each file's MagicFormula52 on s = -kappa in "
+                f"[0, {s_max}] ({num_slips} points), at Fz = {factors} x FNOMIN clipped to "
+                f"[FZMIN, FZMAX]. Loads [N]: {loads}.",
+                "MF mu_pk / s_pk: the .tir model's own peak (braking side). Per curve: rmse and "
+                "max abs error of mu on the samples, fitted peak (`curve.peak()`) and its "
+                "difference d = fit - MF. `*` after an rmse: a parameter not identifiable or at "
+                "a bound; `!`: solver not successful (details in summary.json).",
+                "## Per file and load",
+                self.markdown_wide(),
+                f"## Per curve, over the {len(self.cases)} file x load cases",
+                self.markdown_summary(),
+                "## Every fit",
+                self.markdown_long(),
+            ]
+        )
+
+    def to_xarray(self) -> Any:
+        """The samples and fits as an xarray Dataset, with units as attributes.
+
+        Returns:
+            Dims ``(case, curve, sample)`` (cases in :attr:`cases` order; shorter sample
+            sets padded with NaN): ``slip`` (``s = -kappa``) and ``mu`` (``-Fx0(-s) / Fz``)
+            per case and sample, ``mu_fit`` per case, curve and sample, ``rmse``,
+            ``max_abs_error``, ``peak_mu`` and ``peak_slip`` per case and curve, the MF's own
+            ``mf_peak_mu`` and ``mf_peak_slip`` per case, all dimensionless; coordinates
+            ``file``, ``pressure_psi`` (NaN: not in the name), ``load_factor`` and
+            ``load_N`` (N) per case.
+        """
+        import xarray as xr
+
+        cases, curves = self.cases, list(self.curves)
+        ns = max(c.slip.shape[0] for c in cases)
+        shape = (len(cases), len(curves))
+
+        def per_fit(attr):
+            return np.asarray([[getattr(c.fits[n], attr) for n in curves] for c in cases])
+
+        slip = np.full((len(cases), ns), np.nan)
+        mu = np.full((len(cases), ns), np.nan)
+        mu_fit = np.full((*shape, ns), np.nan)
+        for i, c in enumerate(cases):
+            m = c.slip.shape[0]
+            slip[i, :m], mu[i, :m] = c.slip, c.mu
+            for j, n in enumerate(curves):
+                mu_fit[i, j, :m] = c.mu + c.fits[n].fit.residuals
+        pressure = [np.nan if c.pressure_psi is None else c.pressure_psi for c in cases]
+        return xr.Dataset(
+            {
+                "slip": (("case", "sample"), slip, {"units": "1", "long_name": "s = -kappa"}),
+                "mu": (("case", "sample"), mu, {"units": "1", "long_name": "-Fx0(-s) / Fz"}),
+                "mu_fit": (("case", "curve", "sample"), mu_fit, {"units": "1"}),
+                "rmse": (("case", "curve"), per_fit("rmse"), {"units": "1"}),
+                "max_abs_error": (("case", "curve"), per_fit("max_abs_error"), {"units": "1"}),
+                "peak_mu": (("case", "curve"), per_fit("peak_mu"), {"units": "1"}),
+                "peak_slip": (("case", "curve"), per_fit("peak_slip"), {"units": "1"}),
+                "mf_peak_mu": (("case",), [c.mf_peak_mu for c in cases], {"units": "1"}),
+                "mf_peak_slip": (("case",), [c.mf_peak_slip for c in cases], {"units": "1"}),
+            },
+            coords={
+                "case": ("case", np.arange(len(cases))),
+                "curve": ("curve", np.asarray(curves)),
+                "file": ("case", np.asarray([c.label for c in cases])),
+                "pressure_psi": ("case", np.asarray(pressure)),
+                "load_factor": ("case", np.asarray([c.load_factor for c in cases])),
+                "load_N": ("case", np.asarray([c.load_N for c in cases]), {"units": "N"}),
+            },
+        )
 
 
 # --------------------------------------------------------------------------------------

@@ -21,9 +21,11 @@ under any backend and in threads. The CLI draws its figures with these and only 
 * :mod:`jaxslip.plot.tuning`: a :class:`~jaxslip.identification.tuning.TuneResult`
   (``loss``, ``gains``, ``grid``: the tuning over a grid search's loss surface, ``paths``).
 * :mod:`jaxslip.plot.loader`: backhoe-loader rides (``pressures``, ``speed``: Fig. 5-7 of
-  the loader paper; ``speed_sweep``; an optimisation's ``history`` and ``before_after``).
+  the loader paper, ``ride_pressures``, ``ride_speed``: the same from the rides' dataset;
+  ``speed_sweep``; an optimisation's ``history`` and ``before_after``).
 * :mod:`jaxslip.plot.sonar`: a :class:`~jaxslip.sensing.sonar.RateSweep` (``rates``:
-  EERUF against conventional firing) and course runs (``course``: paths through poles).
+  EERUF against conventional firing) and course runs (``course``: paths through poles;
+  ``course_paths``: those of a courses dataset).
 * :mod:`jaxslip.plot.tir`: a :class:`~jaxslip.identification.tire_fit.TirFitResult`
   (``fits``: curves fitted to the ``.tir`` Magic Formula per load; ``peaks`` against load).
 * :mod:`jaxslip.plot.sweeps`: a :class:`~jaxslip.SweepResult` (``heatmap``: a metric over

@@ -15,17 +15,25 @@ __all__ = ["history", "predicted", "torque"]
 
 
 def torque(result: DesignResult, limits: InputLimits, *, title: str | None = None) -> Figure:
-    """The designed torque (knots marked) beside the reference chirp, with the amplitude
-    limits."""
-    fig = Figure(figsize=(9.0, 3.6), layout="constrained")
-    ax = fig.subplots()
-    ax.plot(result.knot_times, chirp_input(limits), color="0.6", lw=1.0, label="reference chirp")
-    ax.plot(result.knot_times, result.knots, "o-", color="C0", ms=3, lw=1.6, label="designed")
-    for s in (-1, 1):
-        ax.axhline(s * limits.torque_max, color="C3", ls=":", lw=0.8)
-    ax.set(xlabel=label("time t", "s"), ylabel=label("axle torque", "N m"),
-           title=title or f"designed input ({result.criterion})")  # fmt: skip
-    ax.legend(fontsize=8)
+    """The designed torques (knots marked) beside the reference chirps (as the design
+    compared them: scaled into the state limits), with the amplitude limits: one panel per
+    input (the robot's three wheels)."""
+    m = limits.n_inputs
+    fig = Figure(figsize=(9.0, 3.6 if m == 1 else 2.4 * m), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(m, 1, sharex=True, squeeze=False)[:, 0])
+    ref = chirp_input(limits) if result.reference_knots is None else result.reference_knots
+    ref = np.asarray(ref).reshape(m, limits.n_knots)
+    knots = np.asarray(result.knots).reshape(m, limits.n_knots)
+    for i, ax in enumerate(axes):
+        ax.plot(result.knot_times, ref[i], color="0.6", lw=1.0, label="reference chirp")
+        ax.plot(result.knot_times, knots[i], "o-", color="C0", ms=3, lw=1.6, label="designed")
+        for s in (-1, 1):
+            ax.axhline(s * limits.torque_maxes()[i], color="C3", ls=":", lw=0.8)
+        what = "axle torque" if m == 1 else f"wheel {i + 1} torque"
+        ax.set_ylabel(label(what, "N m"))
+    axes[0].set_title(title or f"designed input ({result.criterion})")
+    axes[-1].set_xlabel(label("time t", "s"))
+    axes[0].legend(fontsize=8)
     return fig
 
 

@@ -5,13 +5,15 @@ optimisation's history and its rides before and after.
 The ride figures take a :class:`~jaxslip.identification.loader_opt.RideBatch` (one row per
 ride in ``batch.index``), the save times and the rides' outputs (``p1..p4`` the normalised
 dynamic pressures ``N / N_static``, ``forward_speed`` m/s: the loader's outputs along each
-ride, e.g. from :meth:`jaxslip.Solution.to_xarray`), shape ``(rides, n)`` each.
+ride, e.g. from :meth:`jaxslip.Solution.to_xarray`), shape ``(rides, n)`` each;
+:func:`ride_pressures` and :func:`ride_speed` draw the same from the rides' dataset
+(:meth:`~jaxslip.identification.loader_opt.RideBatch.to_xarray`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from jaxtyping import ArrayLike
@@ -20,7 +22,18 @@ from matplotlib.figure import Figure
 from jaxslip.identification.loader_opt import LoaderOptResult, RideBatch
 from jaxslip.plot._style import label
 
-__all__ = ["before_after", "history", "pressures", "speed", "speed_sweep"]
+if TYPE_CHECKING:
+    import xarray as xr
+
+__all__ = [
+    "before_after",
+    "history",
+    "pressures",
+    "ride_pressures",
+    "ride_speed",
+    "speed",
+    "speed_sweep",
+]
 
 
 def pressures(
@@ -79,6 +92,40 @@ def speed(
            title=title or "speed over smooth-road speed")  # fmt: skip
     ax.legend(fontsize=8)
     return fig
+
+
+def ride_pressures(
+    ds: xr.Dataset,
+    batch: RideBatch,
+    keys: Sequence[str],
+    *,
+    realisation: int,
+    title: str | None = None,
+) -> Figure:
+    """:func:`pressures` of the rides' dataset (``RideBatch.to_xarray`` with the outputs of
+    :func:`~jaxslip.identification.loader_opt.ride_metrics`: ``time``, s, and the
+    normalised pressures ``keys``, dims ``(ride, time)``); ``["p2", "p4"]`` is Fig. 5 (the
+    rear wheels), ``["p1", "p3"]`` Fig. 6 (the front wheels)."""
+    outputs = {k: ds[k].values for k in keys}
+    return pressures(batch, ds["time"].values, outputs, keys, realisation=realisation,
+                     title=title)  # fmt: skip
+
+
+def ride_speed(
+    ds: xr.Dataset,
+    batch: RideBatch,
+    rows: Sequence[Mapping[str, Any]],
+    *,
+    realisation: int,
+    title: str | None = None,
+) -> Figure:
+    """:func:`speed` (Fig. 7) of the rides' dataset (its ``time``, s, and
+    ``forward_speed``, m/s, dims ``(ride, time)``), each ride over its smooth-road twin's
+    mean speed (``mean_speed_kmh`` of the :func:`~jaxslip.identification.loader_opt.ride_metrics`
+    ``rows``, km/h)."""
+    means = [r["mean_speed_kmh"] / 3.6 for r in rows]
+    return speed(batch, ds["time"].values, ds["forward_speed"].values, means,
+                 realisation=realisation, title=title)  # fmt: skip
 
 
 def speed_sweep(

@@ -1,11 +1,12 @@
 """Figures of the sonar ring (Borenstein & Koren's EERUF): error rates against the firing
 rate (:class:`~jaxslip.sensing.sonar.RateSweep`) and the robot's paths through a course of
-poles (:class:`~jaxslip.sensing.avoidance.CourseResult`)."""
+poles (:class:`~jaxslip.sensing.avoidance.CourseResult`, or the runs of
+:func:`~jaxslip.sensing.avoidance.courses_dataset`)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from jaxtyping import ArrayLike
@@ -14,7 +15,10 @@ from matplotlib.figure import Figure
 from jaxslip.plot._style import label
 from jaxslip.sensing.sonar import RateSweep, World
 
-__all__ = ["course", "rates"]
+if TYPE_CHECKING:
+    import xarray as xr
+
+__all__ = ["course", "course_paths", "rates"]
 
 _COLORS = {"conventional": "C3", "eeruf": "C0"}
 
@@ -94,3 +98,42 @@ def course(
     if title:
         fig.suptitle(title)
     return fig
+
+
+def course_paths(
+    ds: xr.Dataset,
+    world: World,
+    *,
+    member_labels: Sequence[str] | None = None,
+    body_radius: float | None = None,
+    start: ArrayLike | None = None,
+    goal: ArrayLike | None = None,
+    corridor: float | None = None,
+    title: str | None = None,
+) -> Figure:
+    """:func:`course` of the runs of a :func:`~jaxslip.sensing.avoidance.courses_dataset` on
+    its first course seed: one panel per set-up (its label, ``T_p`` and the seed in the
+    title), one path per member labelled with the poles it touched.
+
+    Arguments:
+        ds: dims ``(member, setup, seed, step)``, with ``X``, ``Y`` (m), ``poles_touched``
+            and the ``T_p`` (s) and ``seed`` coordinates.
+        world: the first seed's course.
+        member_labels: legend label per member (default ``member k``).
+        body_radius: the robot's collision radius, m, named in the panel titles.
+        start, goal, corridor: as :func:`course`'s.
+    """
+    n = ds.sizes["member"]
+    member_labels = [f"member {k}" for k in range(n)] if member_labels is None else member_labels
+    seed = int(ds["seed"].values[0])
+    body = "" if body_radius is None else f"; body radius {body_radius:g} m"
+    panels = {}
+    for j, s in enumerate(str(s) for s in ds["setup"].values):
+        runs = []
+        for k in range(n):
+            touched = int(ds["poles_touched"].values[k, j, 0])
+            xy = np.stack([ds["X"].values[k, j, 0], ds["Y"].values[k, j, 0]], axis=-1)
+            runs.append((f"{member_labels[k]} ({touched} poles touched)", xy))
+        tp = float(ds["T_p"].values[j])
+        panels[f"{s} (T_p = {tp:g} s), course seed {seed}{body}"] = runs
+    return course(world, panels, start=start, goal=goal, corridor=corridor, title=title)

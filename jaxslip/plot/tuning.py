@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 from jaxslip.identification.tuning import TuneResult
 from jaxslip.plot._style import label
 
-__all__ = ["gains", "grid", "loss", "paths"]
+__all__ = ["compared_paths", "gains", "grid", "loss", "paths"]
 
 
 def loss(
@@ -129,7 +129,8 @@ def paths(
     Arguments:
         start, tuned: ``{"X", "Y", "x_ref", "y_ref": (scenarios, n) arrays}`` (m), e.g. the
             states and outputs of :func:`jaxslip.identification.tuning.evaluate_runs` at the
-            start and at the tuned gains.
+            start and at the tuned gains (:func:`compared_paths` draws them from
+            :func:`~jaxslip.identification.tuning.compare_runs`).
         scenario_labels: a title per panel (default ``scenario 0``, ...).
     """
     m = np.shape(start["X"])[0]
@@ -148,3 +149,24 @@ def paths(
     if title:
         fig.suptitle(title)
     return fig
+
+
+def compared_paths(runs: Any, *, title: str | None = None) -> Figure:
+    """:func:`paths` of the runs of :func:`jaxslip.identification.tuning.compare_runs`: one
+    panel per scenario member, titled by its scenario values (``mu_peak 0.15``).
+
+    Arguments:
+        runs: its Dataset (dims ``(run, time)``: the start gains' runs, then the tuned
+            ones; ``x``, ``y``, ``x_ref``, ``y_ref`` in m).
+    """
+    m = int(np.count_nonzero(runs["gains"].values == "initial"))
+    names = {"X": "x", "Y": "y", "x_ref": "x_ref", "y_ref": "y_ref"}
+    start = {k: runs[v].values[:m] for k, v in names.items()}
+    tuned = {k: runs[v].values[m:] for k, v in names.items()}
+    skip = ("run", "time", "gains", "scenario")
+    labels = [
+        ", ".join(f"{c} {float(runs[c][i]):.3g}" for c in runs.coords if c not in skip)
+        or f"scenario {i}"
+        for i in range(m)
+    ]
+    return paths(start, tuned, scenario_labels=labels, title=title)

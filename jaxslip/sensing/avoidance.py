@@ -16,18 +16,27 @@ Avoidance law (:class:`AvoidanceLaw`; a documented choice, the paper's own law i
 the fragment): steer along the free corridor closest to the goal's bearing, slow down
 in front of what is ahead. A range is remembered for ``hold`` s after the accepted
 reading that gave it; phantom (erroneous) readings block corridors just like real ones.
+
+Many runs at once: :func:`run_courses` drives stacked robots (e.g. a sweep of
+``mu_peak``) through stacked courses (one per seed) in one vmapped program;
+:func:`courses_dataset` gathers the runs of several firing set-ups into an xarray Dataset
+with units and the per-run figures, which :func:`course_metrics`, :func:`course_runs` and
+:func:`course_statuses` reduce per robot.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float, PRNGKeyArray
+from jaxtyping import Array, ArrayLike, Float, Int, PRNGKeyArray
 
 from jaxslip._compiled import compiled
 from jaxslip._fields import ScalarLike, check_positive, param
@@ -45,7 +54,21 @@ from jaxslip.sensing.sonar import (
 from jaxslip.simulation.integrate import SolverConfig
 from jaxslip.vehicles.omni_robot import OmniRobot, rotation
 
-__all__ = ["AvoidanceLaw", "CourseResult", "run_course", "pole_course"]
+if TYPE_CHECKING:
+    import xarray as xr
+
+__all__ = [
+    "AvoidanceLaw",
+    "CourseResult",
+    "run_course",
+    "pole_course",
+    "run_courses",
+    "COURSE_METRICS",
+    "courses_dataset",
+    "course_metrics",
+    "course_runs",
+    "course_statuses",
+]
 
 
 class AvoidanceLaw(eqx.Module):
@@ -307,3 +330,239 @@ def run_course(
     init = (y0, jnp.full(N, T_wind), jnp.full(N, jnp.inf), jnp.full(N, -jnp.inf), touched0)
     _, outs = jax.lax.scan(step, init, jnp.arange(st.n_steps))
     return CourseResult(*outs)
+
+
+# --------------------------------------------------------------------------------------
+# Many runs: robots x course seeds x firing set-ups
+
+
+@float64_entry
+def run_courses(
+    plants: OmniRobot,
+    worlds: World,
+    seeds: Int[ArrayLike, " S"],
+    ring: SonarRing,
+    schedule: AbstractSchedule,
+    noise: NoiseModel,
+    law: AvoidanceLaw,
+    start: Float[ArrayLike, 3],
+    dt: float,
+    t1: float,
+    body_radius: float | None = None,
+    solver: SolverConfig | None = None,
+) -> CourseResult:
+    """:func:`run_course` for every robot on every course, in one vmapped program.
+
+    Arguments:
+        plants: the robots, stacked along a leading axis ``B`` (e.g.
+            :func:`jaxslip.stack_models` of a sweep over ``mu_peak``).
+        worlds: the courses, stacked along a leading axis ``S`` (one per seed).
+        seeds: PRNG seed of each course's sonar noise (``jax.random.key(seed)``), ``(S,)``.
+        start: start pose ``(X, Y, psi)``, m, m, rad (at rest).
+        The others as :func:`run_course`'s (one firing schedule for all runs).
+
+    Returns:
+        A :class:`CourseResult` with NumPy leaves of leading axes ``(B, S)``, then the
+        control steps ``K``. Compiles once per call.
+    """
+    start = np.asarray(start, dtype=np.float64)
+
+    def one(plant, world, seed):
+        return run_course(
+            jax.random.key(seed), plant, ring, schedule, noise, world, law, start, dt, t1,
+            body_radius=body_radius, solver=solver,
+        )  # fmt: skip
+
+    f = eqx.filter_jit(
+        eqx.filter_vmap(
+            eqx.filter_vmap(one, in_axes=(None, eqx.if_array(0), 0)),
+            in_axes=(eqx.if_array(0), None, None),
+        )
+    )
+    return jax.tree.map(np.asarray, f(plants, worlds, np.asarray(seeds)))
+
+
+COURSE_METRICS = {
+    "poles_touched": "distinct poles whose surface came within the body radius at a control "
+    "step's end (collisions; resolution one control step), mean over the course seeds",
+    "max_lateral_deviation_m": "max |Y - start Y| along the path, m, mean over the seeds",
+    "time_to_goal_s": "first step end within course.goal_tolerance of the goal, s, mean over "
+    "the seeds that reached it (null: none did; resolution time.dt)",
+    "reached_goal_fraction": "fraction of the course seeds that reached the goal",
+    "path_length_m": "length of the path (step ends), m, mean over the seeds",
+    "min_clearance_m": "smallest distance from the body edge to a pole surface, m, over the "
+    "seeds (negative: collision)",
+    "accepted_erroneous_readings": "erroneous readings passed on to the law per run, mean "
+    "over the seeds",
+    "max_abs_slip": "largest |slip| of the three wheels over the runs (dimensionless)",
+}
+"""Per-robot figures of :func:`course_metrics` (one per set-up) -> what each is."""
+
+_STEP_UNITS = {"speed": "m/s", "clearance": "m", "errors": "1", "fired": "1", "slip": "1",
+               "contacts": "1"}  # fmt: skip
+_RUN_UNITS = {"poles_touched": "1", "max_lateral_deviation_m": "m", "time_to_goal_s": "s",
+              "path_length_m": "m", "accepted_erroneous_readings": "1"}  # fmt: skip
+
+
+def courses_dataset(
+    runs: Mapping[str, CourseResult],
+    T_p: Mapping[str, float],
+    seeds: Sequence[int],
+    *,
+    start: Float[ArrayLike, " 2"],
+    goal: Float[ArrayLike, " 2"],
+    goal_tolerance: float,
+) -> xr.Dataset:
+    """The runs of :func:`run_courses`, one per firing set-up, as one xarray Dataset.
+
+    Arguments:
+        runs: set-up label -> its :class:`CourseResult`, leading axes ``(member, seed)``
+            (robots, course seeds), then the control steps; every set-up on the same steps.
+        T_p: set-up label -> its period, s.
+        seeds: the course seeds, ``(seed,)``.
+        start: start position ``(X, Y)``, m; goal: the goal ``(X, Y)``, m.
+        goal_tolerance: the goal counts as reached within this distance, m.
+
+    Returns:
+        Dims ``(member, setup, seed, step)``: ``X``, ``Y`` (m), ``psi`` (rad) and every
+        other :class:`CourseResult` series (``result``: the diffrax code of each step's
+        solve); per run ``(member, setup, seed)``: ``poles_touched``,
+        ``max_lateral_deviation_m`` (m), ``time_to_goal_s`` (s, NaN: not reached; resolution
+        one step), ``path_length_m`` (m, from ``start``), ``accepted_erroneous_readings``;
+        ``status`` per member (0: every step's solve of every set-up and seed succeeded).
+        Coordinates ``time`` (s, the step ends) and ``T_p`` (s, per set-up).
+    """
+    import xarray as xr
+
+    labels = list(runs)
+    keys = ("pose", "speed", "clearance", "errors", "fired", "slip", "result", "contacts")
+    stack = {k: np.stack([np.asarray(getattr(runs[s], k)) for s in labels], axis=1) for k in keys}
+    pose = stack["pose"]  # (member, setup, seed, step, 3)
+    t = np.asarray(runs[labels[0]].t)[0, 0]
+    start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+    reached = np.hypot(pose[..., 0] - goal[0], pose[..., 1] - goal[1]) <= goal_tolerance
+    seg = np.hypot(np.diff(pose[..., 0], axis=-1), np.diff(pose[..., 1], axis=-1))
+    per = {
+        "poles_touched": stack["contacts"][..., -1],
+        "max_lateral_deviation_m": np.abs(pose[..., 1] - start[1]).max(-1),
+        "time_to_goal_s": np.where(reached.any(-1), t[np.argmax(reached, axis=-1)], np.nan),
+        "path_length_m": seg.sum(-1)
+        + np.hypot(pose[..., 0, 0] - start[0], pose[..., 0, 1] - start[1]),
+        "accepted_erroneous_readings": stack["errors"].sum(-1),
+    }
+    codes = stack["result"].astype(np.int64)
+    dims = ("member", "setup", "seed", "step")
+    data: dict[str, Any] = {}
+    for i, (name, unit) in enumerate((("X", "m"), ("Y", "m"), ("psi", "rad"))):
+        data[name] = (dims, pose[..., i], {"units": unit})
+    for k, u in _STEP_UNITS.items():
+        data[k] = (dims, stack[k], {"units": u})
+    data["result"] = (
+        dims,
+        codes.astype(np.int16),
+        {"long_name": "diffrax result code of the step's solve (0 = ok)"},
+    )
+    for k, v in per.items():
+        data[k] = (("member", "setup", "seed"), v, {"units": _RUN_UNITS[k]})
+    data["status"] = (
+        ("member",),
+        np.where(np.all(codes == 0, axis=(1, 2, 3)), 0, 1).astype(np.int16),
+        {"long_name": "0: every control step's solve of the member was successful"},
+    )
+    coords: dict[str, Any] = {
+        "member": ("member", np.arange(pose.shape[0])),
+        "setup": ("setup", np.asarray(labels)),
+        "seed": ("seed", np.asarray(seeds)),
+        "step": ("step", np.arange(t.size)),
+        "time": ("step", t, {"units": "s", "long_name": "control step end time"}),
+        "T_p": ("setup", [float(T_p[s]) for s in labels], {"units": "s"}),
+    }
+    return xr.Dataset(data, coords=coords)
+
+
+def _finite_or_none(x: Any) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def course_metrics(ds: xr.Dataset) -> tuple[list[dict[str, float | None]], dict[str, str]]:
+    """Per member (robot) of a :func:`courses_dataset`, the figures of
+    :data:`COURSE_METRICS` for each set-up, named ``{setup}.{figure}``, and what each
+    means (units in the definitions; ``time_to_goal_s`` is ``None`` where no seed reached
+    the goal)."""
+    labels = [str(s) for s in ds["setup"].values]
+    T_p = [float(x) for x in ds["T_p"].values]
+    defs = {
+        f"{s}.{k}": f"{s} (T_p = {tp:g} s): {v}"
+        for s, tp in zip(labels, T_p, strict=True)
+        for k, v in COURSE_METRICS.items()
+    }
+    touched, dev = ds["poles_touched"].values, ds["max_lateral_deviation_m"].values
+    t_goal, length = ds["time_to_goal_s"].values, ds["path_length_m"].values
+    acc_err, clearance = ds["accepted_erroneous_readings"].values, ds["clearance"].values
+    slip = ds["slip"].values
+    metrics = []
+    for k in range(ds.sizes["member"]):
+        m: dict[str, float | None] = {}
+        for j, s in enumerate(labels):
+            tg = t_goal[k, j]
+            m[f"{s}.poles_touched"] = float(touched[k, j].mean())
+            m[f"{s}.max_lateral_deviation_m"] = float(dev[k, j].mean())
+            m[f"{s}.time_to_goal_s"] = (
+                _finite_or_none(np.nanmean(tg)) if np.isfinite(tg).any() else None
+            )
+            m[f"{s}.reached_goal_fraction"] = float(np.isfinite(tg).mean())
+            m[f"{s}.path_length_m"] = float(length[k, j].mean())
+            m[f"{s}.min_clearance_m"] = float(clearance[k, j].min())
+            m[f"{s}.accepted_erroneous_readings"] = float(acc_err[k, j].mean())
+            m[f"{s}.max_abs_slip"] = float(slip[k, j].max())
+        metrics.append(m)
+    return metrics, defs
+
+
+def course_runs(ds: xr.Dataset) -> list[dict[str, dict[str, Any]]]:
+    """Per member of a :func:`courses_dataset`, per set-up: its ``T_p_s`` (s) and, one
+    value per course seed, ``poles_touched``, ``max_lateral_deviation_m`` (m),
+    ``time_to_goal_s`` (s, ``None``: not reached), ``accepted_erroneous_readings`` and
+    ``min_clearance_m`` (m)."""
+    labels = [str(s) for s in ds["setup"].values]
+    T_p = [float(x) for x in ds["T_p"].values]
+    out = []
+    for k in range(ds.sizes["member"]):
+        runs: dict[str, Any] = {}
+        for j, s in enumerate(labels):
+            runs[s] = {
+                "T_p_s": T_p[j],
+                "poles_touched": ds["poles_touched"].values[k, j].tolist(),
+                "max_lateral_deviation_m": ds["max_lateral_deviation_m"].values[k, j].tolist(),
+                "time_to_goal_s": [_finite_or_none(x) for x in ds["time_to_goal_s"].values[k, j]],
+                "accepted_erroneous_readings": ds["accepted_erroneous_readings"]
+                .values[k, j]
+                .tolist(),
+                "min_clearance_m": ds["clearance"].values[k, j].min(-1).tolist(),
+            }
+        out.append(runs)
+    return out
+
+
+def course_statuses(ds: xr.Dataset) -> list[dict[str, Any]]:
+    """Per member of a :func:`courses_dataset`: ``ok`` (every control step's solve of every
+    set-up and seed returned diffrax's ``successful``; collisions are results, not
+    failures), ``result`` (``"successful"`` or the first failing code's name),
+    ``message`` and ``stats`` (``failed_steps``, ``steps``). :class:`CourseResult` has no
+    status of its own: this is derived from its per-step result codes."""
+    names = {int(item._value): name for name, item in diffrax.RESULTS._name_to_item.items()}
+    codes = ds["result"].values.astype(np.int64)
+    out = []
+    for k in range(codes.shape[0]):
+        bad = codes[k][codes[k] != 0]
+        ok = not bad.size
+        out.append(
+            {
+                "ok": ok,
+                "result": "successful" if ok else names.get(int(bad[0]), str(int(bad[0]))),
+                "message": "" if ok else f"{int(bad.size)} control step solve(s) not successful",
+                "stats": {"failed_steps": int(bad.size), "steps": int(codes[k].size)},
+            }
+        )
+    return out

@@ -3,6 +3,6 @@ settings (diffrax's implicit solvers), sweeps over adhesion and gains with their
 and synthetic measured runs. Imports the vehicle and tire layers (and control through the
 models it is given), never identification or sensing."""
 
-from . import integrate, solvers, sweeps, synthetic
+from . import executors, integrate, metrics, solvers, sweeps, synthetic
 
-__all__ = ["integrate", "solvers", "sweeps", "synthetic"]
+__all__ = ["executors", "integrate", "metrics", "solvers", "sweeps", "synthetic"]

@@ -169,6 +169,17 @@ class SingleWheel(AbstractVehicleModel):
             "v_over_r": y[1] / self.radius,
         }
 
+    def effective_parameters(self) -> dict[str, float]:
+        """The parameters the dynamics use, defaults filled in: ``mass_kg``, ``radius_m``,
+        ``inertia_kg_m2``, ``normal_load_N``, ``slip_eps_rad_s`` (scalar models only)."""
+        return {
+            "mass_kg": float(self.mass),
+            "radius_m": float(self.radius),
+            "inertia_kg_m2": float(self.inertia),
+            "normal_load_N": float(self.normal_load),
+            "slip_eps_rad_s": float(self.slip_eps),
+        }
+
     def output_units(self):
         return {
             "slip": "1",

@@ -216,16 +216,6 @@ class EerufTiming(StrictModel):
         return float(ring.T_wind) + float(np.max(np.abs(b - a)))
 
 
-def _conventional_period(ring: sonar.SonarRing) -> float:
-    """:func:`jaxslip.sensing.sonar.conventional_period` in NumPy (no JAX op outside float64 mode):
-    ``N (T_wind + T_idle)``, s, ``T_idle`` the time the longest detectable path outlasts
-    the window."""
-    c = float(ring.speed_of_sound)
-    T_wind = float(ring.T_wind)
-    max_path = 2.0 * math.sqrt(1.0 / float(ring.echo_threshold))
-    return ring.n_sensors * (T_wind + max(max_path / c - T_wind, 0.0))
-
-
 def _period_problem(T_p: float, need: float) -> str | None:
     if T_p < need:
         return (
@@ -244,8 +234,3 @@ class _NoSolveConfig(ExperimentConfig):
     )
     solver: SolverSection = Field(default_factory=SolverSection, exclude=True)
     sweep: SweepConfig | None = Field(None, exclude=True)
-
-
-def _finite_or_none(x: Any) -> float | None:
-    x = float(x)
-    return x if math.isfinite(x) else None

@@ -399,10 +399,3 @@ class RobotBuilder(eqx.Module):
                 speed = params[name]
         kwargs = {} if speed is None else {"speed_fraction": speed}
         return model, model.initial_state(self.start, offset=self.offset, t0=self.t0, **kwargs)
-
-
-@eqx.filter_jit
-def _outputs_batch(builder: RobotBuilder, params, ts, ys):
-    import jax
-
-    return jax.vmap(lambda p, y: builder.model(p).evaluate_outputs(ts, y))(params, ys)

@@ -1,5 +1,6 @@
-"""Experiment kind ``design``: the single-wheel run that separates candidate models, or
-pins parameters (:func:`jaxslip.design.design_input`)::
+"""Experiment kind ``design``: the run of the single wheel or the omni robot (its three
+wheel torques) that separates candidate models, or pins parameters
+(:func:`jaxslip.design.design_input`)::
 
     model: {vehicle: single_wheel, mass: 2.0, radius: 0.3,      # the baseline, with its
             traction: {model: smooth_piecewise_linear, mu_peak: 0.8}}   # calibrated values
@@ -11,6 +12,8 @@ pins parameters (:func:`jaxslip.design.design_input`)::
     criterion: discriminate        # discriminate | d_optimal | e_optimal (one candidate)
     limits: {duration: 10.0, sample_rate: 100.0, torque_max: 9.0, torque_rate_max: 30.0,
              n_knots: 41, speed_max: null, slip_max: null}   # s, Hz, N m, N m/s, -, m/s, 1
+    # the robot: torque_max / torque_rate_max one number or one per wheel ([20, 20, 10]),
+    # and position_max: m, how far the body may move from its start (a safety limit)
     sigma: {v: 0.01, thetadot: 0.03}           # noise sd of the measured channels
     prior_fit: null                # a fit_dynamics summary.json of the runs the user has: a
                                    # Fisher design adds the new run's information to theirs
@@ -18,10 +21,11 @@ pins parameters (:func:`jaxslip.design.design_input`)::
     steps: 40                      # Adam steps
     check: true                    # nonlinear refits of the separation found
 
-Writes ``input.csv`` (``t`` s, ``torque`` N m at the sample rate: the measured-data format's
-columns, ready for the rig), ``predicted.csv`` (each candidate's channels), the usual
-``summary.json`` (the criterion, the separation matrices of the design and of the reference
-chirp, the limits' check) and the plots ``torque``, ``predicted``, ``history``.
+Writes ``input.csv`` (``t`` s, ``torque`` N m, or the robot's ``tau1..3``, at the sample
+rate: the measured-data format's columns, ready for the rig), ``predicted.csv`` (each
+candidate's channels), the usual ``summary.json`` (the criterion, the separation matrices
+of the design and of the reference chirp, the limits' check) and the plots ``torque``,
+``predicted``, ``history``.
 """
 
 from __future__ import annotations
@@ -31,15 +35,27 @@ import dataclasses
 import io
 import json
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field, PrivateAttr, model_validator
+from pydantic import Field, PlainValidator, PrivateAttr, model_validator
 
 from jaxslip.cli.config import ExperimentConfig, Plan, SolverSection, SweepConfig, TimeConfig
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.experiments.fit_dynamics import FitModel
-from jaxslip.cli.fields import ConfigFile, Finite, Integer, StrictModel, Text, _fail, _fail_at, _got
+from jaxslip.cli.fields import (
+    Allowed,
+    ConfigFile,
+    Finite,
+    Integer,
+    StrictModel,
+    Text,
+    _fail,
+    _fail_at,
+    _finite_number,
+    _got,
+)
+from jaxslip.io.runs import input_targets
 from jaxslip.io.store import atomic_write_text
 
 __all__ = ["DesignConfig", "DesignExperiment"]
@@ -48,31 +64,49 @@ INPUT_CSV = "input.csv"
 PREDICTED_CSV = "predicted.csv"
 
 
+def _PerInput(unit: str) -> Any:
+    """A finite number > 0, or a list of them (one per actuator)."""
+    desc = f"a finite number > 0 {unit}, or a list of them (one per actuator)"
+
+    def check(v: Any) -> float | list[float]:
+        vals = v if isinstance(v, list) else [v]
+        bad = [x for x in vals if _finite_number(x, 0.0, None, None, None) is None]
+        if bad or not vals:
+            raise _fail(f"must be {desc}, got {_got(v)}")
+        return [float(x) for x in v] if isinstance(v, list) else float(v)
+
+    return Annotated[float | list[float], PlainValidator(check), Allowed(desc)]
+
+
 class LimitsConfig(StrictModel):
     """The limits of the designed run (:class:`jaxslip.design.InputLimits`).
 
     Attributes:
         duration: length of the run, s.
         sample_rate: samples per second of the input and the channels, Hz.
-        torque_max: the largest torque magnitude the rig may apply, N m.
-        torque_rate_max: the largest torque rate, N m/s.
-        n_knots: knots of the piecewise-linear input (equally spaced, the first at 0 N m).
+        torque_max: the largest torque magnitude the rig may apply, N m: one number, or
+            one per actuator (the robot's three wheels).
+        torque_rate_max: the largest torque rate, N m/s, the same way.
+        n_knots: knots of each piecewise-linear input (equally spaced, the first at 0 N m).
         speed_max: the largest speed allowed, m/s; null: none.
         slip_max: the largest slip allowed (0 < slip_max <= 1); null: none.
+        position_max: the robot's pose limit: how far the body may move from its start,
+            m; null: none.
     """
 
     duration: Finite(gt=0, le=3600, unit="s") = 10.0
     sample_rate: Finite(gt=0, le=10_000, unit="Hz") = 100.0
-    torque_max: Finite(gt=0, unit="N m")
-    torque_rate_max: Finite(gt=0, unit="N m/s")
+    torque_max: _PerInput("N m")
+    torque_rate_max: _PerInput("N m/s")
     n_knots: Integer(ge=3, le=1000) = 41
     speed_max: Finite(gt=0, unit="m/s", optional=True) = None
     slip_max: Finite(gt=0, le=1, optional=True) = None
+    position_max: Finite(gt=0, unit="m", optional=True) = None
 
-    def module(self):
+    def module(self, n_inputs: int = 1):
         from jaxslip.design import InputLimits
 
-        return InputLimits(**self.model_dump())
+        return InputLimits(**self.model_dump(), n_inputs=n_inputs)
 
 
 class CandidateSpec(StrictModel):
@@ -159,7 +193,7 @@ class DesignConfig(ExperimentConfig):
         if not self.sigma:
             problems.append((("sigma",), "give the noise sd of at least one channel", None))
         try:
-            self._limits = self.limits.module()
+            self._limits = self.limits.module(n_inputs=len(input_targets(self.model.module)))
         except ValueError as e:
             problems.append((("limits",), str(e), None))
         if not problems:
@@ -253,7 +287,6 @@ class DesignExperiment(Experiment):
         prepared.out = out
 
     def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
-        import xarray as xr
 
         from jaxslip import design
 
@@ -273,43 +306,17 @@ class DesignExperiment(Experiment):
                 checked = design.check_separation(cands, res.knots, limits, cfg.sigma)
         if res.message:
             reporter.info(res.message)
-        t = limits.sample_times()
-        torque = np.interp(t, res.knot_times, res.knots)
         if prepared.out is not None:
-            atomic_write_text(prepared.out / INPUT_CSV, _csv({"t": t, "torque": torque}))
-            cols = {"t": t}
-            for n, p in res.predicted.items():
-                cols |= {f"{n}.{c}": p[c] for c in p if c != "t"}
-            atomic_write_text(prepared.out / PREDICTED_CSV, _csv(cols))
-        ds = xr.Dataset(
-            {"torque": (("time",), torque, {"units": "N m"}),
-             **{f"{n}_{c}": (("time",), p[c]) for n, p in res.predicted.items() for c in p
-                if c != "t"}},
-            coords={"time": ("time", t, {"units": "s"})},
-        )  # fmt: skip
+            atomic_write_text(prepared.out / INPUT_CSV, _csv(res.input_columns(limits)))
+            atomic_write_text(prepared.out / PREDICTED_CSV, _csv(res.predicted_columns()))
+        ds = res.to_xarray(limits)
         ds.attrs.update(name=cfg.name, experiment=self.name)
-        off = res.smallest_separation()
-        metrics = {"criterion_value": res.value, "reference_value": res.reference_value,
-                   "gain_over_reference": res.gain_over_reference,
-                   "smallest_separation_chi2": off,
-                   "reference_smallest_separation_chi2": res.smallest_separation(True),
-                   "checked_smallest_separation_chi2": _smallest(checked, res)}  # fmt: skip
-        defs = {
-            "criterion_value": "the design's criterion (log smallest refit chi-square, or log "
-            "det / log smallest eigenvalue of the relative Fisher information)",
-            "reference_value": "the same for the reference chirp of the same limits",
-            "gain_over_reference": "exp(criterion_value - reference_value)",
-            "smallest_separation_chi2": "smallest chi-square a candidate, refitted to first "
-            "order, leaves on another's predicted channels under the design (1)",
-            "reference_smallest_separation_chi2": "the same under the reference chirp (1)",
-            "checked_smallest_separation_chi2": "the same by nonlinear refits (1)",
-        }
         ok = res.status == "successful" and res.limits_ok
         return RunResult(
             dataset=ds,
             members=[MemberStatus(ok=ok, result=res.status, message=res.message)],
-            metrics=[metrics],
-            metric_definitions=defs,
+            metrics=[res.metrics(checked)],
+            metric_definitions=design.METRIC_DEFINITIONS,
             extra={"design": res.to_dict(), "checked_separation": None if checked is None
                    else checked.tolist(), "files": {"input": INPUT_CSV,
                    "predicted": PREDICTED_CSV}},
@@ -325,14 +332,6 @@ class DesignExperiment(Experiment):
                "predicted": lambda: draw.predicted(res, cfg.sigma, title=title),
                "history": lambda: draw.history(res, title=title)}[name]()  # fmt: skip
         fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
-
-
-def _smallest(D, res) -> float | None:
-    """The smallest of ``D`` over the pairs the design counts."""
-    if D is None or not res.pairs:
-        return None
-    idx = {n: i for i, n in enumerate(res.candidates)}
-    return float(min(D[idx[a], idx[b]] for a, b in res.pairs))
 
 
 def _csv(cols: dict[str, np.ndarray]) -> str:

@@ -19,6 +19,10 @@ it.
 ``summary.json`` carries ``named_effects`` (ids in the order added, fitted parameters and
 standard errors), ``gap_before``, ``gap_after`` (held-out RMS of ``(model - data) /
 sigma`` per channel; 1 is the noise floor), ``verdict`` and the rest of the diagnosis.
+The library makes every one of these: ``Diagnosis.to_dict`` (the summary's entries),
+``Screening.to_dict`` (a line of ``rounds.jsonl``), ``diagnosis.report`` (``report.md``),
+``Diagnosis.to_xarray`` (``trajectories.zarr``) and :mod:`jaxslip.plot.diagnosis` (the
+plots); this kind reads the config's runs, calls them and writes what they return.
 
     jaxslip diagnose configs/diagnose_wheel.yaml --out DIR
     jaxslip run configs/diagnose_wheel.yaml --out DIR      # the same
@@ -34,7 +38,6 @@ from typing import Annotated, Any, ClassVar, Literal
 import numpy as np
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, model_validator
 
-from jaxslip._fields import json_ready
 from jaxslip.cli.config import ExecutorConfig, Plan, SolverSection, TimeConfig
 from jaxslip.cli.data import DATA_OVERRIDE
 from jaxslip.cli.experiments._fitting_common import Names, Sigma, _FitConfig
@@ -325,7 +328,7 @@ class DiagnoseExperiment(Experiment):
 
         def on_round(k: int, s: dg.Screening) -> None:
             reporter.info(f"round {k}: {s.verdict}")
-            done.append(_round_record(k, s))
+            done.append(s.to_dict(k))
             if prepared.out is not None:
                 append_jsonl(rounds_path, done[-1])  # kept if interrupted
                 # A readable summary at every round: a killed diagnosis leaves one.
@@ -370,16 +373,12 @@ class DiagnoseExperiment(Experiment):
                     resume=checkpoint is not None,
                     progress=reporter.info,
                 )
-        ok = d.status in (
-            "explained", "ambiguous", "no_missing_effect", "unnamed_effect", "local_effect"
-        )  # fmt: skip
+        ok = d.ok
         ds = d.to_xarray(prepared.runs).expand_dims(member=[0])
         ds["status"] = (("member",), np.asarray([0 if ok else 1]))
         ds.attrs.update(name=cfg.name, experiment=self.name)
-        summary = diagnosis_summary(d)
-        report = render_report(cfg.name, d, prepared.runs)
         if prepared.out is not None:
-            atomic_write_text(prepared.out / REPORT, report)
+            atomic_write_text(prepared.out / REPORT, dg.report(d, prepared.runs, name=cfg.name))
         metrics = {
             "gap_before": d.baseline.gap_rms,
             "gap_after": float(np.sqrt(np.mean(np.square(list(d.gap_after.values()))))),
@@ -399,7 +398,7 @@ class DiagnoseExperiment(Experiment):
             members=[status],
             metrics=[metrics],
             metric_definitions=defs,
-            extra={"time": None, **summary, "report": REPORT, "rounds_file": ROUNDS},
+            extra={"time": None, **d.to_dict(), "report": REPORT, "rounds_file": ROUNDS},
             context={"diagnosis": d, "runs": prepared.runs},
         )
 
@@ -410,202 +409,3 @@ class DiagnoseExperiment(Experiment):
                 "conditions": P.conditions}  # fmt: skip
         fig = draw[name](result.context["diagnosis"], result.context["runs"])
         fig.savefig(path, dpi=dpi)
-
-
-# --------------------------------------------------------------------------------------
-# Summary and report
-# --------------------------------------------------------------------------------------
-
-
-def _round_record(k: int, s: dg.Screening) -> dict[str, Any]:
-    def row(c: dg.CandidateFit) -> dict[str, Any]:
-        return {
-            "model": c.effect,
-            "chi2_per_dof": c.chi2 / max(c.dof, 1),
-            "delta_bic": c.delta_bic,
-            "noise_floor_z": c.noise_floor_z,
-            "whiteness_p": c.whiteness_p,
-            "gap": c.gap,
-            "fitted": {p: json_ready(v) for p, v in c.effect_values().items()},
-            "standard_errors": {
-                p: json_ready(v) for p, v in c.standard_errors.items() if p.startswith("effects.")
-            },
-            "detectable": c.detectable,
-            "status": c.status,
-        }
-
-    return _jsonable(
-        {
-            "round": k,
-            "current": row(s.baseline),
-            "candidates": [row(c) for c in s.candidates],
-            "scores": s.scores,
-            "alike": [list(a) for a in s.alike],
-            "verdict": s.verdict,
-        }
-    )
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (float, np.floating)):
-        v = float(x)
-        return v if np.isfinite(v) else None
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
-def diagnosis_summary(d: dg.Diagnosis) -> dict[str, Any]:
-    """The ``summary.json`` entries of a diagnosis."""
-    win = {
-        k: {kk: vv for kk, vv in w.items() if kk != "moving"}
-        for k, w in (("before", d.windows_before), ("after", d.windows_after))
-    }
-    for w in win.values():
-        w["windows"] = w["windows"][:20]
-    return _jsonable(
-        {
-            "verdict": d.verdict,
-            "diagnosis_status": d.status,
-            "named_effects": d.named_effects,
-            "vetoed_effects": d.vetoed,
-            "unnamed_effect": d.unnamed,
-            "local_changes": [
-                {
-                    "run": lc.run,
-                    "effect": "local_adhesion",
-                    "factor": lc.factor,
-                    "t_on_s": lc.t_on,
-                    "t_off_s": lc.t_off,
-                    "standard_errors": lc.standard_errors,
-                    "training_gap_before": lc.gap_before,
-                    "training_gap_after": lc.gap_after,
-                    "at_noise_floor": lc.at_noise_floor,
-                    "formula": lc.formula,
-                }
-                for lc in d.local_changes
-            ],
-            "gap_before": d.gap_before,
-            "gap_after": d.gap_after,
-            "gap_on": "held-out runs" if d.heldout else "training runs (no run has role validate)",
-            "noise_floor": {
-                "chi2_z": d.final.noise_floor_z,
-                "whiteness_p": d.final.whiteness_p,
-                "at_noise_floor": d.final.at_noise_floor,
-            },
-            "rounds": [_round_record(k + 1, s) for k, s in enumerate(d.rounds)],
-            "residual_windows": win,
-            "identifiability": d.suggestions,
-            "timings_s": d.timings,
-        }
-    )
-
-
-def render_report(name: str, d: dg.Diagnosis, runs: list[dg.MeasuredRun]) -> str:
-    """``report.md``: verdict, gaps, rounds, where the disagreement was, identifiability."""
-    held = "held-out" if d.heldout else "training (no held-out run)"
-    lines = [
-        f"# Diagnosis: {name}",
-        "",
-        f"**Verdict:** {d.verdict}.",
-        "",
-        "Runs: " + ", ".join(f"{r.name} ({r.role}, {np.size(r.ts)} samples)" for r in runs),
-        "",
-        f"## Gap ({held} RMS of (model - data) / sigma; 1 = noise floor)",
-        "",
-        "| channel | before | after |",
-        "|---|---|---|",
-        *[
-            f"| {c} | {d.gap_before[c]:.3f} | {d.gap_after.get(c, float('nan')):.3f} |"
-            for c in d.gap_before
-        ],
-        "",
-        f"Final model: chi-square z = {d.final.noise_floor_z:.2f} (< {dg.NOISE_FLOOR_Z:g} at the "
-        f"noise floor), whiteness p = {d.final.whiteness_p:.3g} (Ljung-Box, Bonferroni; > "
-        f"{dg.WHITENESS_ALPHA:g} white).",
-        "",
-        "## Named effects added",
-        "",
-    ]
-    if d.named_effects:
-        for n in d.named_effects:
-            pars = ", ".join(
-                f"{p} = {v['value']:.5g} +- {v['standard_error']:.2g}"
-                for p, v in n["parameters"].items()
-            )
-            lines.append(f"- **{n['label']}** ({n['description']}): {pars}")
-            for a in n.get("alternatives", []):
-                apars = ", ".join(f"{p} = {v:.5g}" for p, v in a["parameters"].items())
-                lines.append(
-                    f"  - *or* **{a['label']}** ({a['description']}): {apars}; the two "
-                    f"predict these runs alike (chi2 {a['prediction_chi2']:.2g} in noise "
-                    f"units); to tell them apart: {a['excitation']}"
-                )
-    else:
-        lines.append("- none")
-    if d.vetoed:
-        lines += ["", "## Effects refused (refitted, then not added)", ""]
-        for v in d.vetoed:
-            lines.append(
-                f"- round {v['round']}: **{v['effect']}**: {v.get('reason', 'vetoed')} "
-                f"(held-out gap {v['current_gap']:.3g} -> {v['gap']:.3g})"
-            )
-    if d.unnamed is not None:
-        lines += ["", "## Unnamed effect (sparse regression of the residual dynamics)", ""]
-        lines.append(f"- terms: `{d.unnamed['formula']}`; accepted: {d.unnamed['accepted']}")
-    if d.local_changes:
-        lines += ["", "## Local change (a time window of a run; no library effect)", ""]
-        for lc in d.local_changes:
-            lines.append(
-                f"- `{lc.formula}`: training gap {lc.gap_before:.3g} -> {lc.gap_after:.3g} "
-                f"({'at' if lc.at_noise_floor else 'above'} the noise floor)"
-            )
-    lines += ["", "## Where the baseline disagrees", ""]
-    wb = d.windows_before
-    lines.append(
-        f"Windows where the moving mean square of the normalised residuals exceeds "
-        f"{wb['threshold']:.3f}:"
-    )
-    lines.append("")
-    lines.append("| run | from (s) | to (s) | peak excess | channel | speed | slip | torque |")
-    lines.append("|---|---|---|---|---|---|---|---|")
-    for w in wb["windows"][:10]:
-        c = w["conditions"]
-        lines.append(
-            f"| {w['run']} | {w['t_start']:.2f} | {w['t_end']:.2f} | {w['excess']:.3g} "
-            f"| {w['channel']} | {c['speed']:.3g} | {c['slip']:.3g} | {c['torque']:.3g} |"
-        )
-    lines.append("")
-    lines.append(
-        "Rank correlation of the residual energy with the conditions: "
-        + ", ".join(f"{k} {v:+.2f}" for k, v in wb["correlations"].items())
-    )
-    for k, s in enumerate(d.rounds, 1):
-        lines += ["", f"## Round {k}: {s.verdict}", "", s.table()]
-    lines += ["", "## Identifiability and excitation", ""]
-    if d.suggestions:
-        lines += [f"- {s}" for s in d.suggestions]
-    else:
-        lines.append("- no two leading candidates explain the runs equally well.")
-    # (no round: a diagnosis stopped by its time budget right after the calibration)
-    weak = [c for c in d.rounds[0].candidates if c.detectable] if d.rounds else []
-    if weak:
-        lines += [
-            "",
-            "Smallest strength each candidate would show in these runs (3 standard "
-            "errors at its fit):",
-            "",
-        ]
-        for c in weak:
-            lines.append(
-                f"- {c.effect}: "
-                + ", ".join(f"{p.split('.')[-1]} {v:.3g}" for p, v in c.detectable.items())
-            )
-    lines += ["", f"Wall time: {d.timings['total']:.1f} s."]
-    return "\n".join(lines) + "\n"

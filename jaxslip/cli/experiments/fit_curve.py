@@ -29,7 +29,6 @@ from pydantic import (
 )
 
 import jaxslip
-from jaxslip._fields import json_ready
 from jaxslip.cli.config import Plan, SolverSection
 from jaxslip.cli.data import DataFile
 from jaxslip.cli.experiments._fitting_common import (
@@ -45,6 +44,7 @@ from jaxslip.cli.experiments._fitting_common import (
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.fields import Finite, Integer, Text, _fail_at
 from jaxslip.cli.specs import registry_field
+from jaxslip.identification import curves
 from jaxslip.io.tables import CsvText, DataFileError, Table
 
 __all__ = ["FitCurveConfig", "FitCurveData", "FitCurveExperiment"]
@@ -216,18 +216,6 @@ class _CurvePrepared:
     samples: dict[str, np.ndarray]
 
 
-_CURVE_METRICS = {
-    "rmse": "root mean square of curve(slip) - mu over the samples (dimensionless)",
-    "max_abs_error": "max |curve(slip) - mu| over the samples (dimensionless)",
-    "cost": "0.5 * sum(w r^2) at the optimum",
-    "initial_cost": "0.5 * sum(w r^2) at the start values",
-    "condition_number": "condition number of the magnitude-scaled Fisher information",
-    "num_steps": "optimiser steps (summed over the re-solves after pinning at bounds)",
-    "peak_slip": "slip at the fitted curve's peak, curve.peak()[0] (dimensionless)",
-    "peak_mu": "mu at the fitted curve's peak (dimensionless)",
-}
-
-
 @EXPERIMENTS.register("fit_curve")
 class FitCurveExperiment(Experiment):
     """A traction curve fitted to slip samples by least squares (jaxslip.fit_curve)."""
@@ -259,8 +247,6 @@ class FitCurveExperiment(Experiment):
         return _CurvePrepared(plan.config.data.samples())
 
     def run(self, plan: Plan, prepared: _CurvePrepared, reporter: Any) -> RunResult:
-        import xarray as xr
-
         s = prepared.samples
         n = len(plan.members)
         fits: list[Any] = []
@@ -291,82 +277,22 @@ class FitCurveExperiment(Experiment):
                 fits.append(fit)
                 errors.append(err)
 
-        mu = s["mu"] if "mu" in s else s["force"] / s["load"]
         all_params = list(dict.fromkeys(p for m in plan.members for p in m.config.params))
-        ns = mu.shape[0]
-        mu_fit = np.full((n, ns), np.nan)
-        value = np.full((n, len(all_params)), np.nan)
-        se = np.full((n, len(all_params)), np.nan)
-        statuses, metrics, extra = [], [], []
-        defs = dict(_CURVE_METRICS)
-        for k, (member, fit, err) in enumerate(zip(plan.members, fits, errors, strict=True)):
-            cfg = member.config
+        samples = {k: v for k, v in s.items() if k != "slip"}
+        ds = curves.fits_dataset(fits, s["slip"], params=all_params, **samples)
+        ds = ds.assign_coords(plan.sweep_coords())
+        ds.attrs.update(name=plan.config.name, experiment=self.name)
+        metrics, defs = curves.metric_table(fits)
+        statuses, extra = [], []
+        for member, fit, err in zip(plan.members, fits, errors, strict=True):
             if fit is None:
                 statuses.append(MemberStatus(ok=False, result="error", message=err or ""))
-                metrics.append(dict.fromkeys(defs))
                 extra.append({"fit": {"error": err}})
                 continue
             statuses.append(_status_of(fit.success, fit.status, fit.message))
-            mu_fit[k] = mu + fit.residuals
-            with jaxslip.float64_mode():
-                peak_s, peak_m = (float(x) for x in fit.curve.peak())
-            m: dict[str, float | None] = {
-                "rmse": fit.rmse,
-                "max_abs_error": float(np.max(np.abs(fit.residuals))),
-                "cost": fit.cost,
-                "initial_cost": fit.initial_cost,
-                "condition_number": fit.condition_number,
-                "num_steps": float(fit.num_steps),
-                "peak_slip": peak_s,
-                "peak_mu": peak_m,
-            }
-            for p in fit.param_names:
-                j = all_params.index(p)
-                value[k, j], se[k, j] = fit.values[p], fit.standard_errors[p]
-                m[p] = fit.values[p]
-                m[f"{p}_se"] = fit.standard_errors[p]
-                defs[p] = f"fitted {p}"
-                defs[f"{p}_se"] = f"standard error of {p} (Gauss-Newton)"
-            metrics.append(m)
-            curve_name = jaxslip.TRACTION_CURVES.name_of(fit.curve)
-            extra.append(
-                {
-                    "fit": fit.to_dict(start=cfg.curve.module),
-                    # The fitted curve as a config section, ready to paste into another config.
-                    "fitted_curve": {
-                        "model": curve_name,
-                        **{
-                            f.name: json_ready(getattr(fit.curve, f.name))
-                            for f in dataclasses.fields(fit.curve)
-                            if f.init and not f.name.startswith("_")
-                        },
-                    },
-                }
-            )
-        data_vars: dict[str, Any] = {
-            "slip": (("sample",), s["slip"], {"units": "1"}),
-            "mu": (("sample",), mu, {"units": "1", "long_name": "measured mu"}),
-            "mu_fit": (("member", "sample"), mu_fit, {"units": "1"}),
-            "residual": (("member", "sample"), mu_fit - mu[None], {"units": "1"}),
-            "value": (("member", "param"), value, {"long_name": "fitted value (NaN: not fitted)"}),
-            "standard_error": (("member", "param"), se, {}),
-            "status": (
-                ("member",),
-                np.asarray([0 if st.ok else 1 for st in statuses], np.int16),
-                {"long_name": "0 = the fit succeeded"},
-            ),
-        }
-        if "force" in s:
-            data_vars["force"] = (("sample",), s["force"], {"units": "N"})
-            data_vars["load"] = (("sample",), s["load"], {"units": "N"})
-        coords = {
-            "member": ("member", np.arange(n)),
-            "sample": ("sample", np.arange(ns)),
-            "param": ("param", np.asarray(all_params)),
-            **plan.sweep_coords(),
-        }
-        ds = xr.Dataset(data_vars, coords=coords)
-        ds.attrs.update(name=plan.config.name, experiment=self.name)
+            # The fitted curve as a config section, ready to paste into another config.
+            start = member.config.curve.module
+            extra.append({"fit": fit.to_dict(start=start), "fitted_curve": fit.curve_spec()})
         cfg = plan.config
         return RunResult(
             dataset=ds,
@@ -381,20 +307,20 @@ class FitCurveExperiment(Experiment):
                     cfg, ("method", "max_steps", "rtol", "atol", "learning_rate")
                 ),
             },
-            context={"fits": fits, "mu": mu},
+            context={"fits": fits},
         )
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
         if name != "fit":  # pragma: no cover - names are validated in the config
             raise ValueError(f"unknown plot {name!r}")
-        from jaxslip.plot import curves
+        from jaxslip.plot import curves as draw
 
         ds = result.dataset
         fits = result.context["fits"]
         n = len(plan.members)
         starts = [m.config.curve.module if k == 0 or n <= 3 else None
                   for k, m in enumerate(plan.members)]  # fmt: skip
-        fig = curves.fit(
+        fig = draw.fit(
             fits,
             ds["slip"].values,
             ds["mu"].values,

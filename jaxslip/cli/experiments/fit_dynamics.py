@@ -81,7 +81,7 @@ from jaxslip.cli.fields import (
     _got,
 )
 from jaxslip.cli.specs import ModuleSpec, RegistryRef
-from jaxslip.identification.dynamics import input_variable
+from jaxslip.identification import dynamics
 from jaxslip.io import runs as runs_io
 from jaxslip.io.tables import CsvText, Table
 
@@ -483,7 +483,7 @@ class FitDynamicsConfig(_FitConfig):
     def _check_fit(self) -> FitDynamicsConfig:
         problems: list[tuple[Loc, str, Any]] = []
         plant = self._place_inputs(problems)
-        problems += jaxslip.identification.dynamics.param_problems(
+        problems += dynamics.param_problems(
             plant, self.params, self.bounds, inputs=list(self.data.input_columns())
         )
         for p in runs_io.channel_problems(
@@ -522,16 +522,6 @@ class _DynPrepared:
     inputs: dict[str, np.ndarray]
 
 
-_DYN_METRICS = {
-    "cost": "0.5 * sum of squared normalised (+ continuity) residuals at the optimum",
-    "initial_cost": "the same at the start values",
-    "condition_number": "condition number of the magnitude-scaled Fisher information",
-    "num_steps": "Levenberg-Marquardt steps",
-    "continuity_defect": "max scaled continuity defect at segment joints (0: single shooting)",
-    "sigma2": "noise variance of unit weight (1 when every channel's sigma is given)",
-}
-
-
 @EXPERIMENTS.register("fit_dynamics")
 class FitDynamicsExperiment(Experiment):
     """Single-wheel or open-loop robot parameters fitted to a measured run through the ODE
@@ -557,7 +547,7 @@ class FitDynamicsExperiment(Experiment):
     def reserved_names(self, config: Any) -> set[str]:
         channels = set(config.plant.trajectory_units())
         prefixed = {f"{p}_{c}" for p in ("data", "start") for c in channels}
-        inputs = {input_variable(t) for t in config.data.input_columns()}
+        inputs = {dynamics.input_variable(t) for t in config.data.input_columns()}
         return {*super().reserved_names(config), *channels, *prefixed, *inputs}
 
     def prepare(self, plan: Plan) -> _DynPrepared:
@@ -621,66 +611,38 @@ class FitDynamicsExperiment(Experiment):
 
         with reporter.stage("simulate", "simulating the start and fitted models on the data"):
             runs = [
-                jaxslip.identification.dynamics.fitted_runs(
+                dynamics.fitted_runs(
                     m.config.plant, f, ts, m.config.y0, config=m.config.solver.config
                 )
                 for m, f in zip(plan.members, fits, strict=True)
             ]
 
-        chans = list(prepared.series)
-        statuses, metrics, extra = [], [], []
-        defs = dict(_DYN_METRICS)
-        for c in chans:
-            defs[f"rmse_{c}"] = f"rms of fitted run - data for channel {c} (channel units)"
-        for k, (member, fit, err) in enumerate(zip(plan.members, fits, errors, strict=True)):
+        metrics, defs = dynamics.metric_table(fits, list(prepared.series))
+        statuses, extra = [], []
+        for member, fit, err, run in zip(plan.members, fits, errors, runs, strict=True):
             cfg = member.config
             if fit is None:
                 statuses.append(MemberStatus(ok=False, result="error", message=err or ""))
-                metrics.append(dict.fromkeys(defs))
                 extra.append({"fit": {"error": err}})
                 continue
             statuses.append(_status_of(fit.success, fit.status))
-            m: dict[str, float | None] = {
-                "cost": fit.cost,
-                "initial_cost": fit.initial_cost,
-                "condition_number": fit.condition_number,
-                "num_steps": float(fit.num_steps),
-                "continuity_defect": fit.continuity_defect,
-                "sigma2": fit.sigma2,
-                **{f"rmse_{c}": float(fit.rmse[c]) for c in chans},
-            }
-            for p in fit.param_names:
-                v, s = fit.values[p], fit.standard_errors[p]
-                if np.ndim(v) == 0:
-                    m[p], m[f"{p}_se"] = float(v), float(s)
-                    defs[p] = f"fitted {p}"
-                    defs[f"{p}_se"] = f"standard error of {p} (Gauss-Newton)"
-            metrics.append(m)
-            extra.append(
-                {
-                    "fit": fit.to_dict(start=cfg.plant) | {"simulation_ok": runs[k]["ok"]},
-                    "initial_state": dict(
-                        zip(cfg.plant.state_names, (float(x) for x in cfg.y0), strict=True)
-                    ),
-                }
-            )
+            state = dict(zip(cfg.plant.state_names, (float(x) for x in cfg.y0), strict=True))
+            fit_record = fit.to_dict(start=cfg.plant) | {"simulation_ok": run["ok"]}
+            extra.append({"fit": fit_record, "initial_state": state})
 
-        ds = jaxslip.identification.dynamics.fits_dataset(
+        cfg = plan.config
+        columns = cfg.data.input_columns()
+        ds = dynamics.fits_dataset(
             [m.config.plant for m in plan.members],
             fits,
             ts,
             prepared.series,
             [m.config.y0 for m in plan.members],
             inputs=prepared.inputs,
+            input_columns={t: columns[t][0] for t in prepared.inputs},
             runs=runs,
         )
-        columns = plan.config.data.input_columns()
-        for target in prepared.inputs:
-            ds[input_variable(target)].attrs["long_name"] = (
-                f"input {target} (data column {columns[target][0]})"
-            )
         ds = ds.assign_coords(plan.sweep_coords())
-        cfg = plan.config
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model=cfg.vehicle)
         return RunResult(
             dataset=ds,
@@ -692,7 +654,7 @@ class FitDynamicsExperiment(Experiment):
                 "data": {
                     **cfg.data.describe(),
                     "channels": cfg.data.channels,
-                    "inputs": {t: c for t, (c, _) in cfg.data.input_columns().items()},
+                    "inputs": {t: c for t, (c, _) in columns.items()},
                     "input_interpolation": cfg.data.input_interpolation,
                 },
                 "vehicle": cfg.vehicle,
@@ -701,29 +663,24 @@ class FitDynamicsExperiment(Experiment):
                     **_summary_solver(cfg, ("method", "n_segments", "max_steps", "rtol", "atol")),
                 },
             },
-            context={"fits": fits, "channels": chans, "runs": runs},
+            context={"fits": fits, "channels": list(prepared.series), "runs": runs},
         )
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
         if name != "fit":  # pragma: no cover - names are validated in the config
             raise ValueError(f"unknown plot {name!r}")
-        plot_dynamics_fit(plan, result, path, dpi)
+        from jaxslip.plot.dynamics import fit as draw
 
-
-def plot_dynamics_fit(plan: Plan, result: RunResult, path: Path, dpi: int = 150) -> None:
-    """The fit figure of :func:`jaxslip.plot.dynamics.fit`, every member in it, saved."""
-    from jaxslip.plot.dynamics import fit as draw
-
-    ds = result.dataset
-    chans = result.context["channels"]
-    fig = draw(
-        result.context["fits"],
-        [m.config.plant for m in plan.members],
-        ds["time"].values,
-        {c: ds[f"data_{c}"].values for c in chans},
-        labels=[_label(plan, k).removesuffix(": ") for k in range(len(plan.members))],
-        errors=[st.message for st in result.members],
-        title=_title(plan, "data, start (dashed), fit (solid)"),
-        runs=result.context["runs"],
-    )
-    fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
+        ds = result.dataset
+        chans = result.context["channels"]
+        fig = draw(
+            result.context["fits"],
+            [m.config.plant for m in plan.members],
+            ds["time"].values,
+            {c: ds[f"data_{c}"].values for c in chans},
+            labels=[_label(plan, k).removesuffix(": ") for k in range(len(plan.members))],
+            errors=[st.message for st in result.members],
+            title=_title(plan, "data, start (dashed), fit (solid)"),
+            runs=result.context["runs"],
+        )
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

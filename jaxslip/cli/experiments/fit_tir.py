@@ -18,7 +18,6 @@ import warnings
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
-import numpy as np
 from pydantic import (
     Field,
     PlainValidator,
@@ -211,8 +210,6 @@ class FitTirExperiment(Experiment):
         prepared.out = out  # the tables are written beside summary.json
 
     def run(self, plan: Plan, prepared: _TirPrepared, reporter: Any) -> RunResult:
-        import xarray as xr
-
         cfg = plan.config
         n_fits = len(cfg.tir_files) * len(cfg.loads) * len(cfg.curves)
         with reporter.stage(
@@ -232,67 +229,19 @@ class FitTirExperiment(Experiment):
                 )
         files: dict[str, str] = {}
         if prepared.out is not None:
-            atomic_write_text(prepared.out / TABLE_MD, _tir_markdown(plan, result) + "\n")
+            report = result.markdown_report(cfg.name, cfg.description)
+            atomic_write_text(prepared.out / TABLE_MD, report + "\n")
             atomic_write_text(prepared.out / TABLE_CSV, result.csv_text())
             files = {"markdown": TABLE_MD, "csv": TABLE_CSV}
         reporter.info("fit table:\n" + result.markdown_wide())
 
-        cases, curves = result.cases, list(result.curves)
-        ns = max(c.slip.shape[0] for c in cases)
-        shape = (len(cases), len(curves))
-
-        def per_fit(attr):
-            return np.asarray([[getattr(c.fits[n], attr) for n in curves] for c in cases])
-
-        slip = np.full((len(cases), ns), np.nan)
-        mu = np.full((len(cases), ns), np.nan)
-        mu_fit = np.full((*shape, ns), np.nan)
-        for i, c in enumerate(cases):
-            m = c.slip.shape[0]
-            slip[i, :m], mu[i, :m] = c.slip, c.mu
-            for j, n in enumerate(curves):
-                mu_fit[i, j, :m] = c.mu + c.fits[n].fit.residuals
-        ok = bool(all(f.fit.success for c in cases for f in c.fits.values()))
-        ds = xr.Dataset(
-            {
-                "slip": (("case", "sample"), slip, {"units": "1", "long_name": "s = -kappa"}),
-                "mu": (("case", "sample"), mu, {"units": "1", "long_name": "-Fx0(-s) / Fz"}),
-                "mu_fit": (("case", "curve", "sample"), mu_fit, {"units": "1"}),
-                "rmse": (("case", "curve"), per_fit("rmse"), {"units": "1"}),
-                "max_abs_error": (("case", "curve"), per_fit("max_abs_error"), {"units": "1"}),
-                "peak_mu": (("case", "curve"), per_fit("peak_mu"), {"units": "1"}),
-                "peak_slip": (("case", "curve"), per_fit("peak_slip"), {"units": "1"}),
-                "mf_peak_mu": (("case",), [c.mf_peak_mu for c in cases], {"units": "1"}),
-                "mf_peak_slip": (("case",), [c.mf_peak_slip for c in cases], {"units": "1"}),
-            },
-            coords={
-                "case": ("case", np.arange(len(cases))),
-                "curve": ("curve", np.asarray(curves)),
-                "file": ("case", np.asarray([c.label for c in cases])),
-                "pressure_psi": (
-                    "case",
-                    np.asarray(
-                        [np.nan if c.pressure_psi is None else c.pressure_psi for c in cases]
-                    ),
-                ),
-                "load_factor": ("case", np.asarray([c.load_factor for c in cases])),
-                "load_N": ("case", np.asarray([c.load_N for c in cases]), {"units": "N"}),
-            },
-        )
+        ds = result.to_xarray()
         ds.attrs.update(name=cfg.name, experiment=self.name)
-        summary = result.curve_summary()
-        metrics = {f"{c}.{k}": float(v) for c, s in summary.items() for k, v in s.items()}
-        defs = {
-            f"{c}.{k}": f"{k.replace('_', ' ')} of curve {c} over the {len(cases)} file x load "
-            "cases (dimensionless)"
-            for c, s in summary.items()
-            for k in s
-        }
-        issues = result.issues()
+        ok = result.success
         status = MemberStatus(
             ok=ok,
             result="successful" if ok else "some_fits_failed",
-            message="" if ok else "; ".join(i for i in issues if "successful;" not in i),
+            message="" if ok else "; ".join(result.failures()),
         )
         tir_info = []
         for f in cfg.tir_files:
@@ -302,17 +251,17 @@ class FitTirExperiment(Experiment):
         return RunResult(
             dataset=ds,
             members=[status],
-            metrics=[metrics],
-            metric_definitions=defs,
+            metrics=[result.metrics()],
+            metric_definitions=result.metric_definitions(),
             extra={
                 "time": None,
                 "solver": None,
                 "tir_files": tir_info,
                 "tables": files,
                 "table": result.rows(),
-                "curve_summary": summary,
-                "issues": issues,
-                "cases": [c.record(samples=False) for c in cases],
+                "curve_summary": result.curve_summary(),
+                "issues": result.issues(),
+                "cases": [c.record(samples=False) for c in result.cases],
                 "fit_time_s_per_curve": result.fit_time_s(),
             },
             context={"result": result},
@@ -324,35 +273,3 @@ class FitTirExperiment(Experiment):
         fig = {"fits": tir.fits, "peaks": tir.peaks}[name](result.context["result"])
         fig.suptitle(_title(plan, name))
         fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
-
-
-def _tir_markdown(plan: Plan, result: tirfit.TirFitResult) -> str:
-    cfg = plan.config
-    loads = "; ".join(
-        f"{cs[0].pressure_label}: "
-        + ", ".join(
-            f"{c.load_N:.0f}" + (f" ({c.load_label})" if c.load_clipped else "") for c in cs
-        )
-        for cs in (result.cases_of(f) for f in result.files)
-    )
-    s_max = ", ".join(sorted({f"{c.slip[-1]:g}" for c in result.cases}))
-    return "\n\n".join(
-        [
-            f"# {cfg.name}: traction curves fitted to .tir Magic Formula Fx0 (braking, mirrored)",
-            *([cfg.description.strip()] if cfg.description.strip() else []),
-            f"Data: `-Fx0(-s, Fz) / Fz` of each file's MagicFormula52 on s = -kappa in "
-            f"[0, {s_max}] ({cfg.num_slips} points), at Fz = "
-            f"{', '.join(f'{x:g}' for x in cfg.loads)} x FNOMIN clipped to [FZMIN, FZMAX]. "
-            f"Loads [N]: {loads}.",
-            "MF mu_pk / s_pk: the .tir model's own peak (braking side). Per curve: rmse and "
-            "max abs error of mu on the samples, fitted peak (`curve.peak()`) and its "
-            "difference d = fit - MF. `*` after an rmse: a parameter not identifiable or at a "
-            "bound; `!`: solver not successful (details in summary.json).",
-            "## Per file and load",
-            result.markdown_wide(),
-            f"## Per curve, over the {len(result.cases)} file x load cases",
-            result.markdown_summary(),
-            "## Every fit",
-            result.markdown_long(),
-        ]
-    )

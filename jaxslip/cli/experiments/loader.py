@@ -8,8 +8,9 @@
   vmapped solve; per speed and load: the time fraction with a wheel off the ground per
   axle and the mean speed loss; plots ``liftoff`` and ``speed_loss``.
 * ``loader_optimise``: :func:`jaxslip.identification.loader_opt.optimise_loader` over the
-parameters of
-  ``optimise.parameters`` (with bounds); plots ``history`` and ``before_after``.
+  parameters of ``optimise.parameters`` (with bounds), then the rides before and after
+  (:func:`~jaxslip.identification.loader_opt.compare_rides`); plots ``history`` and
+  ``before_after``.
 
 Common sections (besides ``name``, ``time``, ``solver``, ``output``)::
 
@@ -28,20 +29,14 @@ import dataclasses
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-import numpy as np
 from pydantic import Field
 
 import jaxslip
 from jaxslip.cli.config import ExperimentConfig, KindSolverSection, Plan
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.fields import Finite, Integer, StrictModel, Text
-from jaxslip.identification.loader_opt import (
-    OPT_PARAMETERS,
-    optimise_loader,
-    ride_metrics,
-    ride_models,
-    ride_too_short,
-)
+from jaxslip.identification import loader_opt
+from jaxslip.identification.loader_opt import OPT_PARAMETERS, ride_too_short
 from jaxslip.io.store import append_jsonl
 from jaxslip.vehicles.roads import ISO8608_GD0
 
@@ -245,60 +240,9 @@ class LoaderOptimiseConfig(_LoaderBase):
     optimise: OptimiseSection
 
 
-TABLE = {
-    "liftoff_rear": "time fraction with a rear wheel below 1 % of its static load",
-    "liftoff_front": "time fraction with a front wheel below 1 % of its static load",
-    "speed_loss_pct": "100 (1 - mean speed / smooth-road mean speed), %",
-}
-
-METRICS = {
-    "liftoff_rear": "time fraction (rough part of the ride) with a rear wheel below 1 % of "
-    "its static load, on the save grid",
-    "liftoff_front": "the same for the front wheels",
-    "mean_speed_kmh": "mean forward speed, km/h",
-    "speed_ratio": "mean speed / the smooth-road twin's mean speed",
-    "rms_seat_acc": "RMS vertical acceleration at the seat, m/s^2",
-    "rms_pitch_acc": "RMS body pitch acceleration, rad/s^2",
-    "min_p_rear": "minimum normalised rear-wheel pressure N / N_static",
-    "min_p_front": "minimum normalised front-wheel pressure",
-}
-
-
 @dataclasses.dataclass
 class _Prepared:
     batch: Any
-
-
-def _dataset(batch, sol, out, rows, name, kind):
-    ds = batch.to_xarray(sol, out)
-    ds.attrs.update(name=name, experiment=kind, vehicle_model="backhoe_loader")
-    return ds
-
-
-def _status(sol) -> MemberStatus:
-    """One status for the config's single member: all its rides (the vmapped batch)."""
-    names = np.asarray(sol.status_names())
-    fails = sol.failures()
-    steps = np.asarray(sol.num_steps)
-    ok = not fails
-    message = "; ".join(f"ride {f['member']}: {f['result']} ({f['message']})" for f in fails)
-    result = "successful" if ok else str(names[fails[0]["member"]])
-    return MemberStatus(
-        ok=ok,
-        result=result,
-        message=message,
-        stats={"num_steps_max": int(steps.max()), "num_rides": int(steps.size)},
-    )
-
-
-def _flat_metrics(table) -> tuple[dict[str, float], dict[str, str]]:
-    values, defs = {}, {}
-    for r in table:
-        tag = f"{r['speed_kmh']:g}kmh_{r['payload_kg']:g}kg"
-        for k in ("liftoff_rear", "liftoff_front", "speed_loss_pct"):
-            values[f"{k}_{tag}"] = r[k]
-            defs[f"{k}_{tag}"] = f"{TABLE[k]}; at {tag}, mean over the road realisations"
-    return values, defs
 
 
 class _RideKind(Experiment):
@@ -318,7 +262,7 @@ class _RideKind(Experiment):
                                cfg.road.fade_in)  # fmt: skip
         if short:
             raise plan.error([Problem(("time", "t1"), short)])
-        batch = ride_models(
+        batch = loader_opt.ride_models(
             self._speeds(cfg),
             cfg.ride.payloads_kg,
             cfg.road.road_class,
@@ -345,68 +289,24 @@ class _RideKind(Experiment):
             )
             sol.ys.block_until_ready()
         with reporter.stage("outputs", "pressures, speeds, lift-off"):
-            rows, out = ride_metrics(batch, sol)
-        ds = _dataset(batch, sol, out, rows, cfg.name, self.name)
-        table = self._table(batch, rows)
-        values, defs = _flat_metrics(table)
+            rows, out = loader_opt.ride_metrics(batch, sol)
+        ds = batch.to_xarray(sol, out)
+        ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model="backhoe_loader")
+        table = loader_opt.speed_table(batch, rows)
+        values, defs = loader_opt.speed_table_metrics(table)
         rides = [dict(r, **m) for r, m in zip(batch.index, rows, strict=True)]
         return RunResult(
             dataset=ds,
-            members=[_status(sol)],
+            members=[MemberStatus(**loader_opt.ride_status(sol))],
             metrics=[values],
             metric_definitions=defs,
-            extra={"table": table, "rides": rides, "ride_metric_definitions": dict(METRICS)},
+            extra={
+                "table": table,
+                "rides": rides,
+                "ride_metric_definitions": dict(loader_opt.RIDE_METRICS),
+            },
             context={"batch": batch, "rows": rows},
         )
-
-    def _table(self, batch, rows) -> list[dict[str, Any]]:
-        """Per speed and load, averaged over the rough-road realisations."""
-        table = []
-        keys = sorted({(r["speed_kmh"], r["payload_kg"]) for r in batch.index})
-        for v, p in keys:
-            idx = [
-                i
-                for i in batch.members(speed_kmh=v, payload_kg=p)
-                if batch.index[i]["realisation"] >= 0 and rows[i]["ok"]
-            ]
-            if not idx:
-                continue
-            table.append(
-                {
-                    "speed_kmh": v,
-                    "payload_kg": p,
-                    "liftoff_rear": float(np.mean([rows[i]["liftoff_rear"] for i in idx])),
-                    "liftoff_front": float(np.mean([rows[i]["liftoff_front"] for i in idx])),
-                    "speed_loss_pct": float(
-                        100.0 * (1.0 - np.mean([rows[i]["speed_ratio"] for i in idx]))
-                    ),
-                    "realisations": len(idx),
-                }
-            )
-        return table
-
-
-def plot_pressures(plan, result, path, dpi, keys, title):
-    """Normalised dynamic pressures of two wheels against time (Fig. 5, 6), first road."""
-    from jaxslip.plot import loader as draw
-
-    ds = result.dataset
-    outs = {k: ds[k].values for k in keys}
-    fig = draw.pressures(result.context["batch"], ds["time"].values, outs, keys,
-                         realisation=plan.config.road.seeds[0],
-                         title=f"{plan.config.name}: {title}")  # fmt: skip
-    fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
-
-
-def plot_speed(plan, result, path, dpi):
-    """Forward speed over the smooth-road twin's mean speed (Fig. 7), first road."""
-    from jaxslip.plot import loader as draw
-
-    ds = result.dataset
-    means = [r["mean_speed_kmh"] / 3.6 for r in result.context["rows"]]
-    fig = draw.speed(result.context["batch"], ds["time"].values, ds["forward_speed"].values,
-                     means, realisation=plan.config.road.seeds[0])  # fmt: skip
-    fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
 
 
 @EXPERIMENTS.register("loader_ride")
@@ -425,14 +325,20 @@ class LoaderRideExperiment(_RideKind):
         return [cfg.ride.speed_kmh]
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
-        if name == "fig5":
-            plot_pressures(plan, result, path, dpi, ["p2", "p4"], "rear wheels (Fig. 5)")
-        elif name == "fig6":
-            plot_pressures(plan, result, path, dpi, ["p1", "p3"], "front wheels (Fig. 6)")
-        elif name == "fig7":
-            plot_speed(plan, result, path, dpi)
-        else:  # pragma: no cover - names are validated in the config
-            raise ValueError(f"unknown plot {name!r}")
+        """:func:`jaxslip.plot.loader.ride_pressures` (``fig5``, ``fig6``) or
+        :func:`~jaxslip.plot.loader.ride_speed` (``fig7``) of the first road, saved."""
+        from jaxslip.plot import loader as draw
+
+        ds, batch = result.dataset, result.context["batch"]
+        road = plan.config.road.seeds[0]
+        if name == "fig7":
+            fig = draw.ride_speed(ds, batch, result.context["rows"], realisation=road)
+        else:
+            keys, what = {"fig5": (["p2", "p4"], "rear wheels (Fig. 5)"),
+                          "fig6": (["p1", "p3"], "front wheels (Fig. 6)")}[name]  # fmt: skip
+            fig = draw.ride_pressures(ds, batch, keys, realisation=road,
+                                      title=f"{plan.config.name}: {what}")  # fmt: skip
+        fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)
 
 
 @EXPERIMENTS.register("loader_speed_sweep")
@@ -508,8 +414,6 @@ class LoaderOptimiseExperiment(Experiment):
         (out / HISTORY).unlink(missing_ok=True)
 
     def run(self, plan: Plan, prepared: Any, reporter: Any) -> RunResult:
-        import xarray as xr
-
         cfg = plan.config
         history = None if prepared is None or prepared.out is None else prepared.out / HISTORY
 
@@ -519,8 +423,6 @@ class LoaderOptimiseExperiment(Experiment):
                 append_jsonl(history, {"evaluation": k + 1, "loss": loss, "params": params})
 
         opt = cfg.optimise
-        bounds = {k: (b.lower, b.upper) for k, b in opt.parameters.items()}
-        initial = {k: b.initial for k, b in opt.parameters.items() if b.initial is not None}
         common = {
             "speed_kmh": opt.speed_kmh,
             "payload_kg": opt.payload_kg,
@@ -535,9 +437,9 @@ class LoaderOptimiseExperiment(Experiment):
             "num_waves": cfg.road.num_waves,
         }
         with reporter.stage("optimise", f"{opt.steps} evaluations (the first compiles)"):
-            res = optimise_loader(
-                bounds,
-                initial=initial,
+            res = loader_opt.optimise_loader(
+                {k: (b.lower, b.upper) for k, b in opt.parameters.items()},
+                initial={k: b.initial for k, b in opt.parameters.items() if b.initial is not None},
                 weights=opt.weights,
                 optimizer=opt.optimizer,
                 learning_rate=opt.learning_rate,
@@ -546,68 +448,13 @@ class LoaderOptimiseExperiment(Experiment):
                 callback=on_evaluation,
                 **common,
             )
-        # Before/after rides (forward solves) for the plots and the dataset.
         with reporter.stage("rides", "rides at the initial and the chosen parameters"):
-            batches = {}
-            for label, p in (("before", res.initial_params), ("after", res.params)):
-                params = dict(common["params"])
-                speed = p.get("speed_kmh", opt.speed_kmh)
-                for k, v in p.items():
-                    if k == "ballast_x":
-                        params["ballast_position"] = (v, 0.0, 0.0)
-                    elif k != "speed_kmh":
-                        params[k] = v
-                alpha = params.pop("alpha")
-                b = ride_models([speed], [opt.payload_kg], cfg.road.road_class, cfg.road.seeds,
-                                alpha=alpha, smooth=False, num_waves=cfg.road.num_waves,
-                                fade_in=cfg.road.fade_in, start=cfg.road.start,
-                                params=params)  # fmt: skip
-                s = jaxslip.simulate_batch(b.models, t1=cfg.time.t1, n_save=cfg.time.n_save,
-                                           config=cfg.solver.config)  # fmt: skip
-                rows, out = ride_metrics(b, s)
-                batches[label] = (b, s, rows, out)
-        b, s, _, out_b = batches["before"]
-        b_a, s_a, _, out_a = batches["after"]
-        keys = ("p1", "p2", "p3", "p4", "seat_acc_z", "pitch_acc", "forward_speed")
-        parts = []
-        for label, (bb, ss, out) in (("before", (b, s, out_b)), ("after", (b_a, s_a, out_a))):
-            d = bb.to_xarray(ss, {k: out[k] for k in keys})[list(keys)]
-            # (the speed may be an optimised parameter: the two rides' speeds differ)
-            d = d.drop_vars(["speed_kmh", "payload_kg"])
-            parts.append(d.rename({k: f"{k}_{label}" for k in keys}))
-        ds = xr.merge(
-            [*parts, b_a.to_xarray(s_a)[["status"]].drop_vars(["speed_kmh", "payload_kg"])],
-            compat="no_conflicts",
-            join="exact",
-        )
+            rides = loader_opt.compare_rides(res, **common)
+        ds = rides.dataset
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model="backhoe_loader")
-        st = _status(s_a)
-        members = [
-            MemberStatus(ok=res.success and st.ok, result=res.status if st.ok else st.result,
-                         message=res.message if st.ok else st.message, stats=st.stats)
-        ]  # fmt: skip
-        keys = [k for k in METRICS if k != "speed_ratio"]
-        rb_all, ra_all = batches["before"][2], batches["after"][2]
-        metrics = [
-            {f"{k}_before": float(np.mean([r[k] for r in rb_all])) for k in keys}
-            | {f"{k}_after": float(np.mean([r[k] for r in ra_all])) for k in keys}
-        ]
-        defs = {f"{k}_{w}": f"{v} ({w} the optimisation, mean over the realisations)"
-                for k, v in METRICS.items()
-                for w in ("before", "after") if k != "speed_ratio"}  # fmt: skip
-        extra = {
-            "status": res.status,
-            "message": res.message,
-            "params": res.params,
-            "initial_params": res.initial_params,
-            "loss": res.loss,
-            "initial_loss": res.initial_loss,
-            "parts": res.parts,
-            "initial_parts": res.initial_parts,
-            "loss_history": res.history["loss"].tolist(),
-            "best_iteration": res.best_iteration,
-        }
-        return RunResult(ds, members, metrics, defs, extra=extra, context={"result": res})
+        values, defs = rides.metrics()
+        return RunResult(ds, [MemberStatus(**rides.status)], [values], defs,
+                         extra=res.summary(), context={"result": res})  # fmt: skip
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
         from jaxslip.plot import loader as draw

@@ -83,13 +83,12 @@ from jaxslip.cli.experiments.closed_loop import (
     RobotBuilder,
     RobotSolverSection,
     RobotSweepConfig,
-    _outputs_batch,
 )
 from jaxslip.cli.fields import Allowed, StrictModel, Text, _fail, _fail_at, _finite_number, _got
+from jaxslip.control import runs
 
 __all__ = [
     "METRIC_DEFINITIONS",
-    "ERROR_DYNAMICS_DEFINITIONS",
     "RobotConfig",
     "RobotExperiment",
     "SWEEP_STORE",
@@ -119,23 +118,6 @@ METRIC_DEFINITIONS = {
     ),
 }
 """Key figures per member (``jaxslip.control.metrics.tracking_metrics``), as in ``summary.json``."""
-
-ERROR_DYNAMICS_DEFINITIONS = {
-    "max_lyapunov_bound": (
-        "max over time of ||[A]^-1 D|| = ||K_p^-1 f_d|| (eq. (21)); ||Y|| decreases while "
-        "it is above this bound (mixed units of (E, Edot), as in the paper)"
-    ),
-    "max_error_norm": "max over time of ||Y|| = ||(E, Edot)|| (eq. (19))",
-    "min_traction_margin": (
-        "min over wheels and time of 1 - |F_req| / (mu_peak N_i), F_req the traction for zero "
-        "disturbance (eq. (22)); negative: the ground cannot give it"
-    ),
-    "fraction_negative_margin": (
-        "fraction of [t0, t1] during which some wheel's traction margin is negative "
-        "(trapezoidal rule on the save grid)"
-    ),
-}
-"""Error-dynamics figures per member (model-based law on the slipping robot)."""
 
 _STATE_NAMES = (
     "X", "Y", "psi", "V1", "V2", "psidot", "theta1", "theta2", "theta3",
@@ -257,11 +239,6 @@ def _identity(resolved: Mapping[str, Any]) -> dict[str, Any]:
     keep = out.get("keep_trajectories") if isinstance(out, Mapping) else None
     data["output"] = {"keep_trajectories": keep}
     return yaml.safe_load(dump_yaml(data))  # plain YAML data, as read back from a file
-
-
-def _scalar_or_list(a: Any) -> float | list[float]:
-    a = np.asarray(a, dtype=np.float64)
-    return float(a) if a.ndim == 0 else a.tolist()
 
 
 def _is_number(v: Any) -> bool:
@@ -569,16 +546,13 @@ class RobotExperiment(Experiment):
         with reporter.stage("outputs", "evaluating derived outputs"):
             ds, ed_figures = self._dataset(plan, prepared, sds, params, ok_mask, ts)
 
+        loops = [
+            jaxslip.ClosedLoop(c.model.module, c.controller.module, c.reference.module)
+            for c in (m.config for m in plan.members)
+        ]
         member_extra = []
-        for k, member in enumerate(plan.members):
-            ctrl = member.config.controller.module
-            plant = member.config.model.module
-            eff: dict[str, Any] = {"kp": _scalar_or_list(ctrl.kp), "kv": _scalar_or_list(ctrl.kv)}
-            if isinstance(ctrl, jaxslip.CartesianPID):
-                eff["ki"] = _scalar_or_list(ctrl.ki)
-            if isinstance(plant, jaxslip.OmniRobot):
-                eff["wheel_loads_N"] = _scalar_or_list(plant.wheel_loads)
-            extra = {"effective_parameters": eff}
+        for k, loop in enumerate(loops):
+            extra = {"effective_parameters": runs.effective_parameters(loop)}
             if ed_figures is not None:
                 extra["error_dynamics"] = ed_figures[k]
             member_extra.append(extra)
@@ -600,14 +574,24 @@ class RobotExperiment(Experiment):
             },
         }
         if ed_figures is not None:
-            extra["error_dynamics_definitions"] = dict(ERROR_DYNAMICS_DEFINITIONS)
+            extra["error_dynamics_definitions"] = dict(
+                jaxslip.control.analysis.ERROR_DYNAMICS_FIGURES
+            )
         if cfg.compare is not None:
             extra["compare"] = {
                 "table": cfg.compare.table,
                 "source": cfg.compare.source,
                 "metrics": list(cfg.compare.paper),
             }
-            extra[cfg.compare.table] = self._comparison(plan, cfg.compare, metrics, member_extra)
+            extra[cfg.compare.table] = runs.paper_comparison(
+                loops,
+                metrics,
+                cfg.compare.paper,
+                labels=[plan.label(m) for m in plan.members],
+                parameters=[
+                    {plan.coord_names[p]: v for p, v in m.values.items()} for m in plan.members
+                ],
+            )
         return RunResult(
             dataset=ds,
             members=statuses,
@@ -616,24 +600,6 @@ class RobotExperiment(Experiment):
             extra=extra,
             context={"sweep": res, "prepared": prepared, "ok": ok_mask},
         )
-
-    def _comparison(self, plan, compare, metrics, member_extra) -> list[dict[str, Any]]:
-        rows = []
-        for k, member in enumerate(plan.members):
-            row: dict[str, Any] = {"member": k, "label": plan.label(member)}
-            row.update({plan.coord_names[p]: v for p, v in member.values.items()})
-            curve = member.config.model.module
-            curve = getattr(curve, "curve", None)
-            if "mu_peak" not in row and curve is not None and hasattr(curve, "mu_peak"):
-                row["mu_peak"] = _scalar_or_list(curve.mu_peak)
-            eff = member_extra[k]["effective_parameters"]
-            row.setdefault("kp", eff["kp"])
-            row.setdefault("kv", eff["kv"])
-            for name, vals in compare.paper.items():
-                row[name] = metrics[k][name]
-                row[f"paper_{name}"] = vals[k]
-            rows.append(row)
-        return rows
 
     def _dataset(self, plan, prepared: _Prepared, sds, params, ok_mask, ts):
         """The named dataset of ``trajectories.zarr`` (and the error-dynamics figures)."""
@@ -665,24 +631,19 @@ class RobotExperiment(Experiment):
         data_vars["num_steps"] = (("member",), np.asarray(sds["num_steps"].values, np.int64), {})
         ed_figures = None
         if prepared.keep:
-            ys = np.asarray(sds["ys"].values)
-            coords["time"] = ("time", ts, {"units": "s"})
-            model0 = prepared.builder.model({k: v[0] for k, v in params.items()})
-            units = dict(zip(model0.state_names, model0.state_units, strict=True))
-            units |= model0.output_units()
-            for i, name in enumerate(model0.state_names):
-                data_vars[name] = (("member", "time"), ys[..., i], {"units": units[name]})
             with jaxslip.float64_mode():
+                # Built in float64: kv = 2 sqrt(kp) traced in float32 would be rounded.
                 jp = {k: jnp.asarray(v) for k, v in params.items()}
-                outs = _outputs_batch(prepared.builder, jp, jnp.asarray(ts), jnp.asarray(ys))
-                # Built in float64 too: kv = 2 sqrt(kp) traced in float32 would be rounded.
                 models = eqx.filter_vmap(prepared.builder.model)(jp)
-            for name, v in outs.items():
-                data_vars[name] = (("member", "time"), np.asarray(v), {"units": units[name]})
+            traj = runs.runs_dataset(
+                models, ts, sds["ys"].values, error_dynamics=prepared.error_dynamics
+            )
+            coords["time"] = traj["time"].variable
+            data_vars |= {k: traj[k].variable for k in traj.data_vars}
             if prepared.error_dynamics:
-                ed_ds = jaxslip.control.analysis.error_dynamics_dataset(models, ts, ys)
-                ed_figures = self._ed_figures(ed_ds, ts, ok_mask, cfg)
-                data_vars |= {k: ed_ds[k].variable for k in ed_ds.data_vars}
+                ed_figures = jaxslip.control.analysis.error_dynamics_figures(
+                    traj, ok=ok_mask, t0=cfg.time.t0, t1=cfg.time.t1
+                )
         ds = xr.Dataset(data_vars, coords=coords)
         ds.attrs.update(
             name=cfg.name,
@@ -694,27 +655,6 @@ class RobotExperiment(Experiment):
             sweep_store=SWEEP_STORE,
         )
         return ds, ed_figures
-
-    @staticmethod
-    def _ed_figures(ed, ts, ok_mask, cfg) -> list[dict[str, float | None]]:
-        span = float(cfg.time.t1 - cfg.time.t0)
-        out = []
-        margins = np.stack([ed[f"traction_margin{i}"].values for i in (1, 2, 3)], axis=-1)
-        for k in range(ed.sizes["member"]):
-            if not ok_mask[k]:
-                out.append(dict.fromkeys(ERROR_DYNAMICS_DEFINITIONS))
-                continue
-            margin = margins[k]
-            neg = np.any(margin < 0, axis=-1).astype(np.float64)
-            frac = float(np.sum(0.5 * (neg[1:] + neg[:-1]) * np.diff(ts))) / span
-            figs = {
-                "max_lyapunov_bound": float(np.max(ed["lyapunov_bound"].values[k])),
-                "max_error_norm": float(np.max(ed["error_norm"].values[k])),
-                "min_traction_margin": float(np.min(margin)),
-                "fraction_negative_margin": frac,
-            }
-            out.append({k2: (v if math.isfinite(v) else None) for k2, v in figs.items()})
-        return out
 
     # ---------------------------------------------------------------- plots
 

@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from jaxtyping import Float
 from pydantic import Field
 
 import jaxslip
@@ -35,14 +34,13 @@ from jaxslip.cli.errors import Problem
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.fields import Finite
 from jaxslip.cli.specs import ModuleSpec, registry_field
+from jaxslip.simulation.metrics import WHEEL_METRIC_DEFINITIONS, wheel_run_metrics
 
 __all__ = [
-    "METRIC_DEFINITIONS",
     "SingleWheelConfig",
     "SingleWheelExperiment",
     "SingleWheelModelConfig",
     "plot_fig4",
-    "wheel_metrics",
 ]
 
 VEHICLE = "single_wheel"
@@ -101,61 +99,6 @@ class SingleWheelConfig(ExperimentConfig):
     initial_state: state_spec(_Wheel) = Field(default_factory=state_spec(_Wheel))
 
 
-METRIC_DEFINITIONS = {
-    "peak_abs_slip": "max |slip| over the save grid (dimensionless)",
-    "final_v_over_r_thetadot": "v / (r thetadot) at t1 (1 = rolling; null if thetadot = 0)",
-    "time_beyond_peak_s": (
-        "time with |slip| > the curve's peak slip (curve.peak()[0]), s: the trapezoidal "
-        "integral of the indicator on the save grid, so resolved to about one save-grid "
-        "spacing (time.dt_s) per crossing"
-    ),
-    "max_deviation_from_rolling_rad_s": "max |thetadot - v/r| over the save grid, rad/s",
-    "curve_peak_slip": "slip at the traction curve's peak, curve.peak()[0] (dimensionless)",
-    "curve_peak_mu": "adhesion coefficient at the curve's peak (dimensionless)",
-    "peak_abs_mu": "max |mu| used over the save grid (dimensionless)",
-    "final_x_m": "x at t1, m",
-    "final_v_m_s": "v at t1, m/s",
-    "final_thetadot_rad_s": "thetadot at t1, rad/s",
-}
-"""Key figures of :func:`wheel_metrics`, as written to ``summary.json``."""
-
-
-def wheel_metrics(
-    ts: Float[np.ndarray, " n"],
-    x: Float[np.ndarray, " n"],
-    v: Float[np.ndarray, " n"],
-    thetadot: Float[np.ndarray, " n"],
-    slip: Float[np.ndarray, " n"],
-    mu: Float[np.ndarray, " n"],
-    radius: float,
-    peak: tuple[float, float],
-) -> dict[str, float | None]:
-    """Key figures of one trajectory (see :data:`METRIC_DEFINITIONS`).
-
-    Arguments:
-        ts: save times, s, shape ``(n,)``.
-        x, v, thetadot: states at ``ts`` (m, m/s, rad/s).
-        slip, mu: slip and adhesion coefficient at ``ts`` (dimensionless).
-        radius: wheel radius, m.
-        peak: ``(slip, mu)`` at the traction curve's peak.
-    """
-    v_over_r = v / radius
-    beyond = (np.abs(slip) > peak[0]).astype(np.float64)
-    final_ratio = v_over_r[-1] / thetadot[-1] if thetadot[-1] != 0 else None
-    return {
-        "peak_abs_slip": float(np.max(np.abs(slip))),
-        "final_v_over_r_thetadot": None if final_ratio is None else float(final_ratio),
-        "time_beyond_peak_s": float(np.trapezoid(beyond, ts)),
-        "max_deviation_from_rolling_rad_s": float(np.max(np.abs(thetadot - v_over_r))),
-        "curve_peak_slip": float(peak[0]),
-        "curve_peak_mu": float(peak[1]),
-        "peak_abs_mu": float(np.max(np.abs(mu))),
-        "final_x_m": float(x[-1]),
-        "final_v_m_s": float(v[-1]),
-        "final_thetadot_rad_s": float(thetadot[-1]),
-    }
-
-
 @dataclasses.dataclass
 class _Prepared:
     models: Any  # the members' wheels, stacked along a leading axis
@@ -197,7 +140,6 @@ class SingleWheelExperiment(Experiment):
         return _Prepared(models, y0, modules)
 
     def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
-        import equinox as eqx
         import jax
 
         cfg = plan.config
@@ -218,19 +160,14 @@ class SingleWheelExperiment(Experiment):
                 progress=reporter.interactive,  # diffrax's tqdm bar over time, on a terminal
             )
             jax.block_until_ready(sol.ys)
-        ys = np.asarray(sol.ys)
         names = np.asarray(sol.status_names())
         codes = np.asarray(sol.result_codes())
         with reporter.stage("outputs", "evaluating derived outputs"):
             ds = sol.to_xarray(prepared.models)
-            with jaxslip.float64_mode():
-                peak_slip, peak_mu = eqx.filter_vmap(lambda c: c.peak())(prepared.models.curve)
-            peak_slip, peak_mu = np.asarray(peak_slip), np.asarray(peak_mu)
+            metrics = wheel_run_metrics(sol, prepared.models, ds)
         if not (codes == 0).any():  # no member saved the grid (a failed one's may be inf)
             ds = ds.assign_coords(time=np.linspace(cfg.time.t0, cfg.time.t1, cfg.time.n_save))
             ds["time"].attrs["units"] = "s"
-        ts = ds["time"].values
-        outs = {k: ds[k].values for k in prepared.modules[0].output_units()}
         failures = {f["member"]: f["message"] for f in sol.failures()}
         steps = {
             "num_steps": np.asarray(sol.num_steps),
@@ -240,8 +177,8 @@ class SingleWheelExperiment(Experiment):
         ds = ds.assign_coords(plan.sweep_coords())
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model=VEHICLE)
 
-        statuses, metrics, extra = [], [], []
-        for k, member in enumerate(plan.members):
+        statuses, extra = [], []
+        for k in range(n):
             ok = bool(codes[k] == 0)
             statuses.append(
                 MemberStatus(
@@ -251,38 +188,12 @@ class SingleWheelExperiment(Experiment):
                     stats={key: int(val[k]) for key, val in steps.items()},
                 )
             )
-            wheel = prepared.modules[k]
-            if ok:
-                metrics.append(
-                    wheel_metrics(
-                        ts,
-                        ys[k, :, 0],
-                        ys[k, :, 1],
-                        ys[k, :, 3],
-                        outs["slip"][k],
-                        outs["mu"][k],
-                        float(member.config.model.radius),
-                        (float(peak_slip[k]), float(peak_mu[k])),
-                    )
-                )
-            else:
-                metrics.append(dict.fromkeys(METRIC_DEFINITIONS))
-            extra.append(
-                {
-                    "effective_parameters": {
-                        "mass_kg": float(wheel.mass),
-                        "radius_m": float(wheel.radius),
-                        "inertia_kg_m2": float(wheel.inertia),
-                        "normal_load_N": float(wheel.normal_load),
-                        "slip_eps_rad_s": float(wheel.slip_eps),
-                    }
-                }
-            )
+            extra.append({"effective_parameters": prepared.modules[k].effective_parameters()})
         return RunResult(
             dataset=ds,
             members=statuses,
             metrics=metrics,
-            metric_definitions=dict(METRIC_DEFINITIONS),
+            metric_definitions=dict(WHEEL_METRIC_DEFINITIONS),
             extra={"member_extra": extra},
             context={"solution": sol, "models": prepared.models},
         )

@@ -17,7 +17,6 @@ import math
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-import equinox as eqx
 import numpy as np
 from pydantic import Field, model_validator
 
@@ -29,16 +28,13 @@ from jaxslip.cli.experiments._sonar_common import (
     EerufTiming,
     SonarNoiseConfig,
     SonarRingConfig,
-    _conventional_period,
-    _finite_or_none,
     _period_problem,
 )
 from jaxslip.cli.experiments.base import EXPERIMENTS, Experiment, MemberStatus, RunResult
 from jaxslip.cli.experiments.closed_loop import RobotModelConfig
 from jaxslip.cli.fields import Finite, FiniteList, Integer, StrictModel, Text, _fail_at
 from jaxslip.cli.specs import ModuleSpec
-from jaxslip.sensing import sonar
-from jaxslip.sensing.avoidance import AvoidanceLaw
+from jaxslip.sensing import avoidance, sonar
 
 __all__ = [
     "AvoidanceConfig",
@@ -72,7 +68,7 @@ class AvoidanceConfig(ModuleSpec):
         n_headings: candidate headings around the circle.
     """
 
-    target: ClassVar = AvoidanceLaw
+    target: ClassVar = avoidance.AvoidanceLaw
 
     goal: FiniteList(length=2) = Field(
         default_factory=lambda: [15.0, 0.0], description="[X, Y] to reach, m"
@@ -125,9 +121,7 @@ class CourseConfig(StrictModel):
     def world(self, seed: int) -> sonar.World:
         import jax
 
-        from jaxslip.sensing.avoidance import pole_course
-
-        return pole_course(
+        return avoidance.pole_course(
             jax.random.key(100 + seed), rows=self.rows, spacing=self.spacing, gap=self.gap,
             diameter=self.pole_diameter, jitter=self.jitter, corridor=self.corridor,
         )  # fmt: skip
@@ -278,35 +272,13 @@ class SonarCourseConfig(ExperimentConfig):
         if s.T_p is not None:
             return float(s.T_p)
         dt = self.time.dt
-        return float(math.ceil(_conventional_period(self.ring.module) / dt - 1e-9) * dt)
+        return float(math.ceil(sonar.crosstalk_free_period(self.ring.module) / dt - 1e-9) * dt)
 
     def schedule(self, s: CourseSetup) -> sonar.AbstractSchedule:
         tp = self.period(s)
         if s.schedule == "eeruf":
             return self.timing.eeruf(tp, self.ring.n_sensors)
         return self.timing.conventional(tp)
-
-
-COURSE_METRICS = {
-    "poles_touched": "distinct poles whose surface came within the body radius at a control "
-    "step's end (collisions; resolution one control step), mean over the course seeds",
-    "max_lateral_deviation_m": "max |Y - start Y| along the path, m, mean over the seeds",
-    "time_to_goal_s": "first step end within course.goal_tolerance of the goal, s, mean over "
-    "the seeds that reached it (null: none did; resolution time.dt)",
-    "reached_goal_fraction": "fraction of the course seeds that reached the goal",
-    "path_length_m": "length of the path (step ends), m, mean over the seeds",
-    "min_clearance_m": "smallest distance from the body edge to a pole surface, m, over the "
-    "seeds (negative: collision)",
-    "accepted_erroneous_readings": "erroneous readings passed on to the law per run, mean "
-    "over the seeds",
-    "max_abs_slip": "largest |slip| of the three wheels over the runs (dimensionless)",
-}
-
-
-def _result_names() -> dict[int, str]:
-    import diffrax
-
-    return {int(item._value): name for name, item in diffrax.RESULTS._name_to_item.items()}
 
 
 @dataclasses.dataclass
@@ -319,15 +291,17 @@ class _CoursePrepared:
 
 @EXPERIMENTS.register("sonar_course")
 class SonarCourseExperiment(Experiment):
-    """The slipping omni robot through thin poles, fed by the sonar ring (run_course).
+    """The slipping omni robot through thin poles, fed by the sonar ring
+    (:func:`jaxslip.sensing.avoidance.run_courses`).
 
     Members: the sweep points of ``model`` (e.g. ``model.traction.mu_peak``); each runs every
     set-up of ``setups`` on every course seed (vmapped over members and seeds, one compile
     per set-up). :class:`jaxslip.sensing.avoidance.CourseResult` has no status field: a member's
-    ``ok`` is derived from its per-step diffrax result codes (``CourseResult.result``), true
-    when every control step's solve of every set-up and seed returned 0 (successful);
-    otherwise its ``result`` names the first failing code and ``stats.failed_steps`` counts
-    them. Collisions do not make a member fail: they are results (``poles_touched``).
+    ``ok`` is derived from its per-step diffrax result codes
+    (:func:`jaxslip.sensing.avoidance.course_statuses`), true when every control step's solve
+    of every set-up and seed returned 0 (successful); otherwise its ``result`` names the first
+    failing code and ``stats.failed_steps`` counts them. Collisions do not make a member
+    fail: they are results (``poles_touched``).
     """
 
     name: ClassVar[str] = "sonar_course"
@@ -372,165 +346,41 @@ class SonarCourseExperiment(Experiment):
             return self._run(plan, prepared, reporter)
 
     def _run(self, plan: Plan, prepared: _CoursePrepared, reporter: Any) -> RunResult:
-        import jax
-        import xarray as xr
-
-        from jaxslip.sensing.avoidance import run_course
-
         cfg = plan.config
         ring, noise, law = cfg.ring.module, cfg.noise.module, cfg.avoidance.module
-        dt, t1 = cfg.time.dt, cfg.time.t1
-        seeds = np.asarray(cfg.course.seeds)
-        start = np.asarray([*cfg.course.start, 0.0], dtype=np.float64)
-        solver = cfg.solver.config
+        start = [*cfg.course.start, 0.0]
         n_mem, n_seed = len(plan.members), len(cfg.course.seeds)
-        traces = {}
+        runs = {}
         for label, sch in prepared.schedules.items():
-
-            def one(plant, world, seed, sch=sch):
-                return run_course(
-                    jax.random.key(seed), plant, ring, sch, noise, world, law, start, dt, t1,
-                    body_radius=cfg.course.body_radius, solver=solver,
-                )  # fmt: skip
-
-            f = eqx.filter_jit(
-                eqx.filter_vmap(
-                    eqx.filter_vmap(one, in_axes=(None, eqx.if_array(0), 0)),
-                    in_axes=(eqx.if_array(0), None, None),
-                )
-            )
             with reporter.stage(
                 f"course_{label}",
                 f"{label} (T_p = {float(sch.T_p):g} s): {n_mem} member(s) x {n_seed} course "
                 f"seed(s), {cfg.time.n_steps} control steps (compiles first)",
             ):
-                with float64_mode():
-                    r = f(prepared.plants, prepared.worlds, seeds)
-                    traces[label] = jax.tree.map(np.asarray, r)
-
-        labels = list(traces)
-        stack = {k: np.stack([getattr(traces[s], k) for s in labels], axis=1)
-                 for k in ("pose", "speed", "clearance", "errors", "fired", "slip", "result",
-                           "contacts")}  # fmt: skip
-        # (member, setup, seed, step)
-        pose = stack["pose"]
-        t = np.asarray(traces[labels[0]].t)[0, 0]
-        goal = np.asarray(cfg.avoidance.goal)
-        reached = np.hypot(pose[..., 0] - goal[0], pose[..., 1] - goal[1]) <= (
-            cfg.course.goal_tolerance
-        )
-        t_goal = np.where(reached.any(-1), t[np.argmax(reached, axis=-1)], np.nan)
-        dev = np.abs(pose[..., 1] - cfg.course.start[1]).max(-1)
-        seg = np.hypot(np.diff(pose[..., 0], axis=-1), np.diff(pose[..., 1], axis=-1))
-        length = seg.sum(-1) + np.hypot(pose[..., 0, 0] - cfg.course.start[0],
-                                        pose[..., 0, 1] - cfg.course.start[1])  # fmt: skip
-        touched = stack["contacts"][..., -1]
-        acc_err = stack["errors"].sum(-1)
-        codes = stack["result"].astype(np.int64)
-
-        names = _result_names()
-        data: dict[str, Any] = {}
-        dims = ("member", "setup", "seed", "step")
-        for i, (nm, unit) in enumerate((("X", "m"), ("Y", "m"), ("psi", "rad"))):
-            data[nm] = (dims, pose[..., i], {"units": unit})
-        units = {"speed": "m/s", "clearance": "m", "errors": "1", "fired": "1", "slip": "1",
-                 "contacts": "1"}  # fmt: skip
-        for k, u in units.items():
-            data[k] = (dims, stack[k], {"units": u})
-        data["result"] = (
-            dims,
-            codes.astype(np.int16),
-            {"long_name": "diffrax result code of the step's solve (0 = ok)"},
-        )
-        per = {
-            "poles_touched": touched,
-            "max_lateral_deviation_m": dev,
-            "time_to_goal_s": t_goal,
-            "path_length_m": length,
-            "accepted_erroneous_readings": acc_err,
-        }
-        for k, v in per.items():
-            data[k] = (("member", "setup", "seed"), v)
-        member_ok = np.all(codes == 0, axis=(1, 2, 3))
-        data["status"] = (
-            ("member",),
-            np.where(member_ok, 0, 1).astype(np.int16),
-            {"long_name": "0: every control step's solve of the member was successful"},
-        )
-        coords: dict[str, Any] = {
-            "member": ("member", np.arange(n_mem)),
-            "setup": ("setup", np.asarray(labels)),
-            "seed": ("seed", np.asarray(cfg.course.seeds)),
-            "step": ("step", np.arange(t.size)),
-            "time": ("step", t, {"units": "s", "long_name": "control step end time"}),
-            "T_p": ("setup", [float(prepared.schedules[s].T_p) for s in labels], {"units": "s"}),
-        }
-        for path in plan.sweep_paths:
-            vals = [m.values[path] for m in plan.members]
-            numeric = all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals)
-            arr = (
-                np.asarray(vals, dtype=np.float64)
-                if numeric
-                else np.asarray([str(v) for v in vals])
-            )
-            coords[plan.coord_names[path]] = ("member", arr, {"config_path": path})
-        ds = xr.Dataset(data, coords=coords)
+                runs[label] = avoidance.run_courses(
+                    prepared.plants, prepared.worlds, cfg.course.seeds, ring, sch, noise, law,
+                    start, cfg.time.dt, cfg.time.t1, body_radius=cfg.course.body_radius,
+                    solver=cfg.solver.config,
+                )  # fmt: skip
+        T_p = {s: float(sch.T_p) for s, sch in prepared.schedules.items()}
+        ds = avoidance.courses_dataset(runs, T_p, cfg.course.seeds, start=cfg.course.start,
+                                       goal=cfg.avoidance.goal,
+                                       goal_tolerance=cfg.course.goal_tolerance)  # fmt: skip
+        ds = ds.assign_coords(plan.sweep_coords())
         ds.attrs.update(name=cfg.name, experiment=self.name, vehicle_model="omni_robot")
-
-        statuses, metrics, member_extra = [], [], []
-        defs = {
-            f"{s}.{k}": f"{s} (T_p = {float(prepared.schedules[s].T_p):g} s): {v}"
-            for s in labels
-            for k, v in COURSE_METRICS.items()
-        }
-        for k in range(n_mem):
-            bad = codes[k][codes[k] != 0]
-            ok = bool(member_ok[k])
-            n_bad = int(bad.size)
-            statuses.append(
-                MemberStatus(
-                    ok=ok,
-                    result="successful" if ok else names.get(int(bad[0]), str(int(bad[0]))),
-                    message="" if ok else f"{n_bad} control step solve(s) not successful",
-                    stats={"failed_steps": n_bad, "steps": int(codes[k].size)},
-                )
-            )
-            m: dict[str, float | None] = {}
-            runs: dict[str, Any] = {}
-            for j, s in enumerate(labels):
-                tg = t_goal[k, j]
-                m[f"{s}.poles_touched"] = float(touched[k, j].mean())
-                m[f"{s}.max_lateral_deviation_m"] = float(dev[k, j].mean())
-                m[f"{s}.time_to_goal_s"] = (
-                    _finite_or_none(np.nanmean(tg)) if np.isfinite(tg).any() else None
-                )
-                m[f"{s}.reached_goal_fraction"] = float(np.isfinite(tg).mean())
-                m[f"{s}.path_length_m"] = float(length[k, j].mean())
-                m[f"{s}.min_clearance_m"] = float(stack["clearance"][k, j].min())
-                m[f"{s}.accepted_erroneous_readings"] = float(acc_err[k, j].mean())
-                m[f"{s}.max_abs_slip"] = float(stack["slip"][k, j].max())
-                runs[s] = {
-                    "T_p_s": float(prepared.schedules[s].T_p),
-                    "poles_touched": touched[k, j].tolist(),
-                    "max_lateral_deviation_m": dev[k, j].tolist(),
-                    "time_to_goal_s": [_finite_or_none(x) for x in tg],
-                    "accepted_erroneous_readings": acc_err[k, j].tolist(),
-                    "min_clearance_m": stack["clearance"][k, j].min(-1).tolist(),
-                }
-            metrics.append(m)
-            member_extra.append({"runs_per_seed": runs})
+        metrics, defs = avoidance.course_metrics(ds)
         return RunResult(
             dataset=ds,
-            members=statuses,
+            members=[MemberStatus(**st) for st in avoidance.course_statuses(ds)],
             metrics=metrics,
             metric_definitions=defs,
             extra={
-                "member_extra": member_extra,
-                "time": {"t1_s": t1, "dt_s": dt, "n_steps": cfg.time.n_steps},
+                "member_extra": [{"runs_per_seed": r} for r in avoidance.course_runs(ds)],
+                "time": {"t1_s": cfg.time.t1, "dt_s": cfg.time.dt, "n_steps": cfg.time.n_steps},
                 "effective": {
                     "T_wind_s": float(ring.T_wind),
-                    "setups_T_p_s": {s: float(prepared.schedules[s].T_p) for s in labels},
-                    "conventional_crosstalk_free_T_p_s": _conventional_period(ring),
+                    "setups_T_p_s": T_p,
+                    "conventional_crosstalk_free_T_p_s": sonar.crosstalk_free_period(ring),
                     "poles_per_course": int(prepared.world0.circles.shape[0]),
                 },
                 "status_note": "ok per member: every control step's diffrax solve (all set-ups "
@@ -540,24 +390,15 @@ class SonarCourseExperiment(Experiment):
         )
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:
-        """:func:`jaxslip.plot.sonar.course` (course seed 0), titled and saved."""
+        """:func:`jaxslip.plot.sonar.course_paths` (course seed 0), titled and saved."""
         from jaxslip.plot import sonar as draw
 
-        ds, cfg = result.dataset, plan.config
-        body = cfg.course.body_radius or cfg.ring.ring_radius
-        panels = {}
-        for j, s in enumerate(str(s) for s in ds["setup"].values):
-            runs = []
-            for k in range(ds.sizes["member"]):
-                lab = plan.label(plan.members[k]) if plan.sweep_paths else cfg.name
-                touched = int(ds["poles_touched"].values[k, j, 0])
-                xy = np.stack([ds["X"].values[k, j, 0], ds["Y"].values[k, j, 0]], axis=-1)
-                runs.append((f"{lab} ({touched} poles touched)", xy))
-            tp = float(ds["T_p"].values[j])
-            name = (f"{s} (T_p = {tp:g} s), course seed {int(ds['seed'].values[0])}; "
-                    f"body radius {body:g} m")  # fmt: skip
-            panels[name] = runs
-        fig = draw.course(result.context["world0"], panels, start=cfg.course.start,
-                          goal=cfg.avoidance.goal, corridor=cfg.course.corridor,
-                          title=_title(plan, "paths through the poles"))  # fmt: skip
+        cfg = plan.config
+        labels = [plan.label(m) if plan.sweep_paths else cfg.name for m in plan.members]
+        fig = draw.course_paths(
+            result.dataset, result.context["world0"], member_labels=labels,
+            body_radius=cfg.course.body_radius or cfg.ring.ring_radius, start=cfg.course.start,
+            goal=cfg.avoidance.goal, corridor=cfg.course.corridor,
+            title=_title(plan, "paths through the poles"),
+        )  # fmt: skip
         fig.savefig(path, dpi=dpi)  # the format from the suffix (output.format)

@@ -1,8 +1,9 @@
 """``sonar_rates``: Monte-Carlo error rates of conventional firing and EERUF against the
-firing rate (:func:`jaxslip.sensing.sonar.monte_carlo` in random rooms, both schedules on the same
-scenes and noise draws, as :func:`jaxslip.sensing.sonar.rate_sweep` does, with configurable EERUF
-delays). Writes the table ``rates.md`` (every rate with its standard error) and the plot
-``rates`` (erroneous readings passed on and true obstacles missed, against ``1 / T_p``).
+firing rate (:func:`jaxslip.sensing.sonar.pooled_rate_sweep`: random rooms, both schedules on
+the same scenes and noise draws, configurable EERUF delays; its dataset, table and key
+figures from the library). Writes the table ``rates.md`` (every rate with its standard
+error) and the plot ``rates`` (erroneous readings passed on and true obstacles missed,
+against ``1 / T_p``).
 
 ``sonar_rates`` adds ``room`` (the random scenes) and ``monte_carlo`` (``seeds``, ``trials``,
 ``periods``); it solves no ODE, so it takes no ``time``, ``solver`` or ``sweep``. The ``ring``,
@@ -16,18 +17,15 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
-import numpy as np
 from pydantic import Field, model_validator
 
-from jaxslip._precision import float64_entry, float64_mode
+from jaxslip._precision import float64_mode
 from jaxslip.cli.config import ExperimentConfig, Plan
 from jaxslip.cli.experiments._fitting_common import _title
 from jaxslip.cli.experiments._sonar_common import (
     EerufTiming,
     SonarNoiseConfig,
     SonarRingConfig,
-    _conventional_period,
-    _finite_or_none,
     _NoSolveConfig,
     _period_problem,
 )
@@ -163,35 +161,7 @@ class SonarRatesConfig(_NoSolveConfig):
         return self
 
 
-RATE_QUANTITIES = {
-    "error_rate": ("errors", "firings", "erroneous readings passed on (T_err accepted) per firing"),
-    "raw_error_rate": ("errors_raw", "firings", "erroneous readings produced per firing"),
-    "missed_rate": (
-        "missed",
-        "obstacle_firings",
-        "fraction of obstacle firings (own echo inside the window) without a correct accepted "
-        "reading",
-    ),
-    "accepted_rate": ("accepted", "firings", "readings accepted per firing"),
-    "crosstalk_rate": ("crosstalk", "firings", "erroneous readings by crosstalk per firing"),
-    "poisson_rate": ("poisson", "firings", "erroneous readings by Poisson noise per firing"),
-    "foreign_rate": ("foreign", "firings", "erroneous readings by the foreign robot per firing"),
-}
-"""Pooled ratio name -> (numerator, denominator, meaning) of :meth:`RateSweep.rate`."""
-
-SCHEDULES = ("conventional", "eeruf")
 RATES_MD = "rates.md"
-
-
-@float64_entry  # the sonar library computes in float64, as its scripts do
-def _pool(sweeps: Sequence[sonar.RateSweep]) -> sonar.RateSweep:
-    import jax
-
-    stats = {
-        name: jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *[s.stats[name] for s in sweeps])
-        for name in SCHEDULES
-    }
-    return sonar.RateSweep(T_p=sweeps[0].T_p, stats=stats)
 
 
 @dataclasses.dataclass
@@ -203,9 +173,10 @@ class _RatesPrepared:
 class SonarRatesExperiment(Experiment):
     """Error rates of conventional firing and EERUF against the firing rate (Monte-Carlo).
 
-    One member (the whole sweep over ``timing.T_p``). :func:`jaxslip.sensing.sonar.monte_carlo`
-    reports counts, no status, and solves no ODE: the member's ``ok`` is derived from
-    them, true when every trial fired (``firings > 0`` in total) and every count is finite.
+    One member (the whole sweep over ``timing.T_p``). The Monte Carlo reports counts, no
+    status, and solves no ODE: the member's ``ok`` is
+    :attr:`jaxslip.sensing.sonar.RateSweep.ok`, true when every trial fired
+    (``firings > 0`` in total) and every count is finite.
     """
 
     output_files: ClassVar[tuple[str, ...]] = (RATES_MD,)
@@ -232,151 +203,34 @@ class SonarRatesExperiment(Experiment):
             return self._run(plan, prepared, reporter)
 
     def _run(self, plan: Plan, prepared: _RatesPrepared, reporter: Any) -> RunResult:
-        import jax
-        import xarray as xr
-
         cfg = plan.config
         ring, noise = cfg.ring.module, cfg.noise.module
         mc = cfg.monte_carlo
-        n_rates = len(cfg.timing.T_p)
         with reporter.stage(
             "monte_carlo",
-            f"{len(mc.seeds)} seed(s) x {mc.trials} rooms x {n_rates} period(s) x 2 schedules, "
-            f"{mc.periods} periods each (the first call compiles)",
+            f"{len(mc.seeds)} seed(s) x {mc.trials} rooms x {len(cfg.timing.T_p)} period(s) x "
+            f"2 schedules, {mc.periods} periods each (the first call compiles)",
         ):
-            sweeps = [
-                sonar.rate_sweep(
-                    jax.random.key(seed),
-                    ring,
-                    noise,
-                    cfg.timing.T_p,
-                    mc.trials,
-                    mc.periods,
-                    T_delta=cfg.timing.T_delta,
-                    stride=cfg.timing.stride,
-                    room=cfg.room.spec(),
-                    waits=cfg.timing.waits(ring.n_sensors),
-                )
-                for seed in reporter.progress(mc.seeds, "seeds")
-            ]
-        sweep = _pool(sweeps)
-        T_p = sweep.T_p
-        rate_hz = 1.0 / T_p
-        rates = {
-            s: {q: sweep.rate(s, num, den) for q, (num, den, _) in RATE_QUANTITIES.items()}
-            for s in SCHEDULES
-        }
-
-        # Dataset: per-trial counts and pooled rates.
-        fields = [f.name for f in dataclasses.fields(sonar.TrialStats)]
-        data: dict[str, Any] = {}
-        for f in fields:
-            data[f] = (
-                ("schedule", "rate", "trial"),
-                np.stack([np.asarray(getattr(sweep.stats[s], f)) for s in SCHEDULES]),
-                {"units": "1", "long_name": f"count per trial: {f}"},
-            )
-        for q, (_, _, meaning) in RATE_QUANTITIES.items():
-            data[q] = (
-                ("schedule", "rate"),
-                np.stack([rates[s][q][0] for s in SCHEDULES]),
-                {"units": "1", "long_name": meaning},
-            )
-            data[f"{q}_se"] = (
-                ("schedule", "rate"),
-                np.stack([rates[s][q][1] for s in SCHEDULES]),
-                {"units": "1", "long_name": f"standard error of {q} (trials as clusters)"},
-            )
-        n_trials = sweep.stats["eeruf"].firings.shape[1]
-        seed_of_trial = np.repeat(np.asarray(mc.seeds), mc.trials)
-        firings = sum(float(np.sum(np.asarray(sweep.stats[s].firings))) for s in SCHEDULES)
-        counts = np.concatenate(
-            [np.asarray(getattr(sweep.stats[s], f)).ravel() for s in SCHEDULES for f in fields]
-        )
-        ok = bool(np.all(np.isfinite(counts)) and firings > 0)
-        data["status"] = (
-            ("member",),
-            np.asarray([0 if ok else 1], dtype=np.int16),
-            {"long_name": "0: every trial fired and its counts are finite; 1: not"},
-        )
-        ds = xr.Dataset(
-            data,
-            coords={
-                "member": ("member", np.arange(1)),
-                "schedule": ("schedule", np.asarray(SCHEDULES)),
-                "rate": ("rate", np.arange(n_rates)),
-                "trial": ("trial", np.arange(n_trials)),
-                "T_p": ("rate", T_p, {"units": "s", "long_name": "period T_p"}),
-                "firing_rate": ("rate", rate_hz, {"units": "Hz", "long_name": "1 / T_p"}),
-                "seed": ("trial", seed_of_trial),
-            },
-        )
+            sweep = sonar.pooled_rate_sweep(
+                mc.seeds, ring, noise, cfg.timing.T_p, mc.trials, mc.periods,
+                T_delta=cfg.timing.T_delta, stride=cfg.timing.stride, room=cfg.room.spec(),
+                waits=cfg.timing.waits(ring.n_sensors),
+                progress=lambda seeds: reporter.progress(seeds, "seeds"),
+            )  # fmt: skip
+        ds = sweep.to_xarray()
         ds.attrs.update(name=cfg.name, experiment=self.name, T_wind_s=float(ring.T_wind))
-
-        # Key figures.
-        ec, ec_se = rates["conventional"]["error_rate"]
-        ee, ee_se = rates["eeruf"]["error_rate"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(ee > 0, ec / np.where(ee > 0, ee, 1.0), np.inf)  # inf: EERUF 0
-        slowest = int(np.argmax(T_p))
-        under = ee <= ec[slowest]
-        speedup = float(rate_hz[under].max() / rate_hz[slowest]) if under.any() else None
-        conv_ok = ec <= 1.5 * ec[slowest]
-        metrics: dict[str, float | None] = {}
-        defs: dict[str, str] = {}
-        for i, tp in enumerate(T_p):
-            tag = f"Tp_{tp:g}s"
-            for s in SCHEDULES:
-                for q in ("error_rate", "missed_rate", "raw_error_rate"):
-                    p, se = rates[s][q]
-                    metrics[f"{s}_{q}_{tag}"] = float(p[i])
-                    metrics[f"{s}_{q}_se_{tag}"] = float(se[i])
-                    meaning = RATE_QUANTITIES[q][2]
-                    defs[f"{s}_{q}_{tag}"] = f"{s}: {meaning}, at T_p = {tp:g} s (dimensionless)"
-                    defs[f"{s}_{q}_se_{tag}"] = "its standard error (trials as clusters)"
-            metrics[f"error_ratio_conventional_over_eeruf_{tag}"] = _finite_or_none(ratio[i])
-            defs[f"error_ratio_conventional_over_eeruf_{tag}"] = (
-                f"conventional error_rate / EERUF error_rate at T_p = {tp:g} s (null: EERUF "
-                "passed on no erroneous reading)"
-            )
-        metrics["eeruf_speedup_at_conventional_slowest_error"] = speedup
-        defs["eeruf_speedup_at_conventional_slowest_error"] = (
-            "highest tested EERUF firing rate whose error_rate is <= conventional firing's at "
-            "the slowest tested period, over that slowest rate (null: none; a lower bound if "
-            "the fastest tested rate qualifies)"
-        )
-        metrics["conventional_max_rate_within_1.5x_of_slowest_error_hz"] = float(
-            rate_hz[conv_ok].max()
-        )
-        defs["conventional_max_rate_within_1.5x_of_slowest_error_hz"] = (
-            "highest tested conventional firing rate whose error_rate is <= 1.5 x its rate at "
-            "the slowest tested period, Hz"
-        )
-
-        table = [
-            {
-                "T_p_s": float(tp),
-                "firing_rate_hz": float(rate_hz[i]),
-                **{
-                    f"{s}_{q}{suffix}": float(rates[s][q][j][i])
-                    for s in SCHEDULES
-                    for q in RATE_QUANTITIES
-                    for j, suffix in ((0, ""), (1, "_se"))
-                },
-                "error_ratio_conventional_over_eeruf": _finite_or_none(ratio[i]),
-            }
-            for i, tp in enumerate(T_p)
-        ]
+        metrics, defs = sonar.rate_metrics(sweep)
+        table = sonar.rate_table(sweep)
         a, b = cfg.timing.waits(ring.n_sensors)
         effective = {
             "T_wind_s": float(ring.T_wind),
             "max_range_m": float(ring.max_range),
-            "T_i_nom_s": (T_p / ring.n_sensors).tolist(),
+            "T_i_nom_s": (sweep.T_p / ring.n_sensors).tolist(),
             "T_wait_a_s": a.tolist(),
             "T_wait_b_s": b.tolist(),
             "shortest_allowed_T_p_s": cfg.timing.shortest_period(ring),
-            "conventional_crosstalk_free_T_p_s": _conventional_period(ring),
-            "trials_total": int(n_trials),
+            "conventional_crosstalk_free_T_p_s": sonar.crosstalk_free_period(ring),
+            "trials_total": int(ds.sizes["trial"]),
             "firings_per_trial": int((mc.periods - 2) * ring.n_sensors),
         }
         files = {}
@@ -385,10 +239,10 @@ class SonarRatesExperiment(Experiment):
             files = {"markdown": RATES_MD}
         reporter.info("rates:\n" + _rates_table(table))
         status = MemberStatus(
-            ok=ok,
-            result="successful" if ok else "no_firings_or_non_finite_counts",
-            message="" if ok else "a trial fired no sensor or produced non-finite counts",
-            stats={"trials": int(n_trials), "periods": int(mc.periods)},
+            ok=sweep.ok,
+            result=sweep.status,
+            message="" if sweep.ok else "a trial fired no sensor or produced non-finite counts",
+            stats={"trials": int(ds.sizes["trial"]), "periods": int(mc.periods)},
         )
         return RunResult(
             dataset=ds,
@@ -401,9 +255,9 @@ class SonarRatesExperiment(Experiment):
                 "effective": effective,
                 "table": table,
                 "tables": files,
-                "rate_definitions": {q: m for q, (_, _, m) in RATE_QUANTITIES.items()},
+                "rate_definitions": {q: m for q, (_, _, m) in sonar.RATE_QUANTITIES.items()},
             },
-            context={"sweep": sweep, "rates": rates},
+            context={"sweep": sweep},
         )
 
     def plot(self, name: str, plan: Plan, result: RunResult, path: Path, dpi: int) -> None:

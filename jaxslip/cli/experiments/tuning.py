@@ -3,7 +3,7 @@
 The ``model``, ``controller``, ``reference`` and ``initial_state`` sections are those of the
 ``robot`` kind (the controller's gains are the start); ``tune`` says what to tune and how
 (:func:`jaxslip.tune_gains`), and the optional ``grid`` section runs a grid search over the
-same gains with the same loss (:func:`jaxslip.identification.tuning.grid_losses`) for comparison::
+same gains with the same loss (:func:`jaxslip.identification.tuning.grid_search`) for comparison::
 
     tune:
       gains: [kp, kv]            # controller gains tuned (kp, kv; ki for pid)
@@ -30,8 +30,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 import os
-import time
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal
 
@@ -451,8 +451,6 @@ class TuneGainsExperiment(Experiment):
         prepared.out = out
 
     def run(self, plan: Plan, prepared: _Prepared, reporter: Any) -> RunResult:
-        import xarray as xr
-
         cfg: TuneGainsConfig = plan.config  # type: ignore[assignment]
         t = cfg.tune
         prob = prepared.problem
@@ -476,7 +474,6 @@ class TuneGainsExperiment(Experiment):
                 gains = ", ".join(f"{n}={v}" for n, v in row.items() if n.startswith("controller"))
                 reporter.info(f"  evaluation {k + 1}: loss {rec['loss']:.6g}; {gains}")
 
-        t_tune = time.perf_counter()
         msg = (
             f"tuning {', '.join(prepared.params)} over {M} scenario member{'s' * (M != 1)} "
             f"({t.optimizer}, learning rate {t.learning_rate:g}, up to {t.steps} evaluations; "
@@ -510,68 +507,21 @@ class TuneGainsExperiment(Experiment):
         finally:
             if "file" in writer_state:
                 writer_state["file"].close()
-        tune_s = time.perf_counter() - t_tune
         reporter.info(res.summary())
 
-        grid_info = None
+        grid = None
         if cfg.grid is not None:
-            grid_info = self._grid(cfg, prepared, res, reporter)
+            axes = {f"controller.{g}": cfg.grid.axes[g].values() for g in t.gains}
+            n = math.prod(len(v) for v in axes.values())
+            with reporter.stage(
+                "grid", f"grid search: {n} gain points x {M} members = {n * M} solves"
+            ):
+                grid = tuning.grid_search(prob, axes, tuned=res, chunk_size=cfg.grid.chunk_size)
+            reporter.info(grid.summary())
 
-        # Before / after runs of every scenario member.
         with reporter.stage("simulate", f"solving {2 * M} before/after runs"):
-            models, y0s = [], []
-            for label, mdl in (("initial", prob.model), ("tuned", res.model)):
-                for i in range(M):
-                    m = mdl
-                    if prob.scenario_paths:
-                        m = tuning._identify._place(
-                            m, prob.scenario_paths, [v[i] for v in prob.scenario_values]
-                        )
-                    models.append(m)
-                    y0s.append(np.asarray(prob.y0s[i]))
-                del label
-            fwd = dataclasses.replace(cfg.solver.config, adjoint="forward")
-            sol = jaxslip.simulate_batch(
-                jaxslip.stack_models(models),
-                np.stack(y0s),
-                t0=cfg.time.t0,
-                t1=cfg.time.t1,
-                n_save=cfg.time.n_save,
-                config=fwd,
-            )
-        ts = np.asarray(sol.ts)[0]  # shared save grid
-        totals, lparts, outs = tuning.evaluate_runs(
-            jaxslip.stack_models(models), ts, sol.ys, t.loss.module()
-        )
-        parts = (totals, lparts)
-        ok = np.asarray(sol.ok)
-        circle = isinstance(prob.model.reference, jaxslip.Circle)
-        r = np.asarray(outs["radial_error"] if circle else outs["tracking_error"])
-        runs = []
-        for k in range(2 * M):
-            run = {
-                "run": k,
-                "gains": "initial" if k < M else "tuned",
-                "scenario": k % M,
-                **{
-                    p.split(".")[-1]: float(v[k % M])
-                    for p, v in zip(prob.scenario_paths, prob.scenario_values, strict=True)
-                },
-                "status": "successful" if ok[k] else str(sol.status_names()[k]),
-            }
-            if ok[k]:
-                run.update(
-                    {
-                        "loss": float(parts[0][k]),
-                        "mse_m2": float(parts[1]["mse"][k]),
-                        "smooth_max_radial_error_m": float(parts[1]["max"][k]),
-                        "max_radial_error_m": float(np.max(r[k])),
-                        "effort_N2m2": float(parts[1]["effort"][k]),
-                    }
-                )
-            else:
-                run.update(dict.fromkeys(METRIC_DEFINITIONS))
-            runs.append(run)
+            compared = tuning.compare_runs(prob, res)
+        runs = tuning.run_table(compared)
         failed_runs = [u for u in runs if u["status"] != "successful"]
         ok_all = res.success and not failed_runs
         why = [] if res.success else [f"tuning {res.status}: {res.message}"]
@@ -596,68 +546,12 @@ class TuneGainsExperiment(Experiment):
                 if k != "loss"
             },
         }
-
-        coords: dict[str, Any] = {
-            "run": np.arange(2 * M),
-            "time": ts,
-            "gains": ("run", np.repeat(["initial", "tuned"], M)),
-            "scenario": ("run", np.tile(np.arange(M), 2)),
-        }
-        for p, v in zip(prob.scenario_paths, prob.scenario_values, strict=True):
-            coords[p.split(".")[-1]] = ("run", np.tile(np.asarray(v), 2))
-        ys = np.asarray(sol.ys)
-        names = list(prob.model.state_names)
-        data = {
-            "x": (("run", "time"), ys[..., names.index("X")], {"units": "m"}),
-            "y": (("run", "time"), ys[..., names.index("Y")], {"units": "m"}),
-            "psi": (("run", "time"), ys[..., names.index("psi")], {"units": "rad"}),
-            "x_ref": (("run", "time"), np.asarray(outs["x_ref"]), {"units": "m"}),
-            "y_ref": (("run", "time"), np.asarray(outs["y_ref"]), {"units": "m"}),
-            "tracking_error": (
-                ("run", "time"),
-                np.asarray(outs["tracking_error"]),
-                {"units": "m"},
-            ),
-        }
-        if circle:
-            data["radial_error"] = (("run", "time"), r, {"units": "m"})
-        ds = xr.Dataset(data, coords=coords)
+        ds = compared.drop_vars(["status", *tuning.RUN_METRICS])
         ds.attrs.update(name=cfg.name, experiment=self.name)
-
-        def plain(d):
-            return {n: np.asarray(v).tolist() for n, v in d.items()}
-
-        extra = {
-            "tuning": {
-                "status": res.status,
-                "message": res.message,
-                "tuned_gains": plain(res.gains),
-                "initial_gains": plain(res.initial_gains),
-                "loss": res.loss,
-                "initial_loss": res.initial_loss,
-                "loss_reduction": 1 - res.loss / res.initial_loss,
-                "best_evaluation": res.best_iteration + 1,
-                "evaluations": len(res.history["loss"]),
-                "num_simulations": res.num_simulations,
-                "scenario_members": M,
-                "scenarios": {
-                    p: np.asarray(v).tolist()
-                    for p, v in zip(prob.scenario_paths, prob.scenario_values, strict=True)
-                },
-                "risk": t.risk,
-                "wall_time_s": tune_s,
-                "history": {
-                    "loss": res.history["loss"].tolist(),
-                    "grad_norm": res.history["grad_norm"].tolist(),
-                    "gains": plain(res.history["gains"]),
-                    "num_failed": res.history["num_failed"].tolist(),
-                },
-                "history_file": HISTORY_CSV if hist_path is not None else None,
-                "runs": runs,
-            },
-        }
-        if grid_info is not None:
-            extra["grid"] = {k: v for k, v in grid_info.items() if k not in ("losses",)}
+        history_file = HISTORY_CSV if hist_path is not None else None
+        extra = {"tuning": {**res.to_dict(), "history_file": history_file, "runs": runs}}
+        if grid is not None:
+            extra["grid"] = grid.to_dict()
         return RunResult(
             dataset=ds,
             members=[status],
@@ -674,48 +568,8 @@ class TuneGainsExperiment(Experiment):
                 },
             },
             extra=extra,
-            context={"result": res, "grid": grid_info, "M": M},
+            context={"result": res, "grid": grid},
         )
-
-    def _grid(self, cfg, prepared, res, reporter) -> dict[str, Any]:
-        prob = prepared.problem
-        axes = [cfg.grid.axes[g].values() for g in cfg.tune.gains]
-        mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
-        M = prob.num_members
-        n_sims = mesh.shape[0] * M
-        t0 = time.perf_counter()
-        with reporter.stage(
-            "grid", f"grid search: {mesh.shape[0]} gain points x {M} members = {n_sims} solves"
-        ):
-            losses, failed = tuning.grid_losses(prob, mesh, chunk_size=cfg.grid.chunk_size)
-        wall = time.perf_counter() - t0
-        finite = np.isfinite(losses)
-        best = int(np.argmin(np.where(finite, losses, np.inf))) if finite.any() else None
-        best_loss = float(losses[best]) if best is not None else None
-        info = {
-            "gains": list(prepared.params),
-            "axes": {g: cfg.grid.axes[g].values().tolist() for g in cfg.tune.gains},
-            "num_points": int(mesh.shape[0]),
-            "num_simulations": int(n_sims),
-            "num_failed_solves": int(failed.sum()),
-            "best_loss": best_loss,
-            "best_gains": None
-            if best is None
-            else dict(zip(prepared.params, mesh[best].tolist(), strict=True)),
-            "wall_time_s": wall,
-            "tuned_loss": res.loss,
-            "tuned_over_grid_best": None if best_loss is None else res.loss / best_loss,
-            "within_5_percent": None if best_loss is None else bool(res.loss <= 1.05 * best_loss),
-            "simulation_ratio": res.num_simulations / n_sims,
-            "losses": losses.reshape([len(a) for a in axes]),
-        }
-        reporter.info(
-            f"grid best loss {best_loss:.6g} with {n_sims} solves; gradient tuning "
-            f"{res.loss:.6g} with {res.num_simulations} solves "
-            f"(loss ratio {info['tuned_over_grid_best']:.4f}, "
-            f"simulation ratio {info['simulation_ratio']:.3f})"
-        )
-        return info
 
     # ---------------------------------------------------------------- plots
 
@@ -726,26 +580,17 @@ class TuneGainsExperiment(Experiment):
         from jaxslip.plot import tuning as draw
 
         res: tuning.TuneResult = result.context["result"]
-        grid = result.context["grid"]
+        grid: tuning.GridSearch | None = result.context["grid"]
         title = f"{plan.config.name}: {name}"
-        losses = None if grid is None else grid["losses"]
+        losses = None if grid is None else grid.losses
         if name == "loss":
             fig = draw.loss(res, grid_losses=losses, risk=plan.config.tune.risk, title=title)
         elif name == "gains":
             fig = draw.gains(res, title=title)
         elif name == "paths":
-            ds, m = result.dataset, result.context["M"]
-            runs = {k: ds[v].values for k, v in
-                    {"X": "x", "Y": "y", "x_ref": "x_ref", "y_ref": "y_ref"}.items()}  # fmt: skip
-            skip = ("run", "time", "gains", "scenario")
-            labels = [", ".join(f"{c} {float(ds[c][i]):.3g}" for c in ds.coords if c not in skip)
-                      or f"scenario {i}" for i in range(m)]  # fmt: skip
-            fig = draw.paths({k: v[:m] for k, v in runs.items()},
-                             {k: v[m:] for k, v in runs.items()},
-                             scenario_labels=labels, title=title)  # fmt: skip
-        elif grid is not None and len(grid["gains"]) == 2:
-            axes = {g: grid["axes"][g.split(".")[-1]] for g in grid["gains"]}
-            fig = draw.grid(res, axes, losses, title=title)
+            fig = draw.compared_paths(result.dataset, title=title)
+        elif grid is not None and len(grid.names) == 2:
+            fig = draw.grid(res, grid.axes, losses, title=title)
         else:
             fig = Figure(figsize=(6.0, 5.0))
             ax = fig.subplots()

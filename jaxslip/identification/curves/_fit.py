@@ -1,47 +1,11 @@
-"""Fitting traction curves to slip samples by (weighted) least squares.
-
-:func:`fit_curve` fits chosen parameters of any traction curve
-(:mod:`jaxslip.tires.traction`) to samples ``(slip, mu)`` or ``(slip, force, load)`` (then
-``mu = force / load``), minimising
-
-``0.5 * sum_i w_i (curve(slip_i) - mu_i)**2``
-
-with optimistix (Levenberg-Marquardt by default, ``throw=False``) or an optax optimiser.
-
-Bounds are imposed by a smooth bijection from an unconstrained variable ``z``:
-``theta = lo + s softplus(z)`` (or ``hi - s softplus(z)``) for a one-sided bound and
-``theta = lo + (hi - lo) sigmoid(z)`` for a two-sided one; unbounded parameters are scaled,
-``theta = s z``, with ``s`` the start value's magnitude (or its distance to the bound), so that
-``z`` is of order one whatever the parameter's units. A bounded parameter approaches its
-bound only asymptotically, so when the data pull it onto a bound (it ends within ``1e-3``
-of the transform scale of the bound and a Gauss-Newton step would carry it beyond), it is
-pinned exactly at the bound and the other parameters are re-fitted (an active-set step);
-such parameters are reported in ``CurveFit.at_bound`` and by a
-:class:`ParameterAtBoundWarning`.
-
-Uncertainty follows the Gauss-Newton (asymptotic) approximation, computed in the physical
-parameter space at the optimum: with ``J`` the Jacobian of the weighted residuals
-``sqrt(w_i) (curve(slip_i) - mu_i)`` with respect to the fitted parameters (``jax.jacfwd``),
-the Fisher information is ``F = J^T J = J_0^T W J_0`` and the covariance
-``sigma2 F^-1``. ``sigma2`` is the given noise variance (``sigma**2``), or else the residual
-variance of unit weight ``sum_i w_i r_i**2 / (n - p)``. The covariance is only meaningful
-when the fit converged, the parameters are interior to their bounds and the noise is
-small enough for the linearisation to hold.
-
-Identifiability: the Fisher information is scaled by the parameter magnitudes,
-``F_s = D F D`` with ``D = diag(|theta|)`` (1 for a parameter at zero), so its condition
-number does not depend on units. A parameter is flagged as not identifiable from the data
-when it loads on a near-null direction of ``F_s`` (eigenvalue below ``lambda_max / 1e8``),
-when its relative standard error exceeds 1, or when it correlates with another parameter
-beyond ``|rho| > 0.999``; an :class:`IdentifiabilityWarning` names it and the reason.
-"""
+"""The traction-curve fit itself: :func:`fit_curve` and its parameter, data and solver
+handling (see :mod:`jaxslip.identification.curves` for the method)."""
 
 from __future__ import annotations
 
 import collections
 import dataclasses
 import functools
-import math
 import warnings
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -54,28 +18,21 @@ import optax
 import optimistix as optx
 from jaxtyping import ArrayLike
 
-from jaxslip._fields import json_ready as _plain
 from jaxslip._precision import float64_entry
+from jaxslip.identification._least_squares import (
+    _identifiability,
+    _resolve_bounds,
+    _theta_of,
+    _transform_spec,
+    _uncertainty,
+)
+from jaxslip.identification.curves._result import (
+    _RESULT_NAMES,
+    CurveFit,
+    IdentifiabilityWarning,
+    ParameterAtBoundWarning,
+)
 from jaxslip.tires.traction import TRACTION_CURVES, AbstractTractionCurve
-
-__all__ = [
-    "fit_curve",
-    "CurveFit",
-    "IdentifiabilityWarning",
-    "ParameterAtBoundWarning",
-    "fittable_parameters",
-    "LEAST_SQUARES_SOLVERS",
-]
-
-
-class IdentifiabilityWarning(UserWarning):
-    """A fitted parameter is not identifiable from the data (ill-conditioned Fisher
-    information, large relative standard error, or near-perfect correlation)."""
-
-
-class ParameterAtBoundWarning(UserWarning):
-    """A fitted parameter ended at one of its bounds: its standard error is not meaningful."""
-
 
 LEAST_SQUARES_SOLVERS = {
     "levenberg_marquardt": optx.LevenbergMarquardt,
@@ -87,164 +44,12 @@ LEAST_SQUARES_SOLVERS = {
 TRACE_COUNTS: collections.Counter[str] = collections.Counter()
 """How often the compiled solve / evaluation have been traced (a test hook for recompilation)."""
 
-_RESULT_NAMES = {int(item._value): name for name, item in optx.RESULTS._name_to_item.items()}
-
-# Identifiability thresholds (see the module docstring).
-_COND_LIMIT = 1e8
-_REL_SE_LIMIT = 1.0
-_CORR_LIMIT = 0.999
 # A parameter within this fraction of its transform scale of a bound, that a Gauss-Newton
 # step would carry beyond it, is pinned at the bound.
 _PIN_RTOL = 1e-3
 # A Gauss-Newton step below this fraction (or the solver's rtol, if larger) of a parameter's
 # magnitude (or transform scale) counts as stationary.
 _STALL_RTOL = 1e-9
-# Squared loading of a parameter on the weak eigen-directions above which it is named.
-_NULL_LOADING = 0.1
-
-# Bound kinds (static in the compiled solve).
-_LOG, _FREE, _LOWER, _UPPER, _BOTH = "log", "free", "lower", "upper", "both"
-
-
-# --------------------------------------------------------------------------------------
-# Result
-# --------------------------------------------------------------------------------------
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class CurveFit:
-    """The result of :func:`fit_curve`.
-
-    Attributes:
-        curve: the fitted curve module (start curve with the fitted fields replaced).
-        param_names: the fitted fields, in the order of the matrices below.
-        values: fitted value per parameter.
-        result: the optimistix result (``optx.RESULTS``); see :attr:`success`, :attr:`status`
-            and :attr:`message`.
-        num_steps: solver steps taken (summed over the re-solves after pinning at bounds).
-        residuals: ``curve(slip) - mu`` at the optimum (unweighted), flattened.
-        rmse: root mean square of :attr:`residuals` (unweighted).
-        cost: ``0.5 * sum(w r**2)`` at the optimum; ``initial_cost`` at the start.
-        num_samples: samples with a positive weight, ``n``; ``dof = n - p``.
-        sigma2: the noise variance of unit weight: ``sigma**2`` if ``sigma`` was given (1 for a
-            per-sample ``sigma``), else ``sum(w r**2) / dof`` (NaN if ``dof == 0``).
-        jacobian: ``d (sqrt(w) r) / d theta`` at the optimum, shape ``(n_samples, p)``.
-        fisher_information: ``J^T W J``, shape ``(p, p)``, in the parameters' own units.
-        covariance: ``sigma2 (J^T W J)^-1``, shape ``(p, p)``; rows and columns of parameters in
-            an exact null direction are ``inf`` (diagonal) / NaN.
-        standard_errors: ``sqrt(diag(covariance))`` per parameter.
-        correlation: correlation matrix, shape ``(p, p)``.
-        condition_number: of the magnitude-scaled Fisher information ``D F D``.
-        identifiable: per parameter, whether it passed the identifiability checks.
-        identifiability_issues: one line per problem found (also issued as an
-            :class:`IdentifiabilityWarning`).
-        at_bound: per parameter, ``"lower"``, ``"upper"`` or ``None``.
-        notes: other remarks (parameters at bounds, fitted values outside the curve's own
-            validity checks, undetermined ``sigma2``).
-        bounds: the bounds used, per parameter, ``(lo, hi)`` with ``None`` for no bound.
-    """
-
-    curve: AbstractTractionCurve
-    param_names: tuple[str, ...]
-    values: dict[str, float]
-    result: optx.RESULTS
-    num_steps: int
-    residuals: np.ndarray
-    rmse: float
-    cost: float
-    initial_cost: float
-    num_samples: int
-    dof: int
-    sigma2: float
-    jacobian: np.ndarray
-    fisher_information: np.ndarray
-    covariance: np.ndarray
-    standard_errors: dict[str, float]
-    correlation: np.ndarray
-    condition_number: float
-    identifiable: dict[str, bool]
-    identifiability_issues: tuple[str, ...]
-    at_bound: dict[str, str | None]
-    notes: tuple[str, ...]
-    bounds: dict[str, tuple[float | None, float | None]]
-
-    @property
-    def success(self) -> bool:
-        """Whether the solver reported success."""
-        return self.result_code == 0
-
-    @property
-    def result_code(self) -> int:
-        return int(np.asarray(self.result._value))
-
-    @property
-    def status(self) -> str:
-        """optimistix result name: ``"successful"``, ``"nonlinear_max_steps_reached"``, ..."""
-        return _RESULT_NAMES[self.result_code]
-
-    @property
-    def message(self) -> str:
-        """optimistix's message for the result (empty on success)."""
-        return optx.RESULTS._index_to_message[self.result_code]
-
-    @property
-    def all_identifiable(self) -> bool:
-        return all(self.identifiable.values())
-
-    def correlation_of(self, a: str, b: str) -> float:
-        """Correlation between two fitted parameters, by name."""
-        i, j = self.param_names.index(a), self.param_names.index(b)
-        return float(self.correlation[i, j])
-
-    def summary(self) -> str:
-        """A human-readable table of the fit."""
-        lines = [
-            f"{type(self.curve).__name__} fit: {self.status} in {self.num_steps} steps, "
-            f"rmse {self.rmse:.4g}, n={self.num_samples}, dof={self.dof}, "
-            f"cond(scaled Fisher)={self.condition_number:.3g}"
-        ]
-        width = max(len(n) for n in self.param_names)
-        for n in self.param_names:
-            flag = "" if self.identifiable[n] else "  NOT IDENTIFIABLE"
-            if self.at_bound[n]:
-                flag += f"  at {self.at_bound[n]} bound"
-            lines.append(
-                f"  {n:<{width}} = {self.values[n]: .6g} +- {self.standard_errors[n]:.3g}{flag}"
-            )
-        lines += [f"  issue: {s}" for s in self.identifiability_issues]
-        lines += [f"  note: {s}" for s in self.notes]
-        return "\n".join(lines)
-
-    def to_dict(self, start: AbstractTractionCurve | None = None) -> dict[str, Any]:
-        """The fit as plain JSON-ready values (floats, lists, ``None`` for NaN or inf):
-        status, values, standard errors, relative standard errors, the correlation table,
-        identifiability, bounds and the residual statistics; with ``start``, its values
-        of the fitted parameters."""
-        out = {
-            "status": self.status,
-            "message": self.message,
-            "values": {p: _plain(v) for p, v in self.values.items()},
-            "standard_errors": {p: _plain(v) for p, v in self.standard_errors.items()},
-            "relative_standard_errors": {
-                p: _relative(self.standard_errors[p], self.values[p]) for p in self.param_names
-            },
-            "correlation": _correlation_table(self.param_names, self.correlation),
-            "condition_number": _plain(self.condition_number),
-            "identifiable": dict(self.identifiable),
-            "identifiability_warnings": list(self.identifiability_issues),
-            "at_bound": dict(self.at_bound),
-            "notes": list(self.notes),
-        }
-        if start is not None:
-            out["start"] = {p: _plain(getattr(start, p)) for p in self.param_names}
-        out |= {
-            "bounds": {p: list(b) for p, b in self.bounds.items()},
-            "num_samples": self.num_samples,
-            "dof": self.dof,
-            "sigma2": _plain(self.sigma2),
-            "rmse": _plain(self.rmse),
-        }
-        return out
 
 
 # --------------------------------------------------------------------------------------
@@ -323,125 +128,6 @@ def _resolve_params(curve, params) -> tuple[str, ...]:
                 "(fit one curve at a time)"
             )
     return names
-
-
-def _finite_or_none(name, which, v):
-    if v is None:
-        return None
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"bounds[{name!r}]: {which} bound must be a number or None") from None
-    if np.isnan(v):
-        raise ValueError(f"bounds[{name!r}]: {which} bound is NaN")
-    if np.isinf(v):
-        if (which == "lower" and v > 0) or (which == "upper" and v < 0):
-            raise ValueError(f"bounds[{name!r}]: {which} bound is {v}")
-        return None
-    return v
-
-
-def _relative(se: Any, value: Any) -> float | None:
-    """``|se / value|`` of a scalar; ``None`` for an array, a zero value or no error."""
-    if np.ndim(value) or np.ndim(se):
-        return None
-    se, value = float(se), float(value)
-    if value == 0 or not math.isfinite(se):
-        return None
-    return abs(se / value)
-
-
-def _correlation_table(names, corr) -> dict[str, dict[str, float | None]]:
-    """``{a: {b: rho}}`` of a correlation matrix, ``None`` where it is not finite."""
-    c = np.asarray(corr, dtype=np.float64)
-    return {a: {b: _plain(float(c[i, j])) for j, b in enumerate(names)}
-            for i, a in enumerate(names)}  # fmt: skip
-
-
-def _resolve_bounds(names, bounds, start):
-    bounds = dict(bounds or {})
-    for n in bounds:
-        if n not in names:
-            raise ValueError(
-                f"bounds given for {n!r}, which is not fitted; fitted: {', '.join(names)}"
-            )
-    out = {}
-    for n in names:
-        b = bounds.get(n, (None, None))
-        if b is None:
-            b = (None, None)
-        try:
-            lo, hi = b
-        except (TypeError, ValueError):
-            raise ValueError(f"bounds[{n!r}] must be a pair (lo, hi), got {b!r}") from None
-        lo, hi = _finite_or_none(n, "lower", lo), _finite_or_none(n, "upper", hi)
-        if lo is not None and hi is not None and not lo < hi:
-            raise ValueError(f"bounds[{n!r}]: need lo < hi, got ({lo}, {hi})")
-        x = np.asarray(start[n], dtype=np.float64)  # a scalar, or an array fitted per element
-        if not np.all(np.isfinite(x)):
-            raise ValueError(f"start value of {n!r} is not finite: {x.tolist()}")
-        if (lo is not None and not np.all(x > lo)) or (hi is not None and not np.all(x < hi)):
-            raise ValueError(
-                f"start value {n}={x.tolist()} is outside its bounds ({lo}, {hi}); it must lie "
-                "strictly inside them"
-            )
-        out[n] = (lo, hi)
-    return out
-
-
-def _softplus_inv(y):
-    return y + np.log(-np.expm1(-y))
-
-
-def _element_transform(x, b_lo, b_hi, log=False):
-    """``(kind, lo, hi, scale, z0)`` of one scalar start ``x`` inside ``(b_lo, b_hi)``.
-
-    ``log``: an unbounded positive start is fitted in log (``theta = x exp(z)``), so it
-    stays positive (used by :mod:`jaxslip.identification.dynamics`)."""
-    if b_lo is None and b_hi is None:
-        if log and x > 0:
-            return _LOG, 0.0, 0.0, x, 0.0
-        s = abs(x) if x != 0 else 1.0
-        return _FREE, 0.0, 0.0, s, x / s
-    if b_hi is None:
-        return _LOWER, b_lo, 0.0, x - b_lo, float(_softplus_inv(1.0))
-    if b_lo is None:
-        return _UPPER, 0.0, b_hi, b_hi - x, float(_softplus_inv(1.0))
-    s = b_hi - b_lo
-    p = (x - b_lo) / s
-    return _BOTH, b_lo, b_hi, s, float(np.log(p) - np.log1p(-p))
-
-
-def _transform_spec(names, bounds, start, log=()):
-    """Per scalar element (a parameter's elements in C order): kind (static), lo, hi,
-    scale, and the start in z; parameters in ``log`` use the log transform when unbounded
-    and positive (see :func:`_element_transform`)."""
-    rows = [
-        _element_transform(float(x), *bounds[n], log=n in log)
-        for n in names
-        for x in np.ravel(start[n])
-    ]
-    kinds, lo, hi, scale, z0 = zip(*rows, strict=True) if rows else ((),) * 5
-    f = functools.partial(np.asarray, dtype=np.float64)
-    return tuple(kinds), f(lo), f(hi), f(scale), f(z0)
-
-
-def _theta_of(z, kinds, lo, hi, scale):
-    """Physical parameters from unconstrained ``z``, per transform kind (``_LOG`` is used by
-    :mod:`jaxslip.identification.dynamics` for positive parameters without bounds)."""
-    out = []
-    for i, k in enumerate(kinds):
-        if k == _LOG:
-            out.append(scale[i] * jnp.exp(z[i]))
-        elif k == _FREE:
-            out.append(scale[i] * z[i])
-        elif k == _LOWER:
-            out.append(lo[i] + scale[i] * jax.nn.softplus(z[i]))
-        elif k == _UPPER:
-            out.append(hi[i] - scale[i] * jax.nn.softplus(z[i]))
-        else:
-            out.append(lo[i] + (hi[i] - lo[i]) * jax.nn.sigmoid(z[i]))
-    return jnp.stack(out)
 
 
 def _place(curve, names, theta):
@@ -620,74 +306,6 @@ def _pulled_onto_bounds(names, theta, step, bounds, scale):
 
 
 # --------------------------------------------------------------------------------------
-# Uncertainty and identifiability
-# --------------------------------------------------------------------------------------
-
-
-def _uncertainty(names, theta, jac, sigma2):
-    p = len(names)
-    d = np.where(np.abs(theta) > 1e-12, np.abs(theta), 1.0)
-    js = jac * d[None, :]
-    # fit_curve ensures at least p samples, so there are p singular values.
-    _, sv, vt = np.linalg.svd(js, full_matrices=False)
-    eig = sv**2  # eigenvalues of the scaled Fisher information, descending
-    lam_max = eig[0]
-    if not np.isfinite(lam_max) or lam_max <= 0:
-        cond = np.inf
-    else:
-        cond = np.inf if eig[-1] <= 0 else float(lam_max / eig[-1])
-    # Numerically singular directions: treated as exact null directions.
-    null = eig <= lam_max * 1e-28 if lam_max > 0 else np.ones(p, bool)
-    inv = np.where(null, 0.0, 1.0 / np.where(null, 1.0, eig))
-    cov_s = (vt.T * inv) @ vt
-    cov = sigma2 * cov_s * np.outer(d, d)
-    in_null = (vt[null] ** 2).sum(axis=0) > 1e-8 if null.any() else np.zeros(p, bool)
-    cov[in_null, :] = np.nan
-    cov[:, in_null] = np.nan
-    cov[in_null, in_null] = np.inf
-    se = np.sqrt(np.diag(cov))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(se, se)
-    np.fill_diagonal(corr, np.where(np.isfinite(se) & (se > 0), 1.0, np.nan))
-    # Parameters loading on weak directions of the scaled Fisher information.
-    weak = eig < lam_max / _COND_LIMIT if lam_max > 0 else np.ones(p, bool)
-    loading = (vt[weak] ** 2).sum(axis=0) if weak.any() else np.zeros(p)
-    return cov, se, corr, cond, loading, weak.any()
-
-
-def _identifiability(names, theta, se, corr, cond, loading, ill):
-    p = len(names)
-    ok = np.ones(p, bool)
-    issues = []
-    if ill:
-        flagged = [i for i in range(p) if loading[i] > _NULL_LOADING] or [int(np.argmax(loading))]
-        for i in flagged:
-            ok[i] = False
-        issues.append(
-            f"the scaled Fisher information is ill-conditioned (cond = {cond:.3g} > "
-            f"{_COND_LIMIT:.0e}); its weak direction(s) involve (squared loading) "
-            + ", ".join(f"{names[i]} ({loading[i]:.2f})" for i in flagged)
-        )
-    for i in range(p):
-        # (Skipped for parameters already named above, whose standard error may be inf.)
-        if ok[i] and abs(theta[i]) > 1e-12 and se[i] / abs(theta[i]) > _REL_SE_LIMIT:
-            ok[i] = False
-            issues.append(
-                f"{names[i]}: relative standard error {se[i] / abs(theta[i]):.3g} > "
-                f"{_REL_SE_LIMIT:g}"
-            )
-    for i in range(p):
-        for j in range(i + 1, p):
-            if abs(corr[i, j]) > _CORR_LIMIT:
-                ok[i] = ok[j] = False
-                issues.append(
-                    f"{names[i]} and {names[j]} are correlated, rho = {corr[i, j]:.6f} "
-                    f"(|rho| > {_CORR_LIMIT})"
-                )
-    return ok, issues
-
-
-# --------------------------------------------------------------------------------------
 # Entry point
 # --------------------------------------------------------------------------------------
 
@@ -738,7 +356,7 @@ def fit_curve(
             instance.
         max_steps: solver step budget per solve; default 256 (optimistix solvers) or 20000
             (optax). A parameter pulled onto a bound is pinned there and the others re-solved
-            (see the module docstring), so a fit may take several solves.
+            (see :mod:`jaxslip.identification.curves`), so a fit may take several solves.
         rtol, atol: optimistix's Cauchy termination tolerances on the unconstrained variables
             (of order one) and the cost; default ``1e-8`` / ``1e-10``. A solve that exhausts
             ``max_steps`` at a stationary point (optimistix's trust region rejecting steps at

@@ -9,7 +9,11 @@ sample rate, within the rig's torque limits (``RIG``; the benchmark's pulses rea
 (``jaxslip.design.design_input``); measure it
 *under the hidden truth* with the generator (its physics and its noise), add it to the
 training runs and diagnose again. The same with a hand-made chirp of the same limits in its
-place. Each case in a fresh process (compilation included), on the 2-core CPU::
+place. Then the same again with the rig's normal load designed beside the torque
+(``SingleWheel.load_change``, within ``RIG_LOAD``: a rig that presses the wheel down harder
+or lighter during the run), which a torque profile alone cannot vary: the one way to tell a
+friction torque from a moment that scales with the load. Each case in a fresh process
+(compilation included), on the 2-core CPU::
 
     python experiments/design_loop.py [--cases coulomb_smooth lag+moment] [--force]
 
@@ -36,6 +40,10 @@ RESULTS = Path(__file__).parent / "results"
 OUT = RESULTS / "design_loop.jsonl"
 CASES = ("coulomb_smooth", "lag+moment", "rolling_resistance_gentle", "coulomb_gentle")
 RIG = {"torque_max": 10.0, "torque_rate_max": 200.0}  # N m, N m/s: what the rig's motor can do
+# With the load: the torque as above; the load change within +-9 N of the static 19.6 N,
+# at up to 20 N/s (a pneumatic or spring-loaded press).
+RIG_LOAD = {"torque_max": (10.0, 9.0), "torque_rate_max": (200.0, 20.0), "n_inputs": 2}
+LOAD_PATHS = ("base.torque", "base.load_change")
 SAMPLES, RUNS, MAX_TIME = 2000, 3, 170.0
 
 
@@ -55,7 +63,6 @@ def run_case(case: str) -> dict:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import jaxslip as js
     from jaxslip import design
     from jaxslip.identification import diagnosis as dg
 
@@ -87,19 +94,45 @@ def run_case(case: str) -> dict:
                      "torque_max_N_m": limits.torque_max,
                      "torque_rate_max_N_m_s": limits.torque_rate_max, "n_knots": limits.n_knots}  # fmt: skip
     t = limits.sample_times()
-    for which, knots in (("designed", res.knots), ("chirp", design.chirp_input(limits))):
+    for which, knots in (("designed", res.knots), ("chirp", res.reference_knots)):
         tau = np.interp(t, limits.knot_times(), knots)
-        r = ir.wheel_run(case, tau, k=RUNS + 1, name=which)
-        model = js.SingleWheel(curve=measured[0].model.curve,
-                               torque=js.Sampled(times=r["ts"], values=r["torque"]),
-                               slip_eps=measured[0].model.slip_eps)  # fmt: skip
-        extra = dg.MeasuredRun(which, model, r["ts"], r["data"], r["sigma"], role="train")
-        t0 = time.perf_counter()
-        d2 = dg.diagnose([*measured[:-1], extra, measured[-1]], params=PARAMS, max_time=MAX_TIME)
-        row[which] = {"status": d2.status, "named": _names(d2), "verdict": d2.verdict,
-                      "gap_after": {c: float(v) for c, v in d2.gap_after.items()},
-                      "diagnose_s": time.perf_counter() - t0}  # fmt: skip
+        row[which] = _rediagnose(case, measured, which, tau, None)
+    # The load designed beside the torque.
+    cands = [design.Candidate(c.name, c.model, c.free, input_paths=LOAD_PATHS, effect=c.effect)
+             for c in cands]  # fmt: skip
+    limits = design.InputLimits(duration=(SAMPLES - 1) * dt, sample_rate=ir.FS, n_knots=21,
+                                **RIG_LOAD)  # fmt: skip
+    t0 = time.perf_counter()
+    res = design.design_input(cands, limits, sigma, starts=4, steps=25)
+    row["load"] = {"design_s": time.perf_counter() - t0, "design_status": res.status,
+                   "design_message": res.message,
+                   "inseparable": [list(p) for p in res.inseparable],
+                   "smallest": res.smallest_separation(),
+                   "reference_smallest": res.smallest_separation(reference=True),
+                   "limits_ok": res.limits_ok, "knots": np.asarray(res.knots).tolist()}  # fmt: skip
+    for which, knots in (("designed", res.knots), ("chirp", res.reference_knots)):
+        rows = np.asarray(knots).reshape(2, -1)
+        tau, dn = (np.interp(t, limits.knot_times(), r) for r in rows)
+        row["load"][which] = _rediagnose(case, measured, f"{which}_load", tau, dn)
     return row
+
+
+def _rediagnose(case, measured, which, tau, load):
+    """Measure a run under the hidden truth (the generator) and diagnose again with it."""
+    import jaxslip as js
+    from jaxslip.identification import diagnosis as dg
+
+    r = ir.wheel_run(case, tau, k=RUNS + 1, name=which, load=load)
+    extra_signals = {} if load is None else {"load_change": js.Sampled(times=r["ts"], values=load)}
+    model = js.SingleWheel(curve=measured[0].model.curve,
+                           torque=js.Sampled(times=r["ts"], values=r["torque"]),
+                           slip_eps=measured[0].model.slip_eps, **extra_signals)  # fmt: skip
+    extra = dg.MeasuredRun(which, model, r["ts"], r["data"], r["sigma"], role="train")
+    t0 = time.perf_counter()
+    d2 = dg.diagnose([*measured[:-1], extra, measured[-1]], params=PARAMS, max_time=MAX_TIME)
+    return {"status": d2.status, "named": _names(d2), "verdict": d2.verdict,
+            "gap_after": {c: float(v) for c, v in d2.gap_after.items()},
+            "diagnose_s": time.perf_counter() - t0}  # fmt: skip
 
 
 def table(rows: list[dict]) -> str:
@@ -123,6 +156,18 @@ def table(rows: list[dict]) -> str:
             f"| {r['designed']['status']}: "
             f"{fmt(r['designed']['named'])} | {r['chirp']['status']}: {fmt(r['chirp']['named'])} "
             f"| {r['diagnose_s']:.0f} s, {r['design_s']:.0f} s |"
+        )
+    lines += ["", "With the normal load designed beside the torque (RIG_LOAD):", "",
+              "| case | smallest separation (chi2): designed / chirp | with the designed run "
+              "| with the chirp | design |", "|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        if "load" not in r:
+            continue
+        ld = r["load"]
+        lines.append(
+            f"| {r['case']} | {num(ld['smallest'])} / {num(ld['reference_smallest'])} | "
+            f"{ld['designed']['status']}: {fmt(ld['designed']['named'])} | "
+            f"{ld['chirp']['status']}: {fmt(ld['chirp']['named'])} | {ld['design_s']:.0f} s |"
         )
     return "\n".join(lines)
 

@@ -362,10 +362,11 @@ class WheelPhysics:
 
 
 def wheel_forces(ph: WheelPhysics):
-    """The wheel's equations under ``ph``: a function ``forces(y, tau_in, adhesion, mode)``
+    """The wheel's equations under ``ph``: a function ``forces(y, tau_in, adhesion, mode, dn)``
     of the state ``y = (v, theta, w, tau_m)`` (m/s, rad, rad/s, N m), the axle command after
-    the piecewise-linear maps ``tau_in`` (N m), the factor on mu and the sign of the hard
-    Coulomb friction ``mode`` (+-1, 0 stuck; None: no hard friction), returning the state
+    the piecewise-linear maps ``tau_in`` (N m), the factor on mu, the sign of the hard
+    Coulomb friction ``mode`` (+-1, 0 stuck; None: no hard friction) and the rig's change of
+    the normal load ``dn`` (N, added to the static load), returning the state
     derivative, the axle torque, ``r F`` and the wheel-side friction torque (N m). Scalar
     code with the case's constants bound once: it runs some 10^5 times per run."""
     r = W_RADIUS * (1.0 + ph.delta)
@@ -382,8 +383,9 @@ def wheel_forces(ph: WheelPhysics):
     ws2 = ph.coulomb_ws**2
     stribeck = ph.stribeck
 
-    def forces(y, tau_in, adhesion, mode):
+    def forces(y, tau_in, adhesion, mode, dn=0.0):
         v, _, w, tau_m = y
+        n_static = n0 + dn
         wg = v / r
         d = max(abs(wg), abs(w), abs(w - wg))
         lam = (w - wg) / math.sqrt(d * d + eps2)  # eq. (1)
@@ -394,7 +396,7 @@ def wheel_forces(ph: WheelPhysics):
         r0 = c_d * v * abs(v) + c_lin * v + grade
         r1 = c_rr * v / math.sqrt(v * v + 1e-4)  # sgn_s(v, 0.01 m/s)
         # N = N0 + k M a and M a = mu N - R0 - R1 N, both linear in N: solved for N.
-        N = (n0 - k * r0) / (1.0 - k * (mu - r1)) if k else n0
+        N = (n_static - k * r0) / (1.0 - k * (mu - r1)) if k else n_static
         F = mu * N
         dv = (F - r0 - r1 * N) / W_MASS
         tau = tau_in if tau_max is None else tau_in / math.sqrt(1.0 + (tau_in / tau_max) ** 2)
@@ -446,25 +448,25 @@ class _Segments:
         return np.array(out)  # a copy: the rows kept must not share the solver's buffer
 
 
-def _advance_wheel(y, a, b, tau, ph, forces, adhesion, hyb):
+def _advance_wheel(y, a, b, tau, ph, forces, adhesion, hyb, dn=lambda t: 0.0):
     """Integrate the wheel over one segment ``[a, b]`` with the linear axle command
-    ``tau(t)``; ``hyb`` carries the hard-Coulomb mode across segments (and the smooth
-    cases' stepper)."""
+    ``tau(t)`` and the linear load change ``dn(t)`` (N); ``hyb`` carries the hard-Coulomb
+    mode across segments (and the smooth cases' stepper)."""
     if not ph.coulomb_hard:
-        return hyb["stepper"].advance(y, a, b, (tau, adhesion))
+        return hyb["stepper"].advance(y, a, b, (tau, adhesion, dn))
     t, stalls = a, 0
     while b - t > 1e-13:
         mode = hyb["mode"]
         if mode == 0:
             y = y.copy()
             y[2] = 0.0
-            _, axle, rF, fr = forces(y, tau(t), adhesion, 0)
+            _, axle, rF, fr = forces(y, tau(t), adhesion, 0, dn(t))
             if abs(axle - rF - fr) > ph.coulomb:  # already past break-away: it slides
                 mode = hyb["mode"] = int(math.copysign(1.0, axle - rF - fr))
         if mode == 0:
 
             def ev(s, z):
-                _, axle, rF, fr = forces(z, tau(s), adhesion, 0)
+                _, axle, rF, fr = forces(z, tau(s), adhesion, 0, dn(s))
                 return abs(axle - rF - fr) - ph.coulomb  # breaks away where it reaches T_c
 
             ev.direction = 1.0
@@ -477,7 +479,7 @@ def _advance_wheel(y, a, b, tau, ph, forces, adhesion, hyb):
         ev.terminal = True
 
         def f(s, z, mode=mode):
-            return forces(z, tau(s), adhesion, mode)[0]
+            return forces(z, tau(s), adhesion, mode, dn(s))[0]
 
         sol = _solve(f, y, t, b, events=[ev])
         if sol.status != 1:
@@ -486,14 +488,14 @@ def _advance_wheel(y, a, b, tau, ph, forces, adhesion, hyb):
         stalls = stalls + 1 if te - t < 1e-10 else 0
         t = te
         y[2] = 0.0
-        _, axle, rF, fr = forces(y, tau(t), adhesion, 0)
+        _, axle, rF, fr = forces(y, tau(t), adhesion, 0, dn(t))
         net = axle - rF - fr
         hyb["mode"] = 0 if abs(net) <= ph.coulomb else int(math.copysign(1.0, net))
         if stalls > 3:  # at the break-away threshold: let it slide a microsecond
             hyb["mode"] = int(math.copysign(1.0, net)) if net else 1
             h = min(1e-6, b - t)
             y = _solve(
-                lambda s, z, m=hyb["mode"]: forces(z, tau(s), adhesion, m)[0], y, t, t + h
+                lambda s, z, m=hyb["mode"]: forces(z, tau(s), adhesion, m, dn(s))[0], y, t, t + h
             ).y[:, -1]
             t, stalls = t + h, 0
     return y
@@ -513,8 +515,9 @@ def _applied_pl(ts, tau_cmd, ph: WheelPhysics):
     return T, Y
 
 
-def simulate_wheel(ts, tau_cmd, ph: WheelPhysics):
-    """Solve the wheel from rest under the command ``tau_cmd`` (N m at ``ts``, s).
+def simulate_wheel(ts, tau_cmd, ph: WheelPhysics, load=None):
+    """Solve the wheel from rest under the command ``tau_cmd`` (N m at ``ts``, s) and, if
+    given, the rig's change of the normal load ``load`` (N at ``ts``, linear between them).
 
     Returns ``{"v", "theta", "thetadot", "tau_m", "axle_torque", "slip"}`` at ``ts`` (m/s,
     rad, rad/s, N m, N m, 1)."""
@@ -526,7 +529,8 @@ def simulate_wheel(ts, tau_cmd, ph: WheelPhysics):
     y = np.zeros(4)
     y[3] = Y[0] if ph.tau_max is None else Y[0] / math.sqrt(1 + (Y[0] / ph.tau_max) ** 2)
     forces = wheel_forces(ph)
-    stepper = _Segments(lambda t, z, seg: forces(z, seg[0](t), seg[1], None)[0])
+    stepper = _Segments(lambda t, z, seg: forces(z, seg[0](t), seg[1], None, seg[2](t))[0])
+    L = np.zeros(len(T)) if load is None else np.interp(T, ts, np.asarray(load, float))
     hyb = {"mode": 0, "stepper": stepper}
     rows = [y]
     for j in range(len(T) - 1):
@@ -537,10 +541,15 @@ def simulate_wheel(ts, tau_cmd, ph: WheelPhysics):
             def tau(t, y0=Y[j], s=s, a=a):
                 return y0 + s * (t - a)
 
+            sl = (L[j + 1] - L[j]) / (b - a)
+
+            def dn(t, n0=L[j], sl=sl, a=a):
+                return n0 + sl * (t - a)
+
             adhesion = 1.0
             if ph.patch is not None and ph.patch[1] <= 0.5 * (a + b) <= ph.patch[2]:
                 adhesion = ph.patch[0]
-            y = _advance_wheel(y, a, b, tau, ph, forces, adhesion, hyb)
+            y = _advance_wheel(y, a, b, tau, ph, forces, adhesion, hyb, dn)
         if is_out[j + 1]:
             rows.append(y)
     S = np.asarray(rows)
@@ -900,16 +909,24 @@ def wheel_case(case: str, n_samples: int = 2000, n_runs: int = 4, seed: int = 0)
     return runs
 
 
-def wheel_run(case: str, tau: np.ndarray, k: int = 0, seed: int = 0, name: str | None = None):
-    """One run of ``case`` under the torque command ``tau`` (N m at 100 Hz, from rest): the
-    case's physics of run ``k`` (an adhesion patch is in run 0 only) and its noise, drawn
-    as :func:`wheel_case` draws run ``k``'s (same seeds). A designed run is measured so."""
+def wheel_run(
+    case: str,
+    tau: np.ndarray,
+    k: int = 0,
+    seed: int = 0,
+    name: str | None = None,
+    load: np.ndarray | None = None,
+):
+    """One run of ``case`` under the torque command ``tau`` (N m at 100 Hz, from rest) and
+    the rig's load change ``load`` (N at the same samples; none by default): the case's
+    physics of run ``k`` (an adhesion patch is in run 0 only) and its noise, drawn as
+    :func:`wheel_case` draws run ``k``'s (same seeds). A designed run is measured so."""
     spec = {**WHEEL_CASES, **LOOP_CASES}[case]
     n_samples = len(tau)
     ts = np.arange(n_samples) / FS
     base = (seed, spec["seed"], k)
     ph = _physics(spec, k, n_samples)
-    sol = simulate_wheel(ts, np.asarray(tau, dtype=np.float64), ph)
+    sol = simulate_wheel(ts, np.asarray(tau, dtype=np.float64), ph, load=load)
     w = sol["thetadot"]
     if ph.delay_w:  # the sensor's latency, whole samples: w at rest before the start
         w = np.concatenate([np.full(ph.delay_w, w[0]), w[: -ph.delay_w]])
@@ -919,6 +936,8 @@ def wheel_run(case: str, tau: np.ndarray, k: int = 0, seed: int = 0, name: str |
     truth = _truth(case, spec, ph, MU_PEAK, ph.lambda_peak, W_EPS, clean, sol)
     truth["max_slip"] = float(np.max(np.abs(sol["slip"])))
     run = _run(k, ts, tau, data, sigma, truth)
+    if load is not None:
+        run["load_change"] = np.asarray(load, dtype=np.float64)
     if name is not None:
         run["name"] = name
     return run

@@ -129,7 +129,7 @@ def test_errors_name_what_is_wrong():
     robot = design.Candidate("robot", js.OmniRobot())
     with pytest.raises(
         ValueError,
-        match=r"'robot' has 3 torque input\(s\) \(torques.0, torques.1, "
+        match=r"'robot' has 3 designed input\(s\) \(torques.0, torques.1, "
         r"torques.2\) and the limits design 1 \(InputLimits.n_inputs\)",
     ):
         design.predict(robot, np.zeros(9), LIMITS, ["V1"])
@@ -328,3 +328,36 @@ def test_robot_design_three_torques_within_the_pose_limit():
 
     fig = torque(res, limits)
     assert [ax.get_ylabel() for ax in fig.axes] == [f"wheel {i} torque (N m)" for i in (1, 2, 3)]
+
+
+def test_a_load_schedule_separates_what_no_torque_can():
+    # A Coulomb friction and a rolling moment of the same size at the static load are the
+    # same torque under any torque profile (the benchmark's ambiguity); a run whose normal
+    # load changes (SingleWheel.load_change, designed beside the torque) tells them apart.
+    base = js.SingleWheel(curve=CURVE, torque=js.Constant(0.0))
+    f = 0.05 / (float(base.normal_load) * float(base.radius))
+
+    def cands(paths=()):
+        return [
+            design.Candidate("coulomb", js.AugmentedWheel(base, (fx.CoulombDrivetrainFriction(
+                T_c=0.05),)), ("effects.0.T_c",), input_paths=paths),
+            design.Candidate("moment", js.AugmentedWheel(base, (fx.RollingResistanceMoment(
+                f=f),)), ("effects.0.f",), input_paths=paths),
+        ]  # fmt: skip
+
+    sigma = {"v": 0.09, "thetadot": 0.3}
+    torque_only = design.InputLimits(duration=4.0, sample_rate=25.0, torque_max=10.0,
+                                     torque_rate_max=200.0, n_knots=9)  # fmt: skip
+    D = design.discrimination(cands(), design.chirp_input(torque_only), torque_only, sigma)
+    assert np.max(D) < 1e-12  # measured 1e-23
+    with_load = design.InputLimits(duration=4.0, sample_rate=25.0, torque_max=(10.0, 9.0),
+                                   torque_rate_max=(200.0, 20.0), n_knots=9,
+                                   n_inputs=2)  # fmt: skip
+    paths = ("base.torque", "base.load_change")
+    assert cands()[0].num_inputs == 1 and cands(paths)[0].num_inputs == 2
+    knots = design.chirp_input(with_load)
+    assert knots.shape == (2, 9) and np.max(np.abs(knots[1])) <= 9.0
+    D = design.discrimination(cands(paths), knots, with_load, sigma)
+    assert D[0, 1] > 3 and D[1, 0] > 3  # measured 6.5 and 3.9
+    with pytest.raises(ValueError, match=r"input_paths \['base.load'\] are no input signals"):
+        design.Candidate("x", cands()[0].model, input_paths=("base.load",))

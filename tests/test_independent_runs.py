@@ -203,3 +203,53 @@ def test_noise_models():
     assert sig.shape == (FULL,) and 0.5 * s0["thetadot"] <= sig.min() < sig.max() <= 1.5 * s0[
         "thetadot"
     ] * (1 + 1e-12)
+
+
+def test_a_load_schedule_agrees_with_jaxslip_and_parts_friction_from_rolling_moment():
+    """The rig's normal load changing in time (N(t) = M g + dN(t)): the generator's solve and
+    jaxslip's SingleWheel(load_change=...) agree far inside the noise, with a rolling moment
+    (which scales with N) as well; and the load change moves the rolling moment's run
+    against a Coulomb friction of the same size at the static load, which it does not
+    move (at a constant load the two are the same torque)."""
+    n = 400
+    ts = np.arange(n) / ir.FS
+    load = 9.0 * np.sin(2 * np.pi * 0.5 * ts) * np.minimum(ts, 1.0)  # N, from 0, N0 = 19.6 N
+    tau = ir.wheel_case("none:0", n, 1)[0]["torque"]
+    moment = ir.wheel_run("rolling_moment", tau, load=load)
+    plain = ir.wheel_run("none:0", tau, load=load)
+    assert np.array_equal(plain["load_change"], load)
+    cfg = js.SolverConfig("Kvaerno5", rtol=1e-9, atol=1e-11)
+    base = js.SingleWheel(
+        curve=js.PiecewiseLinear(mu_peak=0.8, lambda_peak=0.15),
+        torque=js.Sampled(times=ts, values=tau),
+        slip_eps=ir.W_EPS,
+        load_change=js.Sampled(times=ts, values=load),
+    )
+    f = moment["truth"]["physics"]["f"]
+    with_moment = js.AugmentedWheel(base, (fx.RollingResistanceMoment(f=f),))
+    # the moment's smooth sign is w / sqrt(w^2 + s^2) there, tanh(w / s) here: 1e-3 sd apart
+    for run, model, tol in ((plain, base, 1e-4), (moment, with_moment, 1e-2)):
+        sol = js.simulate(model, ts=ts, t1=float(ts[-1]), config=cfg)
+        assert sol.ok
+        for c in ir.WHEEL_CHANNELS:
+            err = np.max(np.abs(np.asarray(sol.state(c)) - run["truth"]["clean"][c]))
+            assert err < tol * ir.WHEEL_SIGMA[c], (c, err / ir.WHEEL_SIGMA[c])  # 2e-6, 1e-3
+    # Coulomb friction of the rolling moment's size at the static load: the same runs at a
+    # constant load, apart under the schedule (by many noise sds).
+    coulomb = js.AugmentedWheel(
+        base, (fx.CoulombDrivetrainFriction(T_c=f * ir.W_LOAD * ir.W_RADIUS),)
+    )  # fmt: skip
+    steady = js.AugmentedWheel(
+        js.SingleWheel(curve=base.curve, torque=base.torque, slip_eps=ir.W_EPS),
+        (fx.RollingResistanceMoment(f=f),),
+    )
+    chi2 = {}
+    for name, model in (("coulomb", coulomb), ("steady", steady)):
+        sol = js.simulate(model, ts=ts, t1=float(ts[-1]), config=cfg)
+        chi2[name] = sum(
+            float(np.sum(((np.asarray(sol.state(c)) - moment["truth"]["clean"][c])
+                          / ir.WHEEL_SIGMA[c]) ** 2))
+            for c in ir.WHEEL_CHANNELS
+        )  # fmt: skip
+    # chi-square over 400 samples: 12.8 (measured), 9 = three noise sds accumulated
+    assert chi2["coulomb"] > 9 and chi2["steady"] > 25

@@ -50,6 +50,22 @@ def test_a_run_is_read_into_a_measured_run_with_its_inputs_in_place(tmp_path):
     assert y0 == {"x": 1.5, "v": v[0], "theta": 0.0, "thetadot": w[0]}
 
 
+def test_a_load_schedule_is_an_input_column(tmp_path):
+    # A rig that changes the wheel's normal load: the column goes to SingleWheel.load_change
+    # and the traction follows N(t) = normal_load + load_change(t).
+    f = tmp_path / "loaded.csv"
+    t = np.linspace(0, 1, 11)
+    rows = ["time,tau,dN,v"] + [f"{x},1.0,{5 * x},0.0" for x in t]
+    f.write_text("\n".join(rows) + "\n")
+    run = read_run(f, jaxslip.SingleWheel(), inputs={"torque": "tau", "load_change": "dN"},
+                   sigma=0.01)  # fmt: skip
+    np.testing.assert_array_equal(run.model.load_change.values, 5 * t)
+    m = run.model
+    y = np.array([0.0, 0.0, 0.0, 1.0])  # spinning at rest: slip 1
+    F0, F1 = m.traction_force(0.0, y), m.traction_force(1.0, y)
+    np.testing.assert_allclose(F1 / F0, (float(m.normal_load) + 5.0) / float(m.normal_load))
+
+
 def test_a_list_of_input_columns_fills_the_robots_torques(tmp_path):
     f = tmp_path / "robot.csv"
     t = np.linspace(0, 1, 10)

@@ -6,6 +6,7 @@ function here is traceable (knots and model values are array leaves)."""
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 
 import equinox as eqx
@@ -61,10 +62,10 @@ class Candidate(eqx.Module):
             with another's predictions (its effect's size, the calibrated traction
             parameters: ``("effects.0.T_c", "base.curve.mu_peak")``), or pinned by a
             Fisher-information design.
-        input_paths: the paths of the torque signals in ``model`` the design replaces, in
-            the order of the knots' rows (default: every
-            :class:`~jaxslip.vehicles.inputs.AbstractSignal` of the model: the wheel's
-            ``torque``, the robot's ``torques.0..2``).
+        input_paths: the paths of the input signals in ``model`` the design replaces, in
+            the order of the knots' rows (default: its torques, the wheel's ``torque``, the
+            robot's ``torques.0..2``; add the wheel's ``load_change`` to design the normal
+            load's schedule as well).
         effect: the id of the effect that sets this candidate apart (``""``: none known).
             A candidate whose effect holds another's as a special case
             (:attr:`~jaxslip.vehicles.effects.AbstractEffect.special_cases`: Stribeck
@@ -99,7 +100,7 @@ class Candidate(eqx.Module):
         signals = (signal,) if isinstance(signal, AbstractSignal) else tuple(signal)
         paths = _input_paths(self)
         if len(signals) != len(paths):
-            raise ValueError(f"Candidate {self.name!r}: {len(paths)} torque input(s) "
+            raise ValueError(f"Candidate {self.name!r}: {len(paths)} designed input(s) "
                              f"({', '.join(paths)}), got {len(signals)} signal(s)")  # fmt: skip
         model = self.model
         for path, sig in zip(paths, signals, strict=True):
@@ -126,17 +127,19 @@ def _input_paths(c: Candidate) -> tuple[str, ...]:
             raise ValueError(f"Candidate {c.name!r}: input_paths {bad} are no input signals of "
                              f"{type(c.model).__name__}; it has {list(paths)}")  # fmt: skip
         return c.input_paths
-    if not paths:
+    torques = tuple(p for p in paths if re.search(r"(^|\.)torques?(\.\d+)?$", p))
+    if not torques:
         raise ValueError(
-            f"Candidate {c.name!r}: {type(c.model).__name__} has no torque input signal to design"
+            f"Candidate {c.name!r}: {type(c.model).__name__} has no torque input signal to "
+            f"design (its input signals: {list(paths) or 'none'}; name others in input_paths)"
         )
-    return paths
+    return torques
 
 
 def _check_inputs(cands: Sequence[Candidate], limits: InputLimits) -> None:
     for c in cands:
         if c.num_inputs != limits.n_inputs:
-            raise ValueError(f"candidate {c.name!r} has {c.num_inputs} torque input(s) "
+            raise ValueError(f"candidate {c.name!r} has {c.num_inputs} designed input(s) "
                              f"({', '.join(_input_paths(c))}) and the limits design "
                              f"{limits.n_inputs} (InputLimits.n_inputs)")  # fmt: skip
         missing = [n for n, top in (("v", limits.speed_max), ("slip", limits.slip_max),

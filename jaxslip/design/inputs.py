@@ -34,13 +34,14 @@ class InputLimits(eqx.Module):
         duration: length of the run, s (> 0).
         sample_rate: rate at which the channels are measured, Hz (> 0); the predicted
             channels are compared at these samples.
-        torque_max: largest ``|torque|``, N m (> 0): one number for every actuator, or one
-            per actuator (a tuple of ``n_inputs``).
+        torque_max: largest ``|torque|``, N m (> 0): one number for every input, or one
+            per input (a tuple of ``n_inputs``; for the wheel's ``load_change``, designed
+            beside its torque, the largest change of the normal load, N).
         torque_rate_max: largest ``|d torque / dt|``, N m/s (> 0), the same way.
         n_knots: knots of each piecewise-linear torque, equally spaced over the run
             (>= 3); the first is zero (the run starts at rest, unloaded).
-        n_inputs: actuators whose torques are designed (1 for the wheel, 3 for the omni
-            robot's wheels).
+        n_inputs: inputs designed (1 for the wheel's torque, 2 with its normal load
+            change, 3 for the omni robot's wheel torques).
         speed_max: largest speed any candidate may reach, m/s (the wheel's ``|v|``, the
             robot body's ``|(V1, V2)|``; ``None``: no limit), kept by a penalty in the
             criterion and checked on the result.

@@ -22,6 +22,7 @@ from jaxslip.design.criteria import (
     Candidate,
     _check_inputs,
     _checked,
+    _input_paths,
     _value_and_grad,
     check_design,
     discrimination,
@@ -95,6 +96,8 @@ class DesignResult:
         timings: wall seconds by stage.
         reference_knots: the reference run's knots, N m, shaped as ``knots`` (the chirp,
             scaled into the state limits).
+        input_paths: the designed inputs, in the order of the knots' rows (the first
+            candidate's :attr:`Candidate.input_paths`: ``base.torque``, ``torques.0``...).
     """
 
     criterion: str
@@ -120,6 +123,7 @@ class DesignResult:
     pairs: list[tuple[str, str]] = dataclasses.field(default_factory=list)
     relative_standard_errors: dict[str, Any] | None = None
     reference_knots: np.ndarray | None = None
+    input_paths: tuple[str, ...] = ()
 
     @property
     def gain_over_reference(self) -> float:
@@ -147,16 +151,18 @@ class DesignResult:
         return float(min(D[idx[a], idx[b]] for a, b in self.pairs))
 
     def input_columns(self, limits: InputLimits) -> dict[str, np.ndarray]:
-        """The designed input on the rig's sample grid, each column ``(n,)``: ``{"t": s,
-        "torque": N m}`` for one input, ``{"t", "tau1", ..., "tau<m>"}`` for several (the
-        columns of the measured-data format: the robot's runs name its torques so), to
-        feed to the vehicle."""
+        """The designed inputs on the rig's sample grid, each column ``(n,)``: ``t`` (s)
+        and one column per input, named as the measured-data format names it (``torque``
+        N m for the wheel, with ``load_change`` N when the load is designed too; the
+        robot's ``tau1``, ``tau2``, ``tau3`` N m), to feed to the vehicle."""
         t = limits.sample_times()
         rows = np.asarray(self.knots).reshape(limits.n_inputs, limits.n_knots)
-        if limits.n_inputs == 1:
-            return {"t": t, "torque": np.interp(t, self.knot_times, rows[0])}
-        return {"t": t, **{f"tau{i + 1}": np.interp(t, self.knot_times, r)
-                           for i, r in enumerate(rows)}}  # fmt: skip
+        if self.input_paths:
+            names = [_column(p) for p in self.input_paths]
+        else:
+            names = ["torque"] if len(rows) == 1 else [f"tau{i + 1}" for i in range(len(rows))]
+        return {"t": t, **{n: np.interp(t, self.knot_times, r)
+                           for n, r in zip(names, rows, strict=True)}}  # fmt: skip
 
     def predicted_columns(self) -> dict[str, np.ndarray]:
         """Every candidate's predicted channels under the design, ``{"t": s,
@@ -167,13 +173,14 @@ class DesignResult:
         return cols
 
     def to_xarray(self, limits: InputLimits) -> Any:
-        """The designed torques (N m, named as in :meth:`input_columns`) on the rig's sample
+        """The designed inputs (named as in :meth:`input_columns`, with units) on the rig's sample
         grid and each candidate's predicted channels (``<candidate>_<channel>``), as an
         ``xarray.Dataset`` along ``time`` (s)."""
         import xarray as xr
 
         cols = self.input_columns(limits)
-        data = {n: (("time",), v, {"units": "N m"}) for n, v in cols.items() if n != "t"}
+        data = {n: (("time",), v, {"units": "N" if n == "load_change" else "N m"})
+                for n, v in cols.items() if n != "t"}  # fmt: skip
         for n, pred in self.predicted.items():
             data |= {f"{n}_{c}": (("time",), pred[c]) for c in pred if c != "t"}
         return xr.Dataset(data, coords={"time": ("time", cols["t"], {"units": "s"})})
@@ -388,7 +395,17 @@ def design_input(
         candidates=tuple(c.name for c in cands), timings=timings, inseparable=inseparable,
         pairs=[] if pairs is None else [(cands[a].name, cands[b].name) for a, b in pairs],
         relative_standard_errors=se, reference_knots=np.asarray(ref),
+        input_paths=cands[0].input_paths or _input_paths(cands[0]),
     )  # fmt: skip
+
+
+def _column(path: str) -> str:
+    """The measured-data column of an input path: ``torque``, ``load_change``, the robot's
+    ``torques.i`` as ``tau<i+1>``."""
+    parts = path.split(".")
+    if len(parts) >= 2 and parts[-2] == "torques" and parts[-1].isdigit():
+        return f"tau{int(parts[-1]) + 1}"
+    return parts[-1]
 
 
 def _relative_se(F: np.ndarray, c: Candidate) -> dict[str, float | None]:
@@ -463,6 +480,7 @@ def _inseparable_result(cands, limits, ref, D, inseparable, criterion, channels,
         candidates=tuple(c.name for c in cands),
         timings={"probe": time.perf_counter() - t0}, inseparable=inseparable,
         reference_knots=np.asarray(ref),
+        input_paths=cands[0].input_paths or _input_paths(cands[0]),
     )  # fmt: skip
 
 

@@ -15,26 +15,34 @@ __all__ = ["history", "predicted", "torque"]
 
 
 def torque(result: DesignResult, limits: InputLimits, *, title: str | None = None) -> Figure:
-    """The designed torques (knots marked) beside the reference chirps (as the design
+    """The designed inputs (knots marked) beside the reference chirps (as the design
     compared them: scaled into the state limits), with the amplitude limits: one panel per
-    input (the robot's three wheels)."""
+    input (the robot's three wheels; the wheel's torque and its normal load change)."""
     m = limits.n_inputs
     fig = Figure(figsize=(9.0, 3.6 if m == 1 else 2.4 * m), layout="constrained")
     axes = np.atleast_1d(fig.subplots(m, 1, sharex=True, squeeze=False)[:, 0])
     ref = chirp_input(limits) if result.reference_knots is None else result.reference_knots
     ref = np.asarray(ref).reshape(m, limits.n_knots)
     knots = np.asarray(result.knots).reshape(m, limits.n_knots)
+    names = [n for n in result.input_columns(limits) if n != "t"]
     for i, ax in enumerate(axes):
         ax.plot(result.knot_times, ref[i], color="0.6", lw=1.0, label="reference chirp")
         ax.plot(result.knot_times, knots[i], "o-", color="C0", ms=3, lw=1.6, label="designed")
         for s in (-1, 1):
             ax.axhline(s * limits.torque_maxes()[i], color="C3", ls=":", lw=0.8)
-        what = "axle torque" if m == 1 else f"wheel {i + 1} torque"
-        ax.set_ylabel(label(what, "N m"))
+        ax.set_ylabel(label(*_quantity(names[i])))
     axes[0].set_title(title or f"designed input ({result.criterion})")
     axes[-1].set_xlabel(label("time t", "s"))
     axes[0].legend(fontsize=8)
     return fig
+
+
+def _quantity(column: str) -> tuple[str, str]:
+    if column == "load_change":
+        return "normal load change", "N"
+    if column.startswith("tau"):
+        return f"wheel {column[3:]} torque", "N m"
+    return "axle torque", "N m"
 
 
 def predicted(

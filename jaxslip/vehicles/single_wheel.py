@@ -38,7 +38,8 @@ class SingleWheel(AbstractVehicleModel):
     State ``(x, v, theta, thetadot)`` in (m, m/s, rad, rad/s):
 
     ``M_w xddot = F_t``, ``J_w thetaddot = tau - F_t r`` (eq. (2)-(3)),
-    ``F_t = mu(lambda) N`` (eq. (4)), ``lambda`` the slip of eq. (1).
+    ``F_t = mu(lambda) N`` (eq. (4)), ``lambda`` the slip of eq. (1), with the normal load
+    ``N(t) = normal_load + load_change(t)``.
 
     Fields:
         curve: the traction curve ``mu(lambda)``.
@@ -49,6 +50,10 @@ class SingleWheel(AbstractVehicleModel):
             disc, 0.09 kg m^2 for the paper's wheel).
         normal_load: ``N``, N. Not given; default ``M_w g`` (the wheel's own weight).
         slip_eps: slip regularisation, rad/s (see :mod:`jaxslip.tires.slip`).
+        load_change: a change of the normal load in time, N (default none): a rig that
+            presses the wheel down harder or lighter during a run, a payload. Effects that
+            scale with the load (rolling resistance, a rolling moment) follow it; a
+            friction torque does not, which is how a run can tell them apart.
 
     The translational dynamics carry only the wheel's mass (eq. (2)): the load ``N`` is
     independent of it, as on a test rig that presses the wheel down.
@@ -56,6 +61,7 @@ class SingleWheel(AbstractVehicleModel):
 
     curve: AbstractTractionCurve
     torque: AbstractSignal
+    load_change: AbstractSignal
     mass: ScalarLike = param()
     radius: ScalarLike = param()
     inertia: ScalarLike = param()
@@ -75,9 +81,11 @@ class SingleWheel(AbstractVehicleModel):
         normal_load: ScalarLike | None = None,
         slip_eps: ScalarLike = DEFAULT_SLIP_EPS,
         gravity: float = STANDARD_GRAVITY,
+        load_change: AbstractSignal | None = None,
     ):
         self.curve = PiecewiseLinear(mu_peak=0.8) if curve is None else curve
         self.torque = Constant(0.0) if torque is None else torque
+        self.load_change = Constant(0.0) if load_change is None else load_change
         self.mass = mass
         self.radius = radius
         self.inertia, self.normal_load = _defaults(mass, radius, inertia, normal_load, gravity)
@@ -96,12 +104,16 @@ class SingleWheel(AbstractVehicleModel):
         """Slip ``lambda`` of eq. (1) at state ``y``, dimensionless."""
         return wheel_slip(y[1] / self.radius, y[3], self.slip_eps)
 
-    def traction_force(self, y):
-        """``F_t = mu(lambda) N``, eq. (4), N."""
-        return self.curve(self.slip(y)) * self.normal_load
+    def load(self, t):
+        """The normal load ``N(t) = normal_load + load_change(t)``, N."""
+        return self.normal_load + self.load_change(t)
+
+    def traction_force(self, t, y):
+        """``F_t = mu(lambda) N(t)``, eq. (4), N."""
+        return self.curve(self.slip(y)) * self.load(t)
 
     def vector_field(self, t, y, args):
-        F = self.traction_force(y)
+        F = self.traction_force(t, y)
         tau = self.torque(t)
         return jnp.stack(
             [
@@ -132,12 +144,13 @@ class SingleWheel(AbstractVehicleModel):
         mu = curve(lam)
         for e in effects:
             mu = mu * e.adhesion(t)
-        parts = [e.resistance(v, self.normal_load) for e in effects]
+        N0 = self.load(t)
+        parts = [e.resistance(v, N0) for e in effects]
         F0 = sum(p[0] for p in parts) + 0.0
         F1 = sum(p[1] for p in parts) + 0.0
         c = sum(e.load_transfer() for e in effects) + 0.0
         M = self.mass
-        N = (self.normal_load - c * F0 / M) / (1.0 - c * (mu - F1) / M)
+        N = (N0 - c * F0 / M) / (1.0 - c * (mu - F1) / M)
         F = mu * N  # eq. (4)
         resist = F0 + F1 * N
         tau = self.torque(t)
@@ -164,7 +177,7 @@ class SingleWheel(AbstractVehicleModel):
         return {
             "slip": lam,
             "mu": mu,
-            "traction_force": mu * self.normal_load,
+            "traction_force": mu * self.load(t),
             "torque": self.torque(t),
             "v_over_r": y[1] / self.radius,
         }
@@ -190,7 +203,12 @@ class SingleWheel(AbstractVehicleModel):
         }
 
     def breakpoints(self):
-        return self.torque.breakpoints()
+        return jnp.concatenate(
+            [
+                jnp.atleast_1d(self.torque.breakpoints()),
+                jnp.atleast_1d(self.load_change.breakpoints()),
+            ]
+        )
 
 
 @VEHICLE_MODELS.register("single_wheel_ideal")

@@ -21,7 +21,7 @@ from jaxslip.simulation.executors import InProcessExecutor
 from jaxslip.simulation.integrate import SolverConfig
 from jaxslip.vehicles import effects as fx
 from jaxslip.vehicles.augmented import AugmentedOmniRobot, AugmentedWheel
-from jaxslip.vehicles.inputs import Sampled
+from jaxslip.vehicles.inputs import Constant, Sampled
 from jaxslip.vehicles.omni_robot import OmniRobot
 from jaxslip.vehicles.single_wheel import SingleWheel
 
@@ -195,18 +195,28 @@ def _setup(
 
 
 def _input_signals(model):
-    return (lambda m: m.torques) if isinstance(model, OmniRobot) else (lambda m: (m.torque,))
+    if isinstance(model, OmniRobot):
+        return lambda m: m.torques
+    return lambda m: (m.torque, m.load_change)
 
 
 def _padded_inputs(runs: list[MeasuredRun]) -> list[MeasuredRun]:
-    """Runs whose sampled inputs are padded to the longest run's (one structure)."""
-    sigs = [_input_signals(r.model)(r.model) for r in runs]
-    if not all(isinstance(s, Sampled) for ss in sigs for s in ss):
+    """Runs whose sampled inputs are padded to the longest run's (one structure). A wheel's
+    constant load change beside a run with a sampled one becomes sampled too (constant, on
+    its torque's times)."""
+    sigs = [list(_input_signals(r.model)(r.model)) for r in runs]
+    slots = [k for k in range(len(sigs[0])) if any(isinstance(ss[k], Sampled) for ss in sigs)]
+    for k in slots[1:] if slots[:1] == [0] else ():
+        for ss in sigs:
+            if isinstance(ss[k], Constant) and isinstance(ss[0], Sampled):
+                times = np.asarray(ss[0].times, np.float64)
+                ss[k] = Sampled(times=times, values=np.full(times.shape, float(ss[k].value)))
+    if not slots or not all(isinstance(ss[k], Sampled) for ss in sigs for k in slots):
         return runs
-    n = max(np.shape(s.times)[0] for ss in sigs for s in ss)
+    n = max(np.shape(ss[k].times)[0] for ss in sigs for k in slots)
     out = []
     for r, ss in zip(runs, sigs, strict=True):
-        new = tuple(s.padded(n) for s in ss)
+        new = tuple(s.padded(n) if k in slots else s for k, s in enumerate(ss))
         get = _input_signals(r.model)
         m = eqx.tree_at(get, r.model, new)
         out.append(dataclasses.replace(r, model=m))

@@ -43,7 +43,7 @@ RIG = {"torque_max": 10.0, "torque_rate_max": 200.0}  # N m, N m/s: what the rig
 # With the load: the torque as above; the load change within +-9 N of the static 19.6 N,
 # at up to 20 N/s (a pneumatic or spring-loaded press).
 RIG_LOAD = {"torque_max": (10.0, 9.0), "torque_rate_max": (200.0, 20.0), "n_inputs": 2}
-LOAD_PATHS = ("base.torque", "base.load_change")
+LOAD_INPUTS = ("torque", "load_change")
 SAMPLES, RUNS, MAX_TIME = 2000, 3, 170.0
 
 
@@ -98,8 +98,7 @@ def run_case(case: str) -> dict:
         tau = np.interp(t, limits.knot_times(), knots)
         row[which] = _rediagnose(case, measured, which, tau, None)
     # The load designed beside the torque.
-    cands = [design.Candidate(c.name, c.model, c.free, input_paths=LOAD_PATHS, effect=c.effect)
-             for c in cands]  # fmt: skip
+    cands = design.with_inputs(cands, LOAD_INPUTS)
     limits = design.InputLimits(duration=(SAMPLES - 1) * dt, sample_rate=ir.FS, n_knots=21,
                                 **RIG_LOAD)  # fmt: skip
     t0 = time.perf_counter()

@@ -58,6 +58,25 @@ def test_the_robot_config_builds_three_inputs(tmp_path, capsys):
         assert code != 0 and part in err, err
 
 
+def test_the_designed_inputs_follow_the_inputs_key(tmp_path, capsys):
+    from jaxslip.cli.runner import Reporter, load_plan
+
+    plan, _ = load_plan(CONFIGS / "design_wheel.yaml", Reporter(quiet=True))
+    assert plan.config.input_limits.n_inputs == 1  # the torque only (not the load change)
+    assert [c.num_inputs for c in plan.config.built_candidates] == [1, 1]
+    text = TEXT.replace("criterion: discriminate", "inputs: [torque, load_change]\n"
+                        "criterion: discriminate").replace(
+        "torque_max: 9.0, torque_rate_max: 30.0",
+        "torque_max: [9.0, 5.0], torque_rate_max: [30.0, 10.0]")  # fmt: skip
+    plan, _ = load_plan(write(tmp_path, text), Reporter(quiet=True))
+    assert plan.config.input_limits.knot_shape == (2, 21)
+    assert [c.input_paths for c in plan.config.built_candidates] == [
+        ("base.torque", "base.load_change")] * 2  # fmt: skip
+    code, _, err = run_cli(capsys, "validate", write(tmp_path, text.replace(
+        "inputs: [torque, load_change]", "inputs: [torque, load]")))  # fmt: skip
+    assert code != 0 and "inputs" in err and "allowed torque, load_change" in err, err
+
+
 @pytest.mark.parametrize(
     "old, new, parts",
     [

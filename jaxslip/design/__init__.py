@@ -34,6 +34,7 @@ from jaxslip.design.candidates import (
     candidate_from_effect,
     candidates_from_diagnosis,
     candidates_from_findings,
+    with_inputs,
 )
 from jaxslip.design.criteria import (
     INSEPARABLE_CHI2,
@@ -80,4 +81,5 @@ __all__ = [
     "predict",
     "project_knots",
     "steps_input",
+    "with_inputs",
 ]

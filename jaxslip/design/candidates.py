@@ -15,7 +15,12 @@ from jaxslip.vehicles.augmented import AugmentedOmniRobot, AugmentedWheel
 from jaxslip.vehicles.omni_robot import OmniRobot
 from jaxslip.vehicles.single_wheel import SingleWheel
 
-__all__ = ["candidate_from_effect", "candidates_from_diagnosis", "candidates_from_findings"]
+__all__ = [
+    "candidate_from_effect",
+    "candidates_from_diagnosis",
+    "candidates_from_findings",
+    "with_inputs",
+]
 
 
 def candidates_from_diagnosis(
@@ -134,3 +139,15 @@ def _effect(id_: str, label: str, values: dict[str, Any], base, channels) -> fx.
             continue
         return _place(e, list(values), [np.asarray(values[n], np.float64) for n in values])
     raise ValueError(f"no effect {label!r} ({id_}) in the library for {type(base).__name__}")
+
+
+def with_inputs(candidates: Sequence[Candidate], inputs: Sequence[str]) -> list[Candidate]:
+    """The candidates with the run's designed inputs named on the baseline model
+    (``["torque", "load_change"]``: the wheel's torque and its normal load; a candidate
+    with effects reaches them through its ``base``)."""
+    out = []
+    for c in candidates:
+        prefix = "base." if isinstance(c.model, AugmentedWheel | AugmentedOmniRobot) else ""
+        paths = tuple(prefix + p for p in inputs)
+        out.append(Candidate(c.name, c.model, c.free, input_paths=paths, effect=c.effect))
+    return out

@@ -440,14 +440,20 @@ def fisher_information(
 
 
 def check_design(
-    candidates: Sequence[Candidate], sigma: Mapping[str, float], criterion: str
+    candidates: Sequence[Candidate],
+    sigma: Mapping[str, float],
+    criterion: str,
+    limits: InputLimits | None = None,
 ) -> None:
-    """Raise ``ValueError`` naming what is wrong with a design's candidates, noise levels
-    or criterion (what :func:`design_input` checks before it solves anything)."""
+    """Raise ``ValueError`` naming what is wrong with a design's candidates, noise levels,
+    criterion or (if given) limits against the candidates' inputs and signals (what
+    :func:`design_input` checks before it solves anything)."""
     if criterion not in ("discriminate", "d_optimal", "e_optimal"):
         raise ValueError(f"criterion must be 'discriminate', 'd_optimal' or 'e_optimal', got "
                          f"{criterion!r}")  # fmt: skip
-    _checked(candidates, sigma, None, criterion)
+    cands = _checked(candidates, sigma, None, criterion)[0]
+    if limits is not None:
+        _check_inputs(cands, limits)
 
 
 def _checked(candidates, sigma, config, kind):

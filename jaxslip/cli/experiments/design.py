@@ -9,6 +9,8 @@ wheel torques) that separates candidate models, or pins parameters
       finding: null                # index into its named_effects; null: the first ambiguous
     # ... or by hand: {effects: [{effect: NAME, values: {PARAM: VALUE}}, ...]}
     params: [curve.mu_peak]        # baseline parameters refitted with every candidate
+    inputs: null                   # designed inputs; null: the torques; the wheel's
+                                   # [torque, load_change] designs its normal load too
     criterion: discriminate        # discriminate | d_optimal | e_optimal (one candidate)
     limits: {duration: 10.0, sample_rate: 100.0, torque_max: 9.0, torque_rate_max: 30.0,
              n_knots: 41, speed_max: null, slip_max: null}   # s, Hz, N m, N m/s, -, m/s, 1
@@ -166,6 +168,12 @@ class DesignConfig(ExperimentConfig):
     model: FitModel = Field(description="the baseline: {vehicle: single_wheel, ...}")
     candidates: CandidatesConfig
     params: list[str] = Field(default_factory=list, description="baseline paths refitted")
+    inputs: list[str] | None = Field(
+        None,
+        description="the model's input signals the run designs, in the order of limits' "
+        "per-input values; null: its torques ([torque], the robot's torques.0..2); the wheel's "
+        "[torque, load_change] designs its normal load as well (torque_max: [N m, N])",
+    )
     criterion: Text(choices=("discriminate", "d_optimal", "e_optimal")) = "discriminate"
     limits: LimitsConfig
     sigma: dict[str, Finite(gt=0)] = Field(description="{channel: noise sd}")
@@ -192,16 +200,33 @@ class DesignConfig(ExperimentConfig):
         problems = []
         if not self.sigma:
             problems.append((("sigma",), "give the noise sd of at least one channel", None))
+        from jaxslip import design
+
+        base = self.model.module
+        n_inputs = None
+        if self.inputs is not None:
+            allowed = input_targets(base)
+            bad = [x for x in self.inputs if x not in allowed]
+            if bad or not self.inputs:
+                msg = (f"must name input signals of the model: allowed {', '.join(allowed)}; "
+                       f"got {_got(self.inputs)}")  # fmt: skip
+                problems.append((("inputs",), msg, None))
+            n_inputs = len(self.inputs)
+        else:
+            try:
+                n_inputs = design.Candidate("baseline", base).num_inputs
+            except ValueError as e:
+                problems.append((("model",), str(e), None))
         try:
-            self._limits = self.limits.module(n_inputs=len(input_targets(self.model.module)))
+            self._limits = self.limits.module(n_inputs=n_inputs or 1)
         except ValueError as e:
             problems.append((("limits",), str(e), None))
         if not problems:
             try:
                 self._candidates = _candidates(self)
-                from jaxslip.design import check_design
-
-                check_design(self._candidates, self.sigma, self.criterion)
+                if self.inputs is not None:
+                    self._candidates = design.with_inputs(self._candidates, self.inputs)
+                design.check_design(self._candidates, self.sigma, self.criterion, self._limits)
             except (ValueError, KeyError, OSError, json.JSONDecodeError) as e:
                 problems.append((("candidates",), str(e), None))
         if not problems and self.prior_fit is not None:

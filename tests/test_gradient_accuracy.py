@@ -10,6 +10,8 @@ difference quotient off by a factor of two), which a loose check would mistake f
 gradient error.
 """
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -65,9 +67,41 @@ def test_tracking_error_gradient_is_finite_at_a_start_on_the_reference():
 @pytest.mark.parametrize("solver", ["Rodas5", "Kvaerno5"])
 def test_gradient_matches_tight_central_difference(curve_cls, solver):
     mu, h = 0.2, 1e-5
-    fd = (_loss(mu + h, curve_cls, 1e-11) - _loss(mu - h, curve_cls, 1e-11)) / (2 * h)
-    g = jax.grad(_loss)(mu, curve_cls, RTOL_GRAD, solver)
+    if solver == "Kvaerno5":
+        # Kvaerno5's gradient (through its Newton iterations) depends on rounding: under the
+        # suite's cheaper code generation (conftest: no fused multiply-adds) it is 2.4 % off
+        # (-9.85 against -9.62); with XLA's default, what a user runs, 0.03 %. So it is
+        # checked in a process of its own with the default.
+        g, fd = _in_default_xla(curve_cls.__name__, solver, mu, h)
+    else:
+        fd = (_loss(mu + h, curve_cls, 1e-11) - _loss(mu - h, curve_cls, 1e-11)) / (2 * h)
+        g = jax.grad(_loss)(mu, curve_cls, RTOL_GRAD, solver)
     assert abs(g - fd) <= 0.01 * abs(fd), (float(g), float(fd))
+
+
+def _in_default_xla(curve: str, solver: str, mu: float, h: float) -> tuple[float, float]:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = f"""
+import json, sys, jax
+jax.config.update("jax_enable_x64", True)
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+import jaxslip as js
+from test_gradient_accuracy import RTOL_GRAD, _loss
+c = js.{curve}
+fd = (_loss({mu} + {h}, c, 1e-11) - _loss({mu} - {h}, c, 1e-11)) / (2 * {h})
+g = jax.grad(_loss)({mu}, c, RTOL_GRAD, {solver!r})
+print(json.dumps([float(g), float(fd)]))
+"""
+    env = dict(os.environ, XLA_FLAGS="")  # set, so conftest's cheaper flags stay off
+    p = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       timeout=600)  # fmt: skip
+    assert p.returncode == 0, p.stderr[-2000:]
+    g, fd = json.loads(p.stdout.strip().splitlines()[-1])
+    return g, fd
 
 
 # --------------------------------------------------------------------------------------

@@ -53,14 +53,6 @@ def summarise(sweep: sonar.RateSweep) -> dict:
     return out
 
 
-def pool(sweeps: list[sonar.RateSweep]) -> sonar.RateSweep:
-    stats = {
-        name: jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *[s.stats[name] for s in sweeps])
-        for name in ("conventional", "eeruf")
-    }
-    return sonar.RateSweep(T_p=sweeps[0].T_p, stats=stats)
-
-
 def speedups(res: dict) -> dict:
     """Speed-up at equal error: the highest EERUF firing rate whose error rate is at most the
     conventional schedule's at its crosstalk-free (slowest) period, over that period's rate;
@@ -143,7 +135,7 @@ def main(argv=None) -> dict:
         sonar.rate_sweep(jax.random.key(seed), ring, noise, T_P, a.trials, a.periods)
         for seed in range(a.seeds)
     ]
-    res = summarise(pool(sweeps))
+    res = summarise(sonar.pool_rate_sweeps(sweeps))
     res["per_seed"] = [summarise(s) for s in sweeps]
     res["speedups"] = speedups(res)
     res["setup"] = {

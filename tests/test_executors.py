@@ -37,3 +37,28 @@ def test_process_executor_matches_in_process(tmp_path):
     assert b.complete
     for name in ("max_radial_error_m", "rms_tracking_error_m", "peak_abs_slip", "status"):
         np.testing.assert_allclose(b.dataset[name].values, a.dataset[name].values, rtol=1e-12)
+
+
+def test_a_shipped_task_is_its_solver_on_its_pieces():
+    import pytest
+
+    from jaxslip.simulation.executors import AbstractShippedTask
+
+    class Squares(AbstractShippedTask):
+        def __init__(self):
+            self.solver = lambda piece: (piece * piece, 0.0)
+
+        def piece(self, i):
+            return i + 1
+
+    assert dict(InProcessExecutor().map(Squares(), range(3))) == {
+        0: (1, 0.0),
+        1: (4, 0.0),
+        2: (9, 0.0),
+    }
+
+    class NoPiece(AbstractShippedTask):
+        solver = None
+
+    with pytest.raises(TypeError, match="abstract"):
+        NoPiece()

@@ -32,20 +32,22 @@ __all__ = [
     "ProcessExecutor",
     "DaskExecutor",
     "ChunkFailed",
-    "ShippedTask",
+    "AbstractShippedTask",
 ]
 
 
-class ShippedTask:
+class AbstractShippedTask(abc.ABC):
     """A task ``task(i) = task.solver(task.piece(i))`` whose heavy part, ``solver``, is
     the same for every ``i``: executors with remote workers ship ``solver`` once (pickled,
     under its digest) and only the small ``piece(i)`` per task. ``solver(piece)`` returns
-    ``(part, seconds)``. Subclasses set ``solver`` and define ``piece``."""
+    ``(part, seconds)``. Subclasses (a sweep's chunk job) set ``solver`` and define
+    ``piece``."""
 
     solver: Callable[[Any], tuple[Any, float]]
 
+    @abc.abstractmethod
     def piece(self, i: int) -> Any:
-        raise NotImplementedError
+        """Task ``i``'s own small input."""
 
     def __call__(self, i: int) -> Any:
         return self.solver(self.piece(i))
@@ -304,7 +306,7 @@ class DaskExecutor(AbstractExecutor):
         futures: dict[Any, int] = {}
         try:
             tag = uuid.uuid4().hex[:8]
-            if isinstance(task, ShippedTask):
+            if isinstance(task, AbstractShippedTask):
                 payload = _pickle(task.solver)
                 key = hashlib.sha256(payload).hexdigest()[:24]
                 for i in chunks:
@@ -326,7 +328,7 @@ class DaskExecutor(AbstractExecutor):
                 except Exception as e:  # noqa: BLE001 - the chunk is marked failed instead
                     yield i, ChunkFailed(_error_text(e))
                     continue
-                if isinstance(task, ShippedTask):
+                if isinstance(task, AbstractShippedTask):
                     part, elapsed, info = out
                     self.task_log.append({"chunk": i, "seconds": elapsed, **info})
                     out = (part, elapsed)

@@ -52,9 +52,9 @@ from jaxtyping import ArrayLike
 from jaxslip._precision import float64_mode, float64_solve_entry
 from jaxslip.simulation.executors import (
     AbstractExecutor,
+    AbstractShippedTask,
     ChunkFailed,
     InProcessExecutor,
-    ShippedTask,
     _positive_int,
 )
 from jaxslip.simulation.integrate import (
@@ -548,7 +548,7 @@ class _ChunkSolver:
 
 
 @dataclasses.dataclass(frozen=True)
-class _ChunkJob(ShippedTask):
+class _ChunkJob(AbstractShippedTask):
     """One sweep's chunk computation, ``job(i) -> (part | None, seconds)``: a picklable
     callable, so that executors can run it in other processes (``build`` and ``metrics``
     must then be picklable too, e.g. module-level functions). ``piece(i)`` is chunk

@@ -97,6 +97,7 @@ from jaxslip.sensing.sonar._rates import (
     RATE_QUANTITIES,
     SCHEDULES,
     RateSweep,
+    pool_rate_sweeps,
     pooled_rate_sweep,
     rate_metrics,
     rate_sweep,
@@ -141,6 +142,7 @@ __all__ = [
     "RateSweep",
     "rate_sweep",
     "pooled_rate_sweep",
+    "pool_rate_sweeps",
     "rate_table",
     "rate_metrics",
 ]

@@ -250,10 +250,12 @@ def pooled_rate_sweep(
         )
         for seed in it
     ]
-    return _pool(sweeps, np.repeat(np.asarray(seeds), n_trials))
+    return pool_rate_sweeps(sweeps, np.repeat(np.asarray(seeds), n_trials))
 
 
-def _pool(sweeps: Sequence[RateSweep], seed: np.ndarray) -> RateSweep:
+def pool_rate_sweeps(sweeps: Sequence[RateSweep], seed: np.ndarray | None = None) -> RateSweep:
+    """The trials of several :func:`rate_sweep` results (the same periods) as one sweep;
+    ``seed``: each pooled trial's seed, shape ``(trials,)``, if known."""
     stats = {
         name: jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *[s.stats[name] for s in sweeps])
         for name in sweeps[0].stats

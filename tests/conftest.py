@@ -1,6 +1,29 @@
 """Shared test set-up: float64 everywhere, and a pytree comparison helper."""
 
 import os
+import sys
+from pathlib import Path
+
+
+def _bytecode_cache():
+    """Where the environment forbids writing bytecode (``PYTHONDONTWRITEBYTECODE``, set
+    on many CI machines) and the install wrote none (the README's ``pip install
+    --no-compile``), every process of the suite (the controller, the xdist workers and
+    some twenty subprocesses) compiled JAX, SciPy, xarray and matplotlib from source
+    again: 9.3 s to import them against 3.9 s with bytecode, measured here. The suite
+    then keeps its bytecode in a mirror tree under pytest's cache folder
+    (``PYTHONPYCACHEPREFIX``): nothing is written beside the sources, and the first
+    process to import a module compiles it for the others."""
+    if not sys.dont_write_bytecode or os.environ.get("PYTHONPYCACHEPREFIX"):
+        return
+    prefix = Path(__file__).resolve().parents[1] / ".pytest_cache" / "pycache"
+    sys.pycache_prefix = str(prefix)
+    sys.dont_write_bytecode = False
+    os.environ["PYTHONPYCACHEPREFIX"] = str(prefix)
+    os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+
+_bytecode_cache()
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 # equinox's runtime checks (diffrax puts some into every solve) are host callbacks under the

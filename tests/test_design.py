@@ -1,7 +1,6 @@
 """Designing the run that separates two candidate models, or pins parameters
 (jaxslip.design)."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -71,25 +70,26 @@ def test_the_discrimination_of_a_candidate_against_itself_is_zero_and_refits_abs
 def test_the_criterion_gradient_matches_finite_differences():
     cands = tuple(candidates())
     z = jnp.asarray(design.chirp_input(LIMITS) / LIMITS.torque_max * 0.8)
+    h = 1e-5
+    # One batch of starts: the point and its central differences along two knots (the
+    # values come from the same compiled program as the gradient).
+    shifts = [jnp.zeros_like(z).at[k].set(h) for k in (2, 5)]
+    batch = jnp.stack([z] + [z + s for s in shifts] + [z - s for s in shifts])
     with js.float64_mode():
         cands_, _, sigma, config = design_criteria._checked(cands, SIGMA, None, "discriminate")
-        vals, grads = design_criteria._value_and_grad(z[None], cands_, LIMITS, tuple(SIGMA), sigma,
-                                                  config, "discriminate")  # fmt: skip
-        f = jax.jit(lambda x: design_criteria._criterion(x, cands_, LIMITS, tuple(SIGMA), sigma,
-                                                     config, "discriminate"))  # fmt: skip
-        h = 1e-5
-        for k in (2, 5):
-            e = jnp.zeros_like(z).at[k].set(h)
-            fd = (f(z + e) - f(z - e)) / (2 * h)
-            assert float(grads[0, k]) == pytest.approx(float(fd), rel=2e-3, abs=1e-6)
+        vals, grads = design_criteria._value_and_grad(batch, cands_, LIMITS, tuple(SIGMA), sigma,
+                                                      config, "discriminate")  # fmt: skip
+    for i, k in enumerate((2, 5)):
+        fd = (vals[1 + i] - vals[3 + i]) / (2 * h)
+        assert float(grads[0, k]) == pytest.approx(float(fd), rel=2e-3, abs=1e-6)
     assert np.isfinite(vals[0])
     # Other values of the same structure (the candidates' sizes, the start): no retrace.
     n = design_criteria.TRACE_COUNTS["design_step"]
     with js.float64_mode():
         other, _, sigma, config = design_criteria._checked(tuple(candidates(T_c=0.25, c_rr=0.02)),
-                                                       SIGMA, None, "discriminate")  # fmt: skip
-        design_criteria._value_and_grad(0.5 * z[None], other, LIMITS, tuple(SIGMA), sigma, config,
-                                    "discriminate")  # fmt: skip
+                                                           SIGMA, None, "discriminate")  # fmt: skip
+        design_criteria._value_and_grad(0.5 * batch, other, LIMITS, tuple(SIGMA), sigma, config,
+                                        "discriminate")  # fmt: skip
     assert design_criteria.TRACE_COUNTS["design_step"] == n
 
 
@@ -142,8 +142,14 @@ def test_errors_name_what_is_wrong():
         design.predict(a, np.zeros(9), pose_limited, ["v"])
     with pytest.raises(ValueError, match="config.adjoint must be 'forward'"):
         design.design_input([a, b], LIMITS, SIGMA, steps=0, config=js.SolverConfig())
+    wheel_only = design.Candidate("wheel", js.SingleWheel(curve=CURVE, torque=js.Constant(0.0)),
+                                  ("curve.mu_peak", "curve.lambda_peak"))  # fmt: skip
+    with pytest.raises(ValueError, match=r"prior_fisher must be a finite \(2, 2\) matrix"):
+        design.design_input([wheel_only], LIMITS, {"v": 0.01}, criterion="d_optimal", steps=0,
+                            prior_fisher=np.eye(3))  # fmt: skip
 
 
+@pytest.mark.slow
 def test_a_fisher_design_pins_the_parameters_better_than_the_chirp():
     c = design.Candidate("wheel", js.SingleWheel(curve=CURVE, torque=js.Constant(0.0)),
                          ("curve.mu_peak", "curve.lambda_peak"))  # fmt: skip
@@ -163,9 +169,6 @@ def test_a_fisher_design_pins_the_parameters_better_than_the_chirp():
     assert se["before"]["curve.lambda_peak"] is None or se["before"]["curve.lambda_peak"] > 1
     for p in c.free:
         assert se["after"][p] is not None and se["after"][p] < 0.1, se
-    with pytest.raises(ValueError, match=r"prior_fisher must be a finite \(2, 2\) matrix"):
-        design.design_input([c], limits, {"v": 0.01}, criterion="d_optimal", steps=0,
-                            prior_fisher=np.eye(3))  # fmt: skip
 
 
 def test_speed_and_slip_limits_hold_on_the_designed_run():

@@ -205,6 +205,7 @@ def test_noise_models():
     ] * (1 + 1e-12)
 
 
+@pytest.mark.slow
 def test_a_load_schedule_agrees_with_jaxslip_and_parts_friction_from_rolling_moment():
     """The rig's normal load changing in time (N(t) = M g + dN(t)): the generator's solve and
     jaxslip's SingleWheel(load_change=...) agree far inside the noise, with a rolling moment

@@ -260,6 +260,7 @@ def table1_run(tmp_path_factory):
     return out, code, err
 
 
+@pytest.mark.slow
 def test_a_run_computes_nothing_in_float32_outside_the_tests_x64(tmp_path):
     # The tests run with jax_enable_x64; a user's process does not. kv = 2 sqrt(kp) of
     # the error-dynamics outputs was traced in float32 there (JAX warns on truncation).

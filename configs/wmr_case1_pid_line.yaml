@@ -55,7 +55,7 @@ time: {t0: 0.0, t1: 30.0, n_save: 601}   # s
 
 solver:               # jaxslip's Rosenbrock solver (the equations are stiff near rolling)
   name: Rodas5
-  linear_solver: inverse
+  linear_solver: gauss_jordan
   rtol: 1e-6
   atol: 1e-8
   max_steps: 16384

@@ -53,7 +53,7 @@ time: {t0: 0.0, t1: 20.0, n_save: 201}
 
 solver:
   name: Rodas5
-  linear_solver: inverse
+  linear_solver: gauss_jordan
   rtol: 1e-6
   atol: 1e-8
   max_steps: 16384

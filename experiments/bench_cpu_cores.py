@@ -2,7 +2,8 @@
 JAX) against one core (``jaxslip._cpu.use_cpu_cores(1)``, the CLI's default), on a quiet
 machine and beside a busy process.
 
-Each case runs ``bench_sweep.py``'s jaxslip worker (Rodas5, chunks of 256, rtol 1e-6; its
+Each case runs ``bench_sweep.py``'s jaxslip worker (Rodas5 with ``linear_solver="gauss_jordan"``;
+on the quiet machine also ``"inverse"``, LAPACK's LU; chunks of 256, rtol 1e-6; its
 members/s excludes compilation: a first chunk compiles) in a fresh process, while the
 machine is quiet, or while one other process keeps one core busy: a Python busy loop, or
 another JAX program (a matrix product in a loop, XLA's threads on every core). SciPy's
@@ -71,8 +72,11 @@ def main(argv=None) -> None:
         for label, method, cores, n in (
             ("jaxslip, XLA's threads on every core", "jaxslip", "all", args.members),
             ("jaxslip, one core (CLI default)", "jaxslip", "1", args.members),
+            ("jaxslip, one core, LAPACK inverse", "jaxslip-lapack", "1", args.members),
             ("SciPy LSODA", "scipy-lsoda", "all", args.lsoda_members),
         ):
+            if hog is not None and method == "jaxslip-lapack":
+                continue  # the linear solver's comparison: on the quiet machine only
             print(f"{hog_name}: {label} ...", file=sys.stderr, flush=True)
             r = run(method, n, cores, hog)
             rows.append({"beside": hog_name, "method": label, **r})

@@ -9,7 +9,7 @@ measured (a killed run keeps what it finished).
 
 * circle: :func:`jaxslip.sweep` of ``experiments/bench_sweep.py``'s closed loop (the robot
   of Balakrishna & Ghosal under the model-based law, a 2 m circle in 20 s, rtol 1e-6, 201
-  saved points, Rodas5 with ``linear_solver="inverse"``), members on the mu_peak x Kp grid;
+  saved points, Rodas5 with ``linear_solver="gauss_jordan"``), members on the mu_peak x Kp grid;
   per size: the first call (compilation included) and the members/s of a second call; the
   max radial errors of the first 1000 members are compared with the CPU's;
 * loader: :func:`jaxslip.simulate_batch` of ``experiments/bench_loader.py``'s rides (6
@@ -59,7 +59,7 @@ def circle(n: int, chunk: int, take: int = 0) -> dict:
     if take:
         M, K = M[:take], K[:take]
     grid_n, n = n, len(M)
-    cfg = js.SolverConfig(solver="Rodas5", rtol=RTOL, atol=ATOL, linear_solver="inverse")
+    cfg = js.SolverConfig(solver="Rodas5", rtol=RTOL, atol=ATOL, linear_solver="gauss_jordan")
     members = MemberList.from_dict({"mu_peak": M, "kp": K})
     kw = dict(metrics=metrics, t1=T1, n_save=N_SAVE, config=cfg, chunk_size=min(chunk, n),
               progress=False)  # fmt: skip

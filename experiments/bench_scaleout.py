@@ -1,7 +1,7 @@
 """Benchmark: the bench_sweep problem scaled out, in-process against Dask workers and devices.
 
 The sweep is that of ``experiments/bench_sweep.py`` (imported, not copied): the Table I
-circle over a mu_peak x Kp grid, Rodas5 with ``linear_solver="inverse"``, rtol 1e-6,
+circle over a mu_peak x Kp grid, Rodas5 with ``linear_solver="gauss_jordan"``, rtol 1e-6,
 atol 1e-8, 201 saves, each member reduced to its maximum radial error; 1024 members in
 chunks of 256, into a zarr store (as the CLI runs it). Methods, each in its own process:
 
@@ -50,7 +50,7 @@ def _sweep_kw(chunk: int):
     import jaxslip as js
 
     cfg = js.SolverConfig(solver="Rodas5", rtol=bs.RTOL, atol=bs.ATOL, max_steps=16384,
-                          linear_solver="inverse")  # fmt: skip
+                          linear_solver="gauss_jordan")  # fmt: skip
     return dict(metrics=bs.metrics, t1=bs.T1, n_save=bs.N_SAVE, config=cfg, chunk_size=chunk,
                 progress=False)  # fmt: skip
 

@@ -6,7 +6,8 @@ Every method solves the same closed loop (Balakrishna & Ghosal's robot with slip
 member to its maximum radial error (Table I's figure):
 
 * ``jaxslip``: :func:`jaxslip.sweep` with the Rodas5 Rosenbrock solver (``linear_solver=
-  "inverse"``), vmapped in chunks; ``jaxslip-2proc``: the same over two worker processes
+  "gauss_jordan"``), vmapped in chunks (``jaxslip-lapack``: the same with ``"inverse"``,
+  the step's inverse from LAPACK's LU); ``jaxslip-2proc``: the same over two worker processes
   (:class:`jaxslip.simulation.executors.ProcessExecutor`, one per core);
 * ``diffrax-kvaerno5``: the same vmapped chunks with diffrax's Kvaerno5 + Newton (what the
   shared notes measured before jaxslip);
@@ -214,9 +215,11 @@ def run_worker(args):
         method = {"scipy-bdf": "BDF", "scipy-radau": "Radau", "scipy-lsoda": "LSODA"}[args.worker]
         out = scipy_worker(method, idx, args.members)
     else:
-        solver = {"jaxslip": "Rodas5", "jaxslip-2proc": "Rodas5", "diffrax-kvaerno5": "Kvaerno5",
-                  "diffrax-tsit5": "Tsit5"}[args.worker]  # fmt: skip
-        ls = "inverse" if args.worker.startswith("jaxslip") else "lu"
+        solver = {"jaxslip": "Rodas5", "jaxslip-2proc": "Rodas5", "jaxslip-lapack": "Rodas5",
+                  "diffrax-kvaerno5": "Kvaerno5", "diffrax-tsit5": "Tsit5"}[args.worker]  # fmt: skip
+        # jaxslip-lapack: the step's inverse through LAPACK's LU (one call per member).
+        ls = {"jaxslip-lapack": "inverse"}.get(args.worker, "gauss_jordan")
+        ls = ls if args.worker.startswith("jaxslip") else "lu"
         workers = 2 if args.worker == "jaxslip-2proc" else 1
         out = jax_worker(solver, idx, args.members, args.chunk, ls, workers)
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

@@ -203,7 +203,7 @@ def test_swept_value_errors_point_at_the_value(capsys, tmp_path):
 
 
 def test_defaults_and_default_plots(tmp_path):
-    """Rodas5/inverse by default (also for a partial solver section); default plots only
+    """Rodas5/gauss_jordan by default (also for a partial solver section); default plots only
     where they apply."""
     raw, lines = load_yaml(
         write(
@@ -224,7 +224,7 @@ def test_defaults_and_default_plots(tmp_path):
     cfg = plan.config
     assert (cfg.solver.name, cfg.solver.linear_solver, cfg.solver.rtol) == (
         "Rodas5",
-        "inverse",
+        "gauss_jordan",
         1e-7,
     )
     assert cfg.solver.atol == 1e-8

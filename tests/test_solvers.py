@@ -47,9 +47,10 @@ def test_linear_solver_variants_agree():
     for cls in (Rodas4, Rodas5):
         a = diffrax.diffeqsolve(diffrax.ODETerm(_vdp), cls(linear_solver="lu"), 0.0, 2.0, 0.05,
                                 jnp.array([2.0, 0.0])).ys  # fmt: skip
-        b = diffrax.diffeqsolve(diffrax.ODETerm(_vdp), cls(linear_solver="inverse"), 0.0, 2.0,
-                                0.05, jnp.array([2.0, 0.0])).ys  # fmt: skip
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
+        for other in ("inverse", "gauss_jordan"):
+            b = diffrax.diffeqsolve(diffrax.ODETerm(_vdp), cls(linear_solver=other), 0.0, 2.0,
+                                    0.05, jnp.array([2.0, 0.0])).ys  # fmt: skip
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-13)
     with pytest.raises(ValueError, match="linear_solver"):
         Rodas5(linear_solver="qr")
 

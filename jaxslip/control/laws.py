@@ -25,6 +25,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from jaxslip._fields import ScalarLike, concrete_value, param
+from jaxslip._linalg import solve_3x3
 from jaxslip._registry import Registry
 from jaxslip.vehicles.omni_robot import AbstractOmniPlant, rotation
 
@@ -120,7 +121,7 @@ class CartesianPID(AbstractController):
         F = self.force(plant, y, reference, c)
         if self.frame == "body":
             F = _to_body(F, plant.pose(y)[2])
-        return jnp.linalg.solve(plant.jacobian().T, F)  # eq. (15)
+        return solve_3x3(plant.jacobian().T, F)  # eq. (15)
 
     def state_derivative(self, t, plant, y, reference, c):
         return reference[0] - plant.pose(y)
@@ -167,4 +168,5 @@ class ModelBased(AbstractController):
             psi = plant.pose(y)[2]
             a = _to_body(a, psi) - V[2] * jnp.stack([-V[1], V[0], jnp.zeros_like(V[0])])
         rhs = model.ideal_mass_matrix() @ a + model.coriolis(V)
-        return jnp.linalg.solve(model.jacobian().T, rhs)  # eq. (16): alpha tau' + beta
+        # A closed-form 3 x 3 solve: LAPACK's per-member call cost 3x the vector field.
+        return solve_3x3(model.jacobian().T, rhs)  # eq. (16): alpha tau' + beta

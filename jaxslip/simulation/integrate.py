@@ -29,7 +29,7 @@ from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree
 from jaxslip._batching import vmap_skip_one
 from jaxslip._fields import concrete_value
 from jaxslip._precision import float64_mode, float64_solve_entry
-from jaxslip.simulation.solvers import JAXSLIP_SOLVERS, AbstractRosenbrock
+from jaxslip.simulation.solvers import JAXSLIP_SOLVERS, LINEAR_SOLVERS, AbstractRosenbrock
 from jaxslip.vehicles.base import AbstractVehicleModel
 
 __all__ = [
@@ -93,7 +93,8 @@ class SolverConfig:
             or no differentiation, the cheapest forward solve; :func:`jaxslip.sweep` uses it),
             ``"direct"`` or ``"backsolve"``.
         pcoeff, icoeff: PID controller coefficients (``0, 1`` is an I-controller).
-        linear_solver: for jaxslip's Rosenbrock solvers, ``"lu"`` or ``"inverse"`` (see
+        linear_solver: for jaxslip's Rosenbrock solvers, ``"lu"``, ``"inverse"`` or
+            ``"gauss_jordan"`` (see
             :class:`jaxslip.simulation.solvers.AbstractRosenbrock`).
         differentiate_jacobian: for jaxslip's Rosenbrock solvers: ``False`` holds each
             step's Jacobian constant under differentiation (derivatives 1.6-3x cheaper in
@@ -131,8 +132,11 @@ class SolverConfig:
             raise ValueError(
                 f"root_finder {self.root_finder!r} unknown; allowed: {', '.join(_ROOT_FINDERS)}"
             )
-        if self.linear_solver not in ("lu", "inverse"):
-            raise ValueError(f"linear_solver {self.linear_solver!r} unknown; allowed: lu, inverse")
+        if self.linear_solver not in LINEAR_SOLVERS:
+            raise ValueError(
+                f"linear_solver {self.linear_solver!r} unknown; "
+                f"allowed: {', '.join(LINEAR_SOLVERS)}"
+            )
         if self.adjoint not in _ADJOINTS:
             raise ValueError(f"adjoint {self.adjoint!r} unknown; allowed: {', '.join(_ADJOINTS)}")
         if not isinstance(self.differentiate_jacobian, bool):

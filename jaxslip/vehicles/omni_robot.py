@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxslip._fields import ScalarLike, check_positive, concrete_value, param
+from jaxslip._linalg import solve_3x3
 from jaxslip._precision import float_array
 from jaxslip.tires.slip import DEFAULT_SLIP_EPS, wheel_slip
 from jaxslip.tires.traction import AbstractTractionCurve, PiecewiseLinear
@@ -360,7 +361,7 @@ class IdealOmniRobot(AbstractOmniPlant):
     def dynamics(self, t, y, tau):
         V = self.body_velocity(y)
         rhs = self.jacobian().T @ tau - self.coriolis(V)
-        Vdot = jnp.linalg.solve(self.ideal_mass_matrix(), rhs)  # eq. (13)
+        Vdot = solve_3x3(self.ideal_mass_matrix(), rhs)  # eq. (13)
         return jnp.concatenate([self.pose_rate(y), Vdot])
 
     def default_initial_state(self):

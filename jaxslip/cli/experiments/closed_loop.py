@@ -267,12 +267,12 @@ class InitialStateConfig(StrictModel):
     speed_fraction: Finite(ge=0, optional=True) = None
 
 
-_SOLVER_DEFAULTS = {"name": "Rodas5", "linear_solver": "inverse", "rtol": 1e-6, "atol": 1e-8}
+_SOLVER_DEFAULTS = {"name": "Rodas5", "linear_solver": "gauss_jordan", "rtol": 1e-6, "atol": 1e-8}
 
 
 class RobotSolverSection(KindSolverSection):
     """The solver, defaulting for this kind to jaxslip's Rodas5 (Rosenbrock) with
-    ``linear_solver: inverse``, ``rtol 1e-6``, ``atol 1e-8``; any key may be overridden."""
+    ``linear_solver: gauss_jordan``, ``rtol 1e-6``, ``atol 1e-8``; any key may be overridden."""
 
     defaults: ClassVar[dict[str, Any]] = _SOLVER_DEFAULTS
 

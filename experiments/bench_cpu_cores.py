@@ -58,7 +58,8 @@ def run(method: str, members: int, cores: str, hog: str | None) -> dict:
     if out.returncode != 0 or not line:
         raise SystemExit(f"{method} ({cores} cores) failed:\n{out.stderr[-3000:]}")
     r = json.loads(line[0][7:])
-    return {"members": r["members"], "run_s": r["run_s"], "rate": r["members"] / r["run_s"]}
+    return {"members": r["members"], "run_s": r["run_s"], "rate": r["members"] / r["run_s"],
+            "compile_s": r.get("compile_s")}  # fmt: skip
 
 
 def main(argv=None) -> None:
@@ -73,19 +74,22 @@ def main(argv=None) -> None:
             ("jaxslip, XLA's threads on every core", "jaxslip", "all", args.members),
             ("jaxslip, one core (CLI default)", "jaxslip", "1", args.members),
             ("jaxslip, one core, LAPACK inverse", "jaxslip-lapack", "1", args.members),
+            ("jaxslip, one core, stages unrolled", "jaxslip-unrolled", "1", args.members),
             ("SciPy LSODA", "scipy-lsoda", "all", args.lsoda_members),
         ):
-            if hog is not None and method == "jaxslip-lapack":
-                continue  # the linear solver's comparison: on the quiet machine only
+            if hog is not None and method in ("jaxslip-lapack", "jaxslip-unrolled"):
+                continue  # the solver options' comparison: on the quiet machine only
             print(f"{hog_name}: {label} ...", file=sys.stderr, flush=True)
             r = run(method, n, cores, hog)
             rows.append({"beside": hog_name, "method": label, **r})
     quiet = {r["method"]: r["rate"] for r in rows if r["beside"] == "quiet"}
-    print("| beside | method | members | members/s | slowdown vs quiet |")
-    print("|---|---|---|---|---|")
+    print("| beside | method | members | members/s | slowdown vs quiet | compile s |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
         slow = quiet[r["method"]] / r["rate"]
-        print(f"| {r['beside']} | {r['method']} | {r['members']} | {r['rate']:.1f} | {slow:.2f}x |")
+        comp = "" if r["compile_s"] is None else f"{r['compile_s']:.1f}"
+        print(f"| {r['beside']} | {r['method']} | {r['members']} | {r['rate']:.1f} | {slow:.2f}x "
+              f"| {comp} |")  # fmt: skip
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=2)

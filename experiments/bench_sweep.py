@@ -7,7 +7,8 @@ member to its maximum radial error (Table I's figure):
 
 * ``jaxslip``: :func:`jaxslip.sweep` with the Rodas5 Rosenbrock solver (``linear_solver=
   "gauss_jordan"``), vmapped in chunks (``jaxslip-lapack``: the same with ``"inverse"``,
-  the step's inverse from LAPACK's LU); ``jaxslip-2proc``: the same over two worker processes
+  the step's inverse from LAPACK's LU; ``jaxslip-unrolled``: the stages unrolled,
+  ``unroll_stages=True``); ``jaxslip-2proc``: the same over two worker processes
   (:class:`jaxslip.simulation.executors.ProcessExecutor`, one per core);
 * ``diffrax-kvaerno5``: the same vmapped chunks with diffrax's Kvaerno5 + Newton (what the
   shared notes measured before jaxslip);
@@ -149,7 +150,7 @@ def metrics(model, sol):
 
 
 def jax_worker(solver: str, idx: np.ndarray, n_members: int, chunk: int, linear_solver: str,
-               workers: int = 1):  # fmt: skip
+               workers: int = 1, unroll: bool = False):  # fmt: skip
     import jaxslip as js
     from jaxslip.simulation.executors import ProcessExecutor
     from jaxslip.simulation.integrate import TRACE_COUNTS
@@ -158,7 +159,7 @@ def jax_worker(solver: str, idx: np.ndarray, n_members: int, chunk: int, linear_
     M, K, _, _ = grid(n_members)
     max_steps = 200_000 if solver == "Tsit5" else 16384
     cfg = js.SolverConfig(solver=solver, rtol=RTOL, atol=ATOL, max_steps=max_steps,
-                          linear_solver=linear_solver)  # fmt: skip
+                          linear_solver=linear_solver, unroll_stages=unroll)  # fmt: skip
     chunk = min(chunk, len(idx))
     kw = dict(metrics=metrics, t1=T1, n_save=N_SAVE, config=cfg, chunk_size=chunk, progress=False)
     if workers > 1:
@@ -216,12 +217,14 @@ def run_worker(args):
         out = scipy_worker(method, idx, args.members)
     else:
         solver = {"jaxslip": "Rodas5", "jaxslip-2proc": "Rodas5", "jaxslip-lapack": "Rodas5",
-                  "diffrax-kvaerno5": "Kvaerno5", "diffrax-tsit5": "Tsit5"}[args.worker]  # fmt: skip
+                  "jaxslip-unrolled": "Rodas5", "diffrax-kvaerno5": "Kvaerno5",
+                  "diffrax-tsit5": "Tsit5"}[args.worker]  # fmt: skip
         # jaxslip-lapack: the step's inverse through LAPACK's LU (one call per member).
         ls = {"jaxslip-lapack": "inverse"}.get(args.worker, "gauss_jordan")
         ls = ls if args.worker.startswith("jaxslip") else "lu"
         workers = 2 if args.worker == "jaxslip-2proc" else 1
-        out = jax_worker(solver, idx, args.members, args.chunk, ls, workers)
+        out = jax_worker(solver, idx, args.members, args.chunk, ls, workers,
+                         unroll=args.worker == "jaxslip-unrolled")  # fmt: skip
     out["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print("RESULT " + json.dumps(out))
 

@@ -5,7 +5,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxslip._linalg import inverse_small, solve_3x3, solve_small
+from jaxslip import _linalg
+
+# Compiled, as they run inside jaxslip's programs (eagerly, each unrolled operation would
+# be dispatched, and compiled, on its own).
+inverse_small = jax.jit(_linalg.inverse_small)
+solve_small = jax.jit(_linalg.solve_small)
+solve_3x3 = jax.jit(_linalg.solve_3x3)
 
 
 @pytest.mark.parametrize("n", [2, 3, 9, 15])

@@ -162,6 +162,10 @@ def test_scanned_stages_equal_unrolled_stages(cls):
     a, b = solve(cls()), solve(cls(unroll_stages=True))
     assert int(a.stats["num_steps"]) == int(b.stats["num_steps"])
     np.testing.assert_allclose(a.ys, b.ys, rtol=1e-12, atol=1e-14)
+    # The option through SolverConfig, and refused where there are no stages to unroll.
+    assert js.SolverConfig(cls.__name__, unroll_stages=True).make_solver().unroll_stages
+    with pytest.raises(ValueError, match="unroll_stages=True needs one of jaxslip's Rosenbrock"):
+        js.SolverConfig("Kvaerno5", unroll_stages=True)
 
 
 def test_frozen_jacobian_keeps_the_solution_and_approximates_its_derivative():

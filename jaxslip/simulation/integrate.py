@@ -100,6 +100,10 @@ class SolverConfig:
             step's Jacobian constant under differentiation (derivatives 1.6-3x cheaper in
             forward mode, within 0.3 % of the exact ones at rtol 1e-6; see
             :class:`jaxslip.simulation.solvers.AbstractRosenbrock`). Default ``True`` (exact).
+        unroll_stages: for jaxslip's Rosenbrock solvers: ``True`` writes each stage into the
+            program instead of a loop over them: about twice the compile time, and faster
+            steps (the 1024-member circle sweep 1.1-1.2x on one core, see
+            ``experiments/bench_cpu_cores.py``); for long sweeps. Default ``False``.
     """
 
     solver: str = "Kvaerno5"
@@ -113,6 +117,7 @@ class SolverConfig:
     icoeff: float = 1.0
     linear_solver: str = "lu"
     differentiate_jacobian: bool = True
+    unroll_stages: bool = False
 
     def __post_init__(self):
         if self.solver not in solver_names():
@@ -150,6 +155,13 @@ class SolverConfig:
                 f"differentiate_jacobian=False needs one of jaxslip's Rosenbrock solvers "
                 f"({', '.join(JAXSLIP_SOLVERS)}), got solver {self.solver!r}"
             )
+        if not isinstance(self.unroll_stages, bool):
+            raise ValueError(f"unroll_stages must be True or False, got {self.unroll_stages!r}")
+        if self.unroll_stages and not issubclass(_solver_class(self.solver), AbstractRosenbrock):
+            raise ValueError(
+                f"unroll_stages=True needs one of jaxslip's Rosenbrock solvers "
+                f"({', '.join(JAXSLIP_SOLVERS)}), got solver {self.solver!r}"
+            )
 
     def make_solver(self) -> diffrax.AbstractSolver:
         cls = _solver_class(self.solver)
@@ -157,6 +169,7 @@ class SolverConfig:
             return cls(
                 linear_solver=self.linear_solver,
                 differentiate_jacobian=self.differentiate_jacobian,
+                unroll_stages=self.unroll_stages,
             )
         if issubclass(cls, diffrax.AbstractImplicitSolver):
             root = diffrax.with_stepsize_controller_tols(_ROOT_FINDERS[self.root_finder])()

@@ -17,6 +17,7 @@ compilation.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -109,6 +110,8 @@ class Rows(list):
 
 
 def main(args):
+    global CONFIG
+    CONFIG = dataclasses.replace(CONFIG, linear_solver=args.linear_solver)
     if args.cpu_cores != "all":  # before the first JAX computation; SciPy's loop is unaffected
         jaxslip.use_cpu_cores(int(args.cpu_cores))
     OUT.mkdir(parents=True, exist_ok=True)
@@ -173,5 +176,9 @@ if __name__ == "__main__":
     ap.add_argument(
         "--cpu-cores", default="1",
         help="cores jaxslip computes on (jaxslip.use_cpu_cores; the CLI's default 1), or all",
+    )  # fmt: skip
+    ap.add_argument(
+        "--linear-solver", default="lu", choices=["lu", "inverse", "gauss_jordan"],
+        help="the Rosenbrock step's linear solver (SolverConfig.linear_solver)",
     )  # fmt: skip
     main(ap.parse_args())

@@ -191,8 +191,8 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     ``"gauss_jordan"`` forms ``W^{-1}`` by Gauss-Jordan elimination with partial pivoting in
     plain array operations, unrolled over the state size (no LAPACK call per member under
     ``vmap``: 1.8x cheaper than ``"inverse"`` for 256 robots' 9 x 9 matrices on one CPU
-    core; slower than ``"lu"`` at the loader's 18 states: its 6-ride sweep 25.2 s against
-    19.6 s).
+    core; slower than ``"lu"`` at the loader's 18 states, see
+    ``experiments/bench_loader.py --linear-solver``).
 
     ``unroll_stages`` (static, default ``False``): the stages run as a ``lax.scan``, so the
     vector field is traced and compiled once for all of them (and once more, in forward

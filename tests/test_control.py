@@ -333,6 +333,7 @@ def test_zero_integral_gain_is_allowed():
 # ------------------------------------------------------------------- runs as data
 
 
+@pytest.mark.slow
 def test_runs_dataset_states_outputs_units_and_error_dynamics():
     from jaxslip.control import analysis, runs
 

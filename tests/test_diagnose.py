@@ -784,6 +784,7 @@ def test_a_spent_budget_skips_the_local_change_fits():
     assert _local_changes(setup, PARAMS, cal(1.0), windows, None, 5, lambda: False) == []
 
 
+@pytest.mark.slow
 def test_a_named_effect_is_judged_again_beside_the_effects_named_after_it():
     # Stribeck friction named first (a round in which a second effect was still missing),
     # then a sensor bias: with the bias in, Coulomb friction (the truth) and the moment form

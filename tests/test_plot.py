@@ -103,6 +103,7 @@ def test_fig4_draws_the_four_panels_of_each_member(batch):
         wheel.fig4(sol, models, member_labels=["one"])
 
 
+@pytest.mark.slow
 def test_dynamics_fit_draws_data_start_fit_and_residuals():
     from jaxslip.identification.dynamics import fitted_runs
     from jaxslip.plot import dynamics

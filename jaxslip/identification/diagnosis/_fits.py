@@ -238,17 +238,28 @@ def _polish(
     return pol if pol.usable and pol.bic <= best.bic else best
 
 
-def _solve_alone(setup: _Setup, run: MeasuredRun, model):
+def _solve_alone(setup: _Setup, run: MeasuredRun, model, measure: bool = False):
     """``model`` (a superset model under ``run``'s inputs) solved on ``run``'s samples
     through the batch-of-one program that every held-out gap and trajectory shares: a
     batch of a round's candidates compiled a program per batch size (14-17 s per round on
-    3 runs of 2000 samples, for solves of 0.1-0.3 s each)."""
+    3 runs of 2000 samples, for solves of 0.1-0.3 s each), and each run's length its own.
+    ``measure``: also the sensors' readings and the outputs along it (``_measured_along``,
+    at the same shared length)."""
     ts = np.asarray(run.ts)
+    n = ts.shape[0]
+    # Saved at the longest run's length (the last time repeated, sliced off after): runs of
+    # other lengths share the compiled solve instead of compiling one each.
+    n_pad = max(np.shape(r.ts)[0] for r in (*setup.train, *setup.valid))
+    ts_pad = np.concatenate([ts, np.full(n_pad - n, ts[-1])]) if n_pad > n else ts
     sol = simulate_batch(
-        stack_models([model]), setup.y0(run, model), t0=ts[0], t1=ts[-1], ts=ts,
+        stack_models([model]), setup.y0(run, model), t0=ts[0], t1=ts[-1], ts=ts_pad,
         config=setup.config,
     )  # fmt: skip
-    return sol.ts[0], sol.ys[0]
+    if not measure:
+        return sol.ts[0][:n], sol.ys[0][:n]
+    meas, outs = _measured_along(model, sol.ts[0], sol.ys[0])
+    cut = lambda d: {k: v[:n] for k, v in d.items()}  # noqa: E731
+    return sol.ts[0][:n], sol.ys[0][:n], cut(meas), cut(outs)
 
 
 def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float]]:
@@ -263,7 +274,7 @@ def _gaps(setup: _Setup, fits: list[DynamicsFit | None]) -> list[dict[str, float
                 continue
             # The fitted run-0 model carries every parameter; move them onto this run.
             m = _with_inputs_of(f.model, m0)
-            meas = _measured_along(m, *_solve_alone(setup, run, m))[0]
+            meas = _solve_alone(setup, run, m, measure=True)[2]
             for c, d in run.data.items():
                 s = np.broadcast_to(np.asarray(run.sigma[c], np.float64), np.shape(run.ts))
                 r = (np.asarray(meas[c]) - np.asarray(d)) / s

@@ -158,8 +158,8 @@ def _trajectories(setup: _Setup, fit: DynamicsFit, runs: list[MeasuredRun]):
     for run in runs:
         m = _with_inputs_of(fit.model, setup.wrap(run.model, setup.model_effects))
         ts = np.asarray(run.ts)
-        ys = np.asarray(_solve_alone(setup, run, m)[1])
-        meas, outs = _measured_along(m, jnp.asarray(ts), jnp.asarray(ys))
+        _, ys, meas, outs = _solve_alone(setup, run, m, measure=True)
+        ys = np.asarray(ys)
         out[run.name] = {
             "model": m,
             "ts": ts,

@@ -198,8 +198,9 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
     vector field is traced and compiled once for all of them (and once more, in forward
     mode, for the Jacobian, its time derivative and ``f(t0, y0)`` together). Unrolled, the
     program holds one copy per stage: about twice the compile time for the robot's closed
-    loop with Rodas5 (measured: 13.8 s against 6.3 s) and no faster at run time. Both give
-    the same steps to rounding.
+    loop with Rodas5 (measured: 13.8 s against 6.3 s), and steps about 1.1x faster (the
+    1024-member circle sweep, ``experiments/bench_step_options.py``). Both give the same
+    steps to rounding.
 
     ``differentiate_jacobian`` (static, default ``True``): derivatives through the solve
     (``jax.jvp``, ``jax.grad``, a forward-mode fit Jacobian) include the derivative of each

@@ -110,8 +110,7 @@ class Rows(list):
 
 
 def main(args):
-    global CONFIG
-    CONFIG = dataclasses.replace(CONFIG, linear_solver=args.linear_solver)
+    config = dataclasses.replace(CONFIG, linear_solver=args.linear_solver)
     if args.cpu_cores != "all":  # before the first JAX computation; SciPy's loop is unaffected
         jaxslip.use_cpu_cores(int(args.cpu_cores))
     OUT.mkdir(parents=True, exist_ok=True)
@@ -120,9 +119,9 @@ def main(args):
     m = member(ride.models, 0)
     ts = np.linspace(0.0, args.t1, int(args.t1 * 50) + 1)
     first, t_first = timed(
-        lambda: jaxslip.simulate(m, t1=args.t1, ts=ts, config=CONFIG).ys.block_until_ready()
+        lambda: jaxslip.simulate(m, t1=args.t1, ts=ts, config=config).ys.block_until_ready()
     )
-    sol, t_warm = timed(lambda: jaxslip.simulate(m, t1=args.t1, ts=ts, config=CONFIG))
+    sol, t_warm = timed(lambda: jaxslip.simulate(m, t1=args.t1, ts=ts, config=config))
     sol.ys.block_until_ready()
     y_ref = np.asarray(sol.ys[-1])
     rows.append({"case": f"ride {args.t1:g} s", "method": "jaxslip Rodas5", "wall_s": t_warm,
@@ -140,7 +139,7 @@ def main(args):
     tss = np.linspace(0.0, args.sweep_t1, int(args.sweep_t1 * 50) + 1)
 
     def run_batch():
-        s = jaxslip.simulate_batch(sweep.models, t1=args.sweep_t1, ts=tss, config=CONFIG)
+        s = jaxslip.simulate_batch(sweep.models, t1=args.sweep_t1, ts=tss, config=config)
         s.ys.block_until_ready()
         return s
 

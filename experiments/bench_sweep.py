@@ -220,8 +220,10 @@ def run_worker(args):
                   "jaxslip-unrolled": "Rodas5", "diffrax-kvaerno5": "Kvaerno5",
                   "diffrax-tsit5": "Tsit5"}[args.worker]  # fmt: skip
         # jaxslip-lapack: the step's inverse through LAPACK's LU (one call per member).
-        ls = {"jaxslip-lapack": "inverse"}.get(args.worker, "gauss_jordan")
-        ls = ls if args.worker.startswith("jaxslip") else "lu"
+        if args.worker.startswith("jaxslip"):
+            ls = "inverse" if args.worker == "jaxslip-lapack" else "gauss_jordan"
+        else:
+            ls = "lu"
         workers = 2 if args.worker == "jaxslip-2proc" else 1
         out = jax_worker(solver, idx, args.members, args.chunk, ls, workers,
                          unroll=args.worker == "jaxslip-unrolled")  # fmt: skip

@@ -395,7 +395,7 @@ def design_input(
         candidates=tuple(c.name for c in cands), timings=timings, inseparable=inseparable,
         pairs=[] if pairs is None else [(cands[a].name, cands[b].name) for a, b in pairs],
         relative_standard_errors=se, reference_knots=np.asarray(ref),
-        input_paths=cands[0].input_paths or _input_paths(cands[0]),
+        input_paths=_input_paths(cands[0]),
     )  # fmt: skip
 
 
@@ -480,7 +480,7 @@ def _inseparable_result(cands, limits, ref, D, inseparable, criterion, channels,
         candidates=tuple(c.name for c in cands),
         timings={"probe": time.perf_counter() - t0}, inseparable=inseparable,
         reference_knots=np.asarray(ref),
-        input_paths=cands[0].input_paths or _input_paths(cands[0]),
+        input_paths=_input_paths(cands[0]),
     )  # fmt: skip
 
 

@@ -144,24 +144,17 @@ class SolverConfig:
             )
         if self.adjoint not in _ADJOINTS:
             raise ValueError(f"adjoint {self.adjoint!r} unknown; allowed: {', '.join(_ADJOINTS)}")
-        if not isinstance(self.differentiate_jacobian, bool):
-            raise ValueError(
-                f"differentiate_jacobian must be True or False, got {self.differentiate_jacobian!r}"
-            )
-        if not self.differentiate_jacobian and not issubclass(
-            _solver_class(self.solver), AbstractRosenbrock
-        ):
-            raise ValueError(
-                f"differentiate_jacobian=False needs one of jaxslip's Rosenbrock solvers "
-                f"({', '.join(JAXSLIP_SOLVERS)}), got solver {self.solver!r}"
-            )
-        if not isinstance(self.unroll_stages, bool):
-            raise ValueError(f"unroll_stages must be True or False, got {self.unroll_stages!r}")
-        if self.unroll_stages and not issubclass(_solver_class(self.solver), AbstractRosenbrock):
-            raise ValueError(
-                f"unroll_stages=True needs one of jaxslip's Rosenbrock solvers "
-                f"({', '.join(JAXSLIP_SOLVERS)}), got solver {self.solver!r}"
-            )
+        # The Rosenbrock-only flags, each with the value that only those solvers accept.
+        rosenbrock = issubclass(_solver_class(self.solver), AbstractRosenbrock)
+        for name, special in (("differentiate_jacobian", False), ("unroll_stages", True)):
+            value = getattr(self, name)
+            if not isinstance(value, bool):
+                raise ValueError(f"{name} must be True or False, got {value!r}")
+            if value is special and not rosenbrock:
+                raise ValueError(
+                    f"{name}={special} needs one of jaxslip's Rosenbrock solvers "
+                    f"({', '.join(JAXSLIP_SOLVERS)}), got solver {self.solver!r}"
+                )
 
     def make_solver(self) -> diffrax.AbstractSolver:
         cls = _solver_class(self.solver)

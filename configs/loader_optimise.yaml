@@ -29,5 +29,5 @@ optimise:
   alpha: 1.0
   payload_kg: 0.0
 time: {t0: 0.0, t1: 6.0, n_save: 301}
-solver: {name: Rodas5, rtol: 1e-5, atol: 1e-7, max_steps: 100000, adjoint: forward}
+solver: {name: Rodas5, rtol: 1e-5, atol: 1e-7, max_steps: 100000, adjoint: forward, group_size: 1}
 output: {plots: [history, before_after], dpi: 120}

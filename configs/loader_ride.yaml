@@ -1,6 +1,6 @@
 # The loader paper's Fig. 5-7: the unsprung backhoe loader at 20 km/h over an ISO 8608
 # class-D road, with an empty and a 2000 kg bucket, each beside its smooth-road twin
-# (4 rides in one vmapped solve).
+# (4 rides in one compiled solve, one after another: solver.group_size 1).
 #
 #   jaxslip run configs/loader_ride.yaml --out /tmp/loader_ride
 #
@@ -16,5 +16,5 @@ machine: {c1: 7.676e5, c2: 1.383e6, delta: 0.2, f1: 0.03, f2: 0.03, mu_max: 0.7,
 road: {road_class: D, seeds: [0], num_waves: 96, fade_in: 5.0}
 ride: {speed_kmh: 20.0, alpha: 1.0, payloads_kg: [0.0, 2000.0]}
 time: {t0: 0.0, t1: 20.0, n_save: 1001}
-solver: {name: Rodas5, rtol: 1e-5, atol: 1e-7, max_steps: 200000, adjoint: forward}
+solver: {name: Rodas5, rtol: 1e-5, atol: 1e-7, max_steps: 200000, adjoint: forward, group_size: 1}
 output: {plots: [fig5, fig6, fig7], dpi: 120}

@@ -5,7 +5,8 @@
         --out bench_full_sweep.json      # the shipped sweep's 48 rides
 
 Both integrate the same right-hand side, ``BackhoeLoader.vector_field``: jaxslip with its
-Rodas5 (``jaxslip.simulate`` / ``simulate_batch``, the sweep vmapped into one solve), SciPy's
+Rodas5 (``jaxslip.simulate`` / ``simulate_batch``, the sweep in one compiled solve, its rides
+vmapped in lockstep and, the configs' choice, one after another: ``group_size=1``), SciPy's
 ``solve_ivp`` (Radau and LSODA) on the RHS and its Jacobian compiled with ``jax.jit``
 (``jax.jacfwd``), one ride after another. Same tolerances (rtol 1e-5, atol 1e-7). All
 numbers come from one run of this script, printed as a table and written to
@@ -138,15 +139,24 @@ def main(args):
     n = len(sweep.index)
     tss = np.linspace(0.0, args.sweep_t1, int(args.sweep_t1 * 50) + 1)
 
-    def run_batch():
-        s = jaxslip.simulate_batch(sweep.models, t1=args.sweep_t1, ts=tss, config=config)
-        s.ys.block_until_ready()
-        return s
+    # The rides in lockstep (one vmapped loop: every ride steps as often as the roughest)
+    # and one after another in the same compiled program (group_size=1, the configs').
+    for label, group_size in (("vmap, lockstep", None), ("group_size=1", 1)):
+        cfg = dataclasses.replace(config, group_size=group_size)
 
-    _, t_first = timed(run_batch)
-    sb, t_warm = timed(run_batch)
-    rows.append({"case": f"sweep {n} rides x {args.sweep_t1:g} s", "method": "jaxslip Rodas5 (vmap)",
-                 "wall_s": t_warm, "wall_first_call_s": t_first, "ok": bool(np.all(sb.ok))})  # fmt: skip
+        def run_batch(cfg=cfg):
+            s = jaxslip.simulate_batch(sweep.models, t1=args.sweep_t1, ts=tss, config=cfg)
+            s.ys.block_until_ready()
+            return s
+
+        _, t_first = timed(run_batch)
+        sb, t_warm = timed(run_batch)
+        steps = np.asarray(sb.num_steps)
+        rows.append({"case": f"sweep {n} rides x {args.sweep_t1:g} s",
+                     "method": f"jaxslip Rodas5 ({label})", "wall_s": t_warm,
+                     "wall_first_call_s": t_first, "ok": bool(np.all(sb.ok)),
+                     "steps_min_max_sum": [int(steps.min()), int(steps.max()),
+                                           int(steps.sum())]})  # fmt: skip
     for method in ("Radau", "LSODA"):
         wall, ok = 0.0, True
         for i in range(n):

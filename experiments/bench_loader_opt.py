@@ -81,8 +81,15 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--methods", nargs="+", default=["value", "forward", "reverse", "fd"])
     ap.add_argument("--out", default="bench_opt.json")
+    ap.add_argument(
+        "--group-size", default="1",
+        help="SolverConfig.group_size: rides solved in lockstep (the config's 1), or none",
+    )  # fmt: skip
     args = ap.parse_args()
-    base = jaxslip.SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=100_000)
+    group_size = None if args.group_size.lower() == "none" else int(args.group_size)
+    base = jaxslip.SolverConfig(
+        solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=100_000, group_size=group_size
+    )
     common = dict(seeds=args.seeds, t1=args.t1, n_save=301, fade_in=2.0)
     objs = {
         "forward": loader_objective(
@@ -100,6 +107,7 @@ def main() -> None:
         "jax": jax.__version__,
         "rides": len(args.seeds),
         "t1_s": args.t1,
+        "group_size": group_size,
         "parameters": list(NAMES),
         "rows": [],
     }

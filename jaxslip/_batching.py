@@ -1,4 +1,4 @@
-"""``vmap`` that skips a batch of one.
+"""``vmap`` that skips a batch of one, and members mapped in lockstep groups.
 
 A vmapped diffrax solve is a batched ``lax.while_loop``: JAX's batching rule finds by a
 fixed-point iteration which parts of the loop's carry are batched and rewrites the body
@@ -17,7 +17,7 @@ from typing import Any
 import equinox as eqx
 import jax
 
-__all__ = ["vmap_skip_one"]
+__all__ = ["map_members", "vmap_skip_one"]
 
 
 def _leaf_axis(spec, leaf):
@@ -77,3 +77,12 @@ def vmap_skip_one(fn: Callable, in_axes: Sequence[Any] | None = None) -> Callabl
         return jax.tree.map(lambda x: x[None] if eqx.is_array(x) else x, out)
 
     return wrapped
+
+
+def map_members(fn: Callable, xs: Any, group_size: int | None) -> Any:
+    """``fn`` over the leading axis of the array pytree ``xs``: all members in lockstep
+    (``jax.vmap``, ``group_size=None``), or ``group_size`` at a time, the groups one after
+    another inside the same program (``jax.lax.map``; ``1`` maps the unbatched ``fn``)."""
+    if group_size is None:
+        return jax.vmap(fn)(xs)
+    return jax.lax.map(fn, xs, batch_size=None if group_size == 1 else group_size)

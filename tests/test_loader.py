@@ -288,27 +288,22 @@ def test_gradients_match_finite_differences():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "adjoint",
-    [
-        "forward",
-        pytest.param(
-            "recursive_checkpoint",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="known bug: reverse mode through this ride gives 6e13 against a "
-                "finite difference of -3.2e-8 (forward mode agrees); cause not found yet",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("adjoint", ["forward", "recursive_checkpoint"])
 def test_ride_gradient_matches_finite_differences(adjoint):
-    """d(mean rear pressure^2 over a 0.5 s ride)/d c2 through the solver, against FD."""
+    """d(mean rear pressure^2 over a 0.5 s ride)/d c2 through the solver, against FD.
+
+    Reverse mode keeps every step (``checkpoints=max_steps``): the suite compiles with
+    ``--xla_backend_optimization_level=0`` (conftest), under which the reverse pass's
+    recomputed steps do not repeat the forward pass bit for bit, and with diffrax's default
+    checkpoints this gradient comes out 2.4 % off (-3.3066e-8 against -3.2300e-8); with
+    XLA's default options it agrees with forward mode to 3e-9 (relative) either way."""
     import dataclasses
 
     ts = np.linspace(0.0, 0.5, 26)
     base = loader(iso8608_road("E", 5, fade_in=0.5, start=1.5))
     cfg = dataclasses.replace(CFG, adjoint=adjoint)
+    if adjoint == "recursive_checkpoint":
+        cfg = dataclasses.replace(cfg, checkpoints=cfg.max_steps)
 
     def loss(c2):
         m = eqx.tree_at(lambda a: a.c2, base, c2)

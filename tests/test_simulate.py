@@ -4,6 +4,8 @@ Batched solves are checked against loops of single solves, failures against the 
 that was built to fail, and solver choices against a tight reference solve.
 """
 
+import dataclasses
+
 import diffrax
 import jax
 import jax.numpy as jnp
@@ -81,6 +83,34 @@ def test_stack_models_keeps_float64_numpy_and_checks_structure():
         stack_models([])
     with pytest.raises(ValueError, match="leading batch axis"):
         simulate_batch(wheel(0.3), t1=1.0)
+
+
+@pytest.mark.parametrize("group_size", [1, 3])
+def test_members_in_lockstep_groups(group_size):
+    """``group_size`` solves the batch a group at a time (3 of 4: a group and a remainder):
+    the same states, failures and per-member step counts as the whole batch in lockstep."""
+    config = SolverConfig(solver="Tsit5", max_steps=2000)
+    grouped = dataclasses.replace(config, group_size=group_size)
+    models = stack_models([wheel(mu) for mu in (0.3, 0.5, 1000.0, 0.8)])
+    y0 = jnp.stack([ROLLING, 0.5 * ROLLING, ROLLING, 0.8 * ROLLING])
+    ref = simulate_batch(models, y0, t1=2.0, n_save=N_SAVE, config=config)
+    sol = simulate_batch(models, y0, t1=2.0, n_save=N_SAVE, config=grouped)
+    assert [f["member"] for f in sol.failures()] == [2]
+    assert sol.failures()[0]["result"] == "max_steps_reached"
+    np.testing.assert_allclose(sol.ys, ref.ys, rtol=1e-10, atol=1e-12)  # NaN where failed
+    np.testing.assert_array_equal(sol.num_steps, ref.num_steps)
+
+    # Shared initial state, and a gradient through the groups equal to the lockstep one.
+    def loss(mu, cfg):
+        ms = stack_models([wheel(mu), wheel(2.0 * mu), wheel(0.5 * mu)])
+        s = simulate_batch(ms, ROLLING, t1=1.0, n_save=N_SAVE, config=cfg)
+        return jnp.sum(s.ys[:, -1, 1])
+
+    cfg = SolverConfig(solver="Tsit5", rtol=1e-8, atol=1e-10)
+    g_ref = jax.grad(loss)(0.3, cfg)
+    g = jax.grad(loss)(0.3, dataclasses.replace(cfg, group_size=group_size))
+    np.testing.assert_allclose(g, g_ref, rtol=1e-9)
+    assert abs(float(g_ref)) > 1e-3  # the check can fail
 
 
 # --------------------------------------------------------------------------------------
@@ -211,6 +241,24 @@ def test_other_adjoints_give_the_same_gradient(adjoint):
     assert float(g) == pytest.approx(float(g_ref), rel=1e-5)
 
 
+def test_checkpoints_keep_every_step():
+    """``checkpoints=max_steps``: the reverse pass recomputes no step; on this short solve
+    the same gradient as with diffrax's default checkpoints."""
+    cfg = SolverConfig(solver="Tsit5", rtol=1e-8, atol=1e-10, max_steps=512)
+    every = dataclasses.replace(cfg, checkpoints=10_000)
+    assert every.make_adjoint().checkpoints == 512  # never more than max_steps
+    assert isinstance(
+        dataclasses.replace(every, adjoint="forward").make_adjoint(), diffrax.ForwardMode
+    )
+
+    def final_speed(mu, config):
+        return simulate(wheel(mu), ROLLING, t1=1.0, n_save=N_SAVE, config=config).ys[-1, 1]
+
+    g = jax.grad(final_speed)(0.3, every)
+    assert float(g) == pytest.approx(float(jax.grad(final_speed)(0.3, cfg)), rel=1e-9)
+    assert abs(float(g)) > 1e-3
+
+
 def test_fixed_step_solver_needs_dt0():
     with pytest.raises(ValueError, match="dt0"):
         simulate(wheel(0.3), ROLLING, t1=0.1, n_save=2, config=SolverConfig(solver="Euler"))
@@ -231,6 +279,11 @@ def test_fixed_step_solver_needs_dt0():
         ({"dt0": -1e-3}, "dt0"),
         ({"root_finder": "bisection"}, "root_finder"),
         ({"adjoint": "bogus"}, "adjoint"),
+        ({"group_size": 0}, "group_size"),
+        ({"group_size": 1.5}, "group_size"),
+        ({"group_size": True}, "group_size"),
+        ({"checkpoints": 0}, "checkpoints"),
+        ({"checkpoints": 2.5}, "checkpoints"),
     ],
 )
 def test_bad_solver_config_raises_naming_the_field(kw, field):

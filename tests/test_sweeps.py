@@ -261,6 +261,29 @@ def test_member_list_sweeps_zipped_members(baseline):
         out.to_grid("max_radial_error_m")
 
 
+def test_chunk_members_one_at_a_time(baseline):
+    """``SolverConfig.group_size=1`` solves a chunk's members one after another: the same
+    metrics as the lockstep chunk; the store's fingerprint only names the field when set,
+    so stores written before it existed still resume."""
+    import dataclasses
+
+    from jaxslip.simulation.sweeps import _solver_identity
+
+    res, _ = baseline
+    members = MemberList.from_dict({"mu_peak": [0.8, 0.2], "kp": [4.0, 1.0]})
+    one = dataclasses.replace(CONFIG, group_size=1)
+    ds = run_sweep(members, config=one).dataset
+    for i, (mu, kp) in enumerate(zip(ds["mu_peak"].values, ds["kp"].values, strict=True)):
+        j = member_index(res.dataset, mu_peak=mu, kp=kp)
+        assert int(ds["status"][i]) == 0
+        for name in METRICS:
+            np.testing.assert_allclose(
+                ds[name].values[i], res.dataset[name].values[j], rtol=1e-8, atol=1e-11
+            )
+    assert "group_size" not in _solver_identity(CONFIG)
+    assert _solver_identity(one)["group_size"] == 1
+
+
 @pytest.mark.parametrize(
     "make, match",
     [

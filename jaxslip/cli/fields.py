@@ -179,12 +179,19 @@ def FiniteList(*, min_length: int = 1, length: int | None = None) -> Any:
     return Annotated[list[float], PlainValidator(check), Allowed(desc)]
 
 
-def Integer(*, ge: int | None = None, le: int | None = None, unit: str = "") -> Any:
-    """An integer field (``bool`` and floats such as ``601.0`` are refused)."""
+def Integer(
+    *, ge: int | None = None, le: int | None = None, unit: str = "", optional: bool = False
+) -> Any:
+    """An integer field (``bool`` and floats such as ``601.0`` are refused), or ``null``
+    with ``optional``."""
     bounds = _bounds_text(None, ge, None, le, unit)
     desc = "an integer" + (f" {bounds}" if bounds else "")
+    if optional:
+        desc = f"null or {desc}"
 
-    def check(v: Any) -> int:
+    def check(v: Any) -> int | None:
+        if v is None and optional:
+            return None
         ok = isinstance(v, int | np.integer) and not isinstance(v, bool)
         if not ok or (ge is not None and v < ge) or (le is not None and v > le):
             raise _fail(f"must be {desc}, got {_got(v)}")

@@ -262,7 +262,7 @@ def _field_type(hint: Any) -> Any:
         if base is bool:
             return Flag()
         if base is int:
-            return Integer()
+            return Integer(optional=optional)
         if base is str:
             return Text(optional=optional)
         if base is float:

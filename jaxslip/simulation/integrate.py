@@ -26,7 +26,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, ArrayLike, Bool, Float, Int, PyTree
 
-from jaxslip._batching import vmap_skip_one
+from jaxslip._batching import map_members, vmap_skip_one
 from jaxslip._fields import concrete_value
 from jaxslip._precision import float64_mode, float64_solve_entry
 from jaxslip.simulation.solvers import JAXSLIP_SOLVERS, LINEAR_SOLVERS, AbstractRosenbrock
@@ -104,6 +104,25 @@ class SolverConfig:
             program instead of a loop over them: about twice the compile time, and faster
             steps (the 1024-member circle sweep 1.1-1.2x on one core, see
             ``experiments/bench_cpu_cores.py``); for long sweeps. Default ``False``.
+        group_size: how many members of a batch (:func:`simulate_batch`, a
+            :func:`jaxslip.sweep` chunk) step together in one vmapped loop; the groups run
+            one after another in the same compiled program. ``None`` (default): the whole
+            batch in lockstep, every member taking as many steps as the slowest one. ``1``
+            suits models with costly steps whose members' step counts differ widely (the
+            loader's 12-ride speed sweep on one core: 7.5 s against 26.5 s, see
+            ``experiments/bench_loader.py``); small cheap models gain from lockstep (the
+            circle sweep).
+        checkpoints: for ``adjoint="recursive_checkpoint"``: how many steps the reverse
+            pass keeps (diffrax's ``RecursiveCheckpointAdjoint(checkpoints)``); ``None``
+            (default) keeps about ``sqrt(2 max_steps)`` and recomputes the others from
+            them. The recomputation must repeat the forward pass bit for bit: where it does
+            not (XLA options that compile the two copies of a step differently, such as
+            ``--xla_backend_optimization_level=0``; nondeterministic reductions on a GPU)
+            a recomputed step can take another step-size decision and the gradient comes
+            out wrong (2.4 % on the loader's test ride through Tsit5 with that option)
+            while forward mode stays right. ``checkpoints=max_steps`` stores every
+            step (memory grows with ``max_steps``) and recomputes none. Ignored by the
+            other adjoints.
     """
 
     solver: str = "Kvaerno5"
@@ -118,6 +137,8 @@ class SolverConfig:
     linear_solver: str = "lu"
     differentiate_jacobian: bool = True
     unroll_stages: bool = False
+    group_size: int | None = None
+    checkpoints: int | None = None
 
     def __post_init__(self):
         if self.solver not in solver_names():
@@ -131,6 +152,15 @@ class SolverConfig:
                 raise ValueError(f"{name} must be finite and > 0, got {v!r}")
         if not (isinstance(self.max_steps, int) and self.max_steps > 0):
             raise ValueError(f"max_steps must be a positive integer, got {self.max_steps!r}")
+        for name, default in (
+            ("group_size", "the whole batch in lockstep"),
+            ("checkpoints", "diffrax's default"),
+        ):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(
+                    f"{name} must be None ({default}) or a positive integer, got {v!r}"
+                )
         if self.dt0 is not None and not (np.isfinite(self.dt0) and self.dt0 > 0):
             raise ValueError(f"dt0 must be None or finite and > 0, got {self.dt0!r}")
         if self.root_finder not in _ROOT_FINDERS:
@@ -185,6 +215,10 @@ class SolverConfig:
         return diffrax.ClipStepSizeController(pid, jump_ts=jump_ts)
 
     def make_adjoint(self):
+        if self.checkpoints is not None and self.adjoint == "recursive_checkpoint":
+            return diffrax.RecursiveCheckpointAdjoint(
+                checkpoints=min(self.checkpoints, self.max_steps)
+            )
         return _ADJOINTS[self.adjoint]()
 
 
@@ -386,8 +420,16 @@ def _solve_single(model, y0, t0, t1, ts, args, config, progress):
 def _solve_batched(models, y0, y0_batched, t0, t1, ts, args, config, progress):
     TRACE_COUNTS["simulate_batch"] += 1
     fn = functools.partial(_solve_one, config=config, progress=progress)
-    in_axes = (eqx.if_array(0), 0 if y0_batched else None, None, None, None, None)
-    return vmap_skip_one(fn, in_axes)(models, y0, t0, t1, ts, args)
+    if config.group_size is None or config.group_size >= _batch_size(models):
+        in_axes = (eqx.if_array(0), 0 if y0_batched else None, None, None, None, None)
+        return vmap_skip_one(fn, in_axes)(models, y0, t0, t1, ts, args)
+    arrays, static = eqx.partition(models, eqx.is_array)
+
+    def one(xs):
+        a, y = xs
+        return fn(eqx.combine(a, static), y if y0_batched else y0, t0, t1, ts, args)
+
+    return map_members(one, (arrays, y0 if y0_batched else None), config.group_size)
 
 
 def _save_times(t0, t1, ts, n_save):
@@ -486,7 +528,9 @@ def simulate_batch(
     args: PyTree = None,
     progress: bool = False,
 ) -> Solution:
-    """Integrate a batch of models in one vmapped, compiled solve.
+    """Integrate a batch of models in one compiled solve: all members vmapped in lockstep,
+    or ``config.group_size`` at a time, the groups one after another (see
+    :class:`SolverConfig`).
 
     Arguments:
         models: a model whose array leaves all carry a leading batch axis of size ``B``

@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import ArrayLike
 
+from jaxslip._batching import map_members
 from jaxslip._precision import float64_mode, float64_solve_entry
 from jaxslip.simulation.executors import (
     AbstractExecutor,
@@ -247,6 +248,16 @@ def _fingerprint(obj: Any) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def _solver_identity(config: SolverConfig) -> dict[str, Any]:
+    # Fields added later leave the fingerprint as it was before they existed while they
+    # hold their defaults, so stores written then still resume.
+    d = dataclasses.asdict(config)
+    for name in ("group_size", "checkpoints"):
+        if d[name] is None:
+            del d[name]
+    return d
+
+
 def _chunk_body(build, metrics, params, valid, t0, t1, ts, config, keep):
     def one(p):
         model, y0 = build(p)
@@ -254,7 +265,7 @@ def _chunk_body(build, metrics, params, valid, t0, t1, ts, config, keep):
         out = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in metrics(model, sol).items()}
         return out, sol.result._value, sol.num_steps, (sol.ys if keep else None)
 
-    m, code, steps, ys = jax.vmap(one)(params)
+    m, code, steps, ys = map_members(one, params, config.group_size)
     # Padding members are masked out: they never count as results. Nor do failed members'
     # metrics (a reduction of NaN states, e.g. a time-above-threshold, can come out finite).
     ok = valid & (code == diffrax.RESULTS.successful._value)
@@ -393,7 +404,7 @@ def sweep(
         "grid": {k: v.tolist() for k, v in grid.axes.items()},
         "grid_kind": type(grid).__name__,
         "chunk_size": chunk_size,
-        "solver": dataclasses.asdict(config),
+        "solver": _solver_identity(config),
         "t": [float(t0), float(t1), np.asarray(save_ts).tolist()],
         "keep": keep_trajectories,
         "user": fingerprint,

@@ -5,8 +5,9 @@
   ``fig5`` (rear wheels' normalised dynamic pressure), ``fig6`` (front wheels), ``fig7``
   (speed over the smooth-road speed), after the loader paper.
 * ``loader_speed_sweep``: the same for every speed of ``ride.speeds_kmh``, all rides in one
-  vmapped solve; per speed and load: the time fraction with a wheel off the ground per
-  axle and the mean speed loss; plots ``liftoff`` and ``speed_loss``.
+  compiled solve (ride after ride with ``solver.group_size: 1``); per speed and load: the
+  time fraction with a wheel off the ground per axle and the mean speed loss; plots
+  ``liftoff`` and ``speed_loss``.
 * ``loader_optimise``: :func:`jaxslip.identification.loader_opt.optimise_loader` over the
   parameters of ``optimise.parameters`` (with bounds), then the rides before and after
   (:func:`~jaxslip.identification.loader_opt.compare_rides`); plots ``history`` and
@@ -279,7 +280,7 @@ class _RideKind(Experiment):
         cfg = plan.config
         batch = prepared.batch
         n = len(batch.index)
-        with reporter.stage("solve", f"solving {n} rides in one vmapped call (first compiles)"):
+        with reporter.stage("solve", f"solving {n} rides in one compiled call (first compiles)"):
             sol = jaxslip.simulate_batch(
                 batch.models,
                 t0=cfg.time.t0,
@@ -343,7 +344,7 @@ class LoaderRideExperiment(_RideKind):
 
 @EXPERIMENTS.register("loader_speed_sweep")
 class LoaderSpeedSweepExperiment(_RideKind):
-    """Lift-off and speed loss of the backhoe loader against speed (vmapped rides)."""
+    """Lift-off and speed loss of the backhoe loader against speed (rides in one compiled solve)."""
 
     name: ClassVar[str] = "loader_speed_sweep"
     Config: ClassVar = LoaderSweepConfig

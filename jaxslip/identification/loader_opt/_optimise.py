@@ -154,7 +154,9 @@ def optimise_loader(
             raise ValueError(f"bounds[{name!r}] must be finite with lower < upper, got {lo, hi}")
     if gradient not in ("reverse", "forward"):
         raise ValueError(f"gradient must be 'reverse' or 'forward', got {gradient!r}")
-    config = config or SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000)
+    config = config or SolverConfig(
+        solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000, group_size=1
+    )
     if gradient == "forward":
         config = dataclasses.replace(config, adjoint="forward")
     elif config.adjoint == "forward":
@@ -322,7 +324,9 @@ def compare_rides(
     """
     import xarray as xr
 
-    config = config or SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000)
+    config = config or SolverConfig(
+        solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000, group_size=1
+    )
     batches, sols, rows, outs = {}, {}, {}, {}
     for label, chosen in (("before", result.initial_params), ("after", result.params)):
         fields = dict(params or {})

@@ -13,7 +13,8 @@ measured (a killed run keeps what it finished).
   per size: the first call (compilation included) and the members/s of a second call; the
   max radial errors of the first 1000 members are compared with the CPU's;
 * loader: :func:`jaxslip.simulate_batch` of ``experiments/bench_loader.py``'s rides (6
-  speeds x payloads x road seeds, 6 s) on the device;
+  speeds x payloads x road seeds, 6 s) on the device, vmapped in lockstep (on the CPU
+  one ride after another, ``group_size=1``);
 * cpu: the same circle sweep at ``--cpu-members`` and the loader sweep in a subprocess with
   ``JAX_PLATFORMS=cpu`` (the machine's own cores), for the ratio.
 
@@ -80,18 +81,25 @@ def circle(n: int, chunk: int, take: int = 0) -> dict:
 
 
 def loader(seeds: int) -> dict:
-    """The loader sweep (6 speeds x seeds rides of 6 s) as one vmapped solve."""
+    """The loader sweep (6 speeds x seeds rides of 6 s) in one solve: vmapped in lockstep
+    on a device, one ride after another on the CPU (``group_size=1``, the loader configs'
+    choice there: the rides' step counts differ some sixtyfold)."""
+    import dataclasses
+
     import jax
     from bench_loader import CONFIG, ride_models
 
     import jaxslip
+
+    cpu = jax.default_backend() == "cpu"
+    config = dataclasses.replace(CONFIG, group_size=1 if cpu else None)
 
     sweep = ride_models([5.0, 10.0, 15.0, 20.0, 25.0, 30.0], [0.0], "D", list(range(seeds)),
                         smooth=True)  # fmt: skip
     ts = np.linspace(0.0, 6.0, 301)
 
     def run():
-        s = jaxslip.simulate_batch(sweep.models, t1=6.0, ts=ts, config=CONFIG)
+        s = jaxslip.simulate_batch(sweep.models, t1=6.0, ts=ts, config=config)
         s.ys.block_until_ready()
         return s
 
@@ -104,7 +112,8 @@ def loader(seeds: int) -> dict:
     n = len(sweep.index)
     return {"case": "loader", "members": n, "backend": jax.default_backend(),
             "device": str(jax.devices()[0]), "first_call_s": first, "run_s": wall,
-            "members_per_s": n / wall, "failed": int(np.sum(~np.asarray(s.ok)))}  # fmt: skip
+            "members_per_s": n / wall, "failed": int(np.sum(~np.asarray(s.ok))),
+            "group_size": config.group_size}  # fmt: skip
 
 
 def _child(args) -> None:

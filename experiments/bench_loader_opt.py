@@ -74,6 +74,14 @@ def _timed(fn, repeats):
     return out, first, min(times)
 
 
+def _group_size(text: str) -> int | None:
+    if text.lower() == "none":
+        return None
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"a positive integer or none, got {text!r}")
+    return int(text)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t1", type=float, default=6.0)
@@ -82,11 +90,12 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=["value", "forward", "reverse", "fd"])
     ap.add_argument("--out", default="bench_opt.json")
     ap.add_argument(
-        "--group-size", default="1",
-        help="SolverConfig.group_size: rides solved in lockstep (the config's 1), or none",
+        "--group-size", default=1, type=_group_size,
+        help="SolverConfig.group_size: rides stepped together (the configs' 1: one ride "
+        "after another), or none (all rides vmapped in lockstep)",
     )  # fmt: skip
     args = ap.parse_args()
-    group_size = None if args.group_size.lower() == "none" else int(args.group_size)
+    group_size = args.group_size
     base = jaxslip.SolverConfig(
         solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=100_000, group_size=group_size
     )

@@ -16,6 +16,7 @@ from typing import Any
 
 import equinox as eqx
 import jax
+import jax.numpy as jnp
 
 __all__ = ["map_members", "vmap_skip_one"]
 
@@ -82,7 +83,18 @@ def vmap_skip_one(fn: Callable, in_axes: Sequence[Any] | None = None) -> Callabl
 def map_members(fn: Callable, xs: Any, group_size: int | None) -> Any:
     """``fn`` over the leading axis of the array pytree ``xs``: all members in lockstep
     (``jax.vmap``, ``group_size=None``), or ``group_size`` at a time, the groups one after
-    another inside the same program (``jax.lax.map``; ``1`` maps the unbatched ``fn``)."""
+    another inside the same program (``jax.lax.map``; ``1`` maps the unbatched ``fn``).
+
+    A last group that would be short is filled with copies of the last member (their
+    results dropped): ``lax.map`` would solve the remainder in a second vmapped copy of
+    ``fn``, which is traced and compiled again."""
     if group_size is None:
         return jax.vmap(fn)(xs)
-    return jax.lax.map(fn, xs, batch_size=None if group_size == 1 else group_size)
+    if group_size == 1:
+        return jax.lax.map(fn, xs)
+    n = jax.tree.leaves(xs)[0].shape[0]
+    pad = -n % group_size
+    if pad:
+        xs = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), xs)
+    out = jax.lax.map(fn, xs, batch_size=group_size)
+    return jax.tree.map(lambda y: y[:n], out) if pad else out

@@ -87,8 +87,9 @@ def test_stack_models_keeps_float64_numpy_and_checks_structure():
 
 @pytest.mark.parametrize("group_size", [1, 3])
 def test_members_in_lockstep_groups(group_size):
-    """``group_size`` solves the batch a group at a time (3 of 4: a group and a remainder):
-    the same states, failures and per-member step counts as the whole batch in lockstep."""
+    """``group_size`` solves the batch a group at a time (3 of 4: a group and a short last
+    group, filled): the same states, failures and per-member step counts as the whole
+    batch in lockstep."""
     config = SolverConfig(solver="Tsit5", max_steps=2000)
     grouped = dataclasses.replace(config, group_size=group_size)
     models = stack_models([wheel(mu) for mu in (0.3, 0.5, 1000.0, 0.8)])
@@ -102,7 +103,7 @@ def test_members_in_lockstep_groups(group_size):
 
     # Shared initial state, and a gradient through the groups equal to the lockstep one.
     def loss(mu, cfg):
-        ms = stack_models([wheel(mu), wheel(2.0 * mu), wheel(0.5 * mu)])
+        ms = stack_models([wheel(mu), wheel(2.0 * mu), wheel(0.5 * mu), wheel(1.5 * mu)])
         s = simulate_batch(ms, ROLLING, t1=1.0, n_save=N_SAVE, config=cfg)
         return jnp.sum(s.ys[:, -1, 1])
 

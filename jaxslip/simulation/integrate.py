@@ -1,7 +1,8 @@
 """Simulation entry points over diffrax.
 
 :func:`simulate` solves one trajectory, :func:`simulate_batch` a batch of models stacked
-along a leading axis (one vmapped, compiled solve). Both return a :class:`Solution` with a
+along a leading axis (one compiled solve, its members vmapped in lockstep or in groups:
+``SolverConfig.group_size``). Both return a :class:`Solution` with a
 per-trajectory status, in the manner of ``diffrax.diffeqsolve``: a member whose solve
 failed is reported (which member, which diffrax result) and its states are NaN, never
 presented as valid, while the other members keep their results.
@@ -104,12 +105,15 @@ class SolverConfig:
             program instead of a loop over them: about twice the compile time, and faster
             steps (the 1024-member circle sweep 1.1-1.2x on one core, see
             ``experiments/bench_cpu_cores.py``); for long sweeps. Default ``False``.
-        group_size: how many members of a batch (:func:`simulate_batch`, a
-            :func:`jaxslip.sweep` chunk) step together in one vmapped loop; the groups run
-            one after another in the same compiled program. ``None`` (default): the whole
-            batch in lockstep, every member taking as many steps as the slowest one. ``1``
-            suits models with costly steps whose members' step counts differ widely (the
-            loader's 12-ride speed sweep on one core: 7.5 s against 26.5 s, see
+        group_size: how many members of a batch step together in one vmapped loop, in
+            :func:`simulate_batch` and a :func:`jaxslip.sweep` chunk (and what is built on
+            them, such as :mod:`jaxslip.identification.loader_opt`); the groups run one
+            after another in the same compiled program, a short last group filled with
+            copies of its last member. Other batched solves (the tuning and fitting
+            losses) vmap their members regardless. ``None`` (default): the whole batch in
+            lockstep, every member taking as many steps as the slowest one. ``1`` suits
+            models with costly steps whose members' step counts differ widely (the
+            loader's 12-ride speed sweep on one core: 9.9 s against 22.5 s, see
             ``experiments/bench_loader.py``); small cheap models gain from lockstep (the
             circle sweep).
         checkpoints: for ``adjoint="recursive_checkpoint"``: how many steps the reverse

@@ -1,8 +1,9 @@
-"""Parameter sweeps: many members solved vmapped in fixed-size chunks, into a zarr store.
+"""Parameter sweeps: many members solved in fixed-size compiled chunks, into a zarr store.
 
 A sweep is a grid over named parameters (``mu_peak x kp``, say) and a *builder*, a pure
 function ``build(params) -> (model, y0)`` of a dict of scalar parameters. Members are
-solved ``chunk_size`` at a time in one vmapped, compiled solve; the last chunk is padded
+solved ``chunk_size`` at a time in one compiled solve (vmapped in lockstep, or in groups of
+``SolverConfig.group_size``); the last chunk is padded
 (with copies of its last member) and masked, so every chunk has the same shapes and
 nothing recompiles. Each chunk reduces its members to scalar *metrics* inside the
 compiled function (``metrics(model, solution) -> dict``), so a chunk returns a few
@@ -381,7 +382,7 @@ def sweep(
     config = SolverConfig() if config is None else config
     # Sweeps only solve forward: a plain while loop, without the checkpointing machinery of
     # reverse-mode adjoints, which costs ~1.7x per step here (at max_steps 16384).
-    config = dataclasses.replace(config, adjoint="forward")
+    config = dataclasses.replace(config, adjoint="forward", checkpoints=None)
     grid = grid if isinstance(grid, Grid | MemberList) else Grid.from_dict(grid)
     if not (isinstance(chunk_size, int) and chunk_size >= 1):
         raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")

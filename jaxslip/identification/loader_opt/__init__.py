@@ -2,7 +2,7 @@
 
 * :func:`ride_models` builds a batch of :class:`~jaxslip.vehicles.loader.BackhoeLoader` rides
   (speeds x bucket loads x road realisations, each beside its smooth-road twin), stacked for
-  one vmapped :func:`jaxslip.simulate_batch`;
+  one :func:`jaxslip.simulate_batch`;
 * :func:`ride_metrics` reduces the solves to the paper's figures: the fraction of time with
   a wheel off the ground per axle, the mean speed and its loss against the smooth road, and
   the vibration intensity at the seat;

@@ -166,9 +166,7 @@ def loader_objective(
     neg = [k for k, v in w.items() if not (np.isfinite(v) and v >= 0)]
     if neg:
         raise ValueError(f"weights {neg} must be finite and >= 0, got {[w[k] for k in neg]}")
-    config = config or SolverConfig(
-        solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000, group_size=1
-    )
+    config = config or SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000)
     params = dict(params or {})
     alpha = float(params.pop("alpha", 1.0))
     batch = ride_models(

@@ -154,9 +154,9 @@ def optimise_loader(
             raise ValueError(f"bounds[{name!r}] must be finite with lower < upper, got {lo, hi}")
     if gradient not in ("reverse", "forward"):
         raise ValueError(f"gradient must be 'reverse' or 'forward', got {gradient!r}")
-    config = config or SolverConfig(
-        solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000, group_size=1
-    )
+    # Lockstep (no group_size): its few rides of one speed step alike, and reverse mode
+    # through grouped solves has not been timed.
+    config = config or SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000)
     if gradient == "forward":
         config = dataclasses.replace(config, adjoint="forward")
     elif config.adjoint == "forward":

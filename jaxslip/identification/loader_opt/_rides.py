@@ -208,8 +208,8 @@ SPEED_TABLE = {
 
 
 def ride_status(sol: Any) -> dict[str, Any]:
-    """One status for a whole batch of rides (one vmapped solve): ``ok`` (every ride's
-    solve succeeded), ``result`` (``"successful"`` or the first failed ride's diffrax
+    """One status for a whole batch of rides (one :func:`jaxslip.simulate_batch`): ``ok``
+    (every ride's solve succeeded), ``result`` (``"successful"`` or the first failed ride's diffrax
     result name), ``message`` (each failed ride, its result and diffrax's message) and
     ``stats`` (``num_steps_max``, the most solver steps of a ride, and ``num_rides``).
 

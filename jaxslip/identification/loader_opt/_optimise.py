@@ -155,7 +155,8 @@ def optimise_loader(
     if gradient not in ("reverse", "forward"):
         raise ValueError(f"gradient must be 'reverse' or 'forward', got {gradient!r}")
     # Lockstep (no group_size): its few rides of one speed step alike, and reverse mode
-    # through grouped solves has not been timed.
+    # through grouped solves is slower (a gradient 41.6 s against 28.1 s, two class-D
+    # rides, experiments/bench_loader_opt.py).
     config = config or SolverConfig(solver="Rodas5", rtol=1e-5, atol=1e-7, max_steps=50000)
     if gradient == "forward":
         config = dataclasses.replace(config, adjoint="forward")

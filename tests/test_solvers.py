@@ -126,12 +126,16 @@ def test_vmapped_gradient_is_finite_when_members_finish_at_different_steps(solve
     # Under vmap a member that has finished keeps being stepped (masked) with t1 == t0; the
     # solver must not divide by that zero step, or NaN leaks into reverse-mode gradients.
     # (The vector field is a module-level function with mu as its args, so the members'
-    # one-by-one gradients share one compiled program.)
+    # one-by-one gradients share one compiled program.) Every step is kept: under the
+    # suite's XLA options the reverse pass's recomputed steps need not repeat the forward
+    # pass bit for bit (docs/explanation/gradients.md), which moved Rodas4's batched
+    # gradient by 6.5e-9 (relative) from the one-by-one one.
     def loss(mu):
         sol = diffrax.diffeqsolve(
             diffrax.ODETerm(_damped_oscillator), solver, 0.0, 3.0, None, jnp.array([1.0, 0.0]),
             args=mu, stepsize_controller=diffrax.PIDController(rtol=1e-8, atol=1e-10),
-            saveat=diffrax.SaveAt(t1=True),
+            saveat=diffrax.SaveAt(t1=True), max_steps=4096,
+            adjoint=diffrax.RecursiveCheckpointAdjoint(checkpoints=4096),
         )  # fmt: skip
         return jnp.sum(sol.ys**2)
 

@@ -88,11 +88,11 @@ def map_members(fn: Callable, xs: Any, group_size: int | None) -> Any:
     A last group that would be short is filled with copies of the last member (their
     results dropped): ``lax.map`` would solve the remainder in a second vmapped copy of
     ``fn``, which is traced and compiled again."""
-    if group_size is None:
+    n = jax.tree.leaves(xs)[0].shape[0]
+    if group_size is None or group_size >= n:  # one group: no padding up to group_size
         return jax.vmap(fn)(xs)
     if group_size == 1:
         return jax.lax.map(fn, xs)
-    n = jax.tree.leaves(xs)[0].shape[0]
     pad = -n % group_size
     if pad:
         xs = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), xs)

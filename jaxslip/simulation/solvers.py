@@ -265,25 +265,22 @@ class AbstractRosenbrock(diffrax.AbstractAdaptiveSolver):
             Jty = jax.lax.stop_gradient(Jty)
         ft, J = Jty[:, 0], Jty[:, 1:]
         W = jnp.eye(n, dtype=y0.dtype) / (h_div * gamma) - J
-        if self.linear_solver == "gauss_jordan":
-            W_inv = inverse_small(W)
-
-            def solve(b):
-                return W_inv @ b
-        elif self.linear_solver == "inverse":
-            lu = jsl.lu_factor(W)
-            # One LU and one multi-right-hand-side solve per step, then a matrix-vector
-            # product per stage: on small batched systems the per-call cost of a triangular
-            # solve dominates, so this is ~25% faster than a solve per stage.
-            W_inv = jsl.lu_solve(lu, jnp.eye(n, dtype=y0.dtype))
-
-            def solve(b):
-                return W_inv @ b
-        else:
+        if self.linear_solver == "lu":
             lu = jsl.lu_factor(W)
 
             def solve(b):
                 return jsl.lu_solve(lu, b)
+        else:
+            # W^{-1} once per step, then a matrix-vector product per stage: on small batched
+            # systems the per-call cost of a triangular solve dominates, so this is ~25%
+            # faster than a solve per stage (by LU), more without LAPACK (Gauss-Jordan).
+            if self.linear_solver == "gauss_jordan":
+                W_inv = inverse_small(W)
+            else:
+                W_inv = jsl.lu_solve(jsl.lu_factor(W), jnp.eye(n, dtype=y0.dtype))
+
+            def solve(b):
+                return W_inv @ b
 
         if self.unroll_stages:
             ks = []
